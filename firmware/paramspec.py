@@ -1,0 +1,60 @@
+"""Parameter declarations: name, unit, default, range and doc, declared once and validated on load.
+
+Used by the controller's parameter table (``firmware.params``) and by the plant's parameter sets
+(``sim_target.params``), so every parameter file in the project fails the same way: with the key, the
+offending value and the allowed range in the message.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+
+class ParamError(ValueError):
+    """A parameter file or set is invalid; the message names the key, the value and the allowed range."""
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    name: str
+    unit: str
+    default: float
+    lo: float
+    hi: float
+    doc: str
+
+    def check(self, value: object, source: str = "") -> float:
+        where = f"{source}: " if source else ""
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParamError(f"{where}{self.name} = {value!r} is not a number (unit {self.unit}, allowed {self.lo} .. {self.hi})")
+        v = float(value)
+        if not math.isfinite(v):
+            raise ParamError(f"{where}{self.name} = {value!r} is not finite (allowed {self.lo} .. {self.hi} {self.unit})")
+        if not (self.lo <= v <= self.hi):
+            raise ParamError(f"{where}{self.name} = {v!r} {self.unit} is out of range (allowed {self.lo} .. {self.hi} {self.unit})")
+        return v
+
+
+def validate(specs: Iterable[ParamSpec], values: Mapping[str, object], source: str = "",
+             require_all: bool = False) -> dict[str, float]:
+    """Check ``values`` against ``specs``; return a complete dict (defaults fill what is missing).
+
+    Unknown keys are errors (a typo must not silently fall back to a default). With ``require_all`` a
+    missing key is an error too.
+    """
+    table = {s.name: s for s in specs}
+    where = f"{source}: " if source else ""
+    unknown = sorted(set(values) - set(table))
+    if unknown:
+        raise ParamError(f"{where}unknown parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(table))}")
+    out: dict[str, float] = {}
+    for name, spec in table.items():
+        if name in values:
+            out[name] = spec.check(values[name], source)
+        elif require_all:
+            raise ParamError(f"{where}missing parameter {name} ({spec.unit}, allowed {spec.lo} .. {spec.hi}): {spec.doc}")
+        else:
+            out[name] = spec.default
+    return out

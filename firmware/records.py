@@ -1,0 +1,193 @@
+"""Records at the seam between the HAL and the controller core.
+
+Small, typed, timestamped and preallocated: the HAL writes into them, the core reads them, and neither
+allocates per tick. Units are in the field names (SI: m, Pa, rad, rad/s, V, us). Times are microseconds on
+the controller's own monotonic clock (the one handed to ``tick(now_us)``).
+
+Nothing here imports python-can, pyserial or numpy.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum, IntFlag
+
+
+class SampleStatus(IntEnum):
+    """Validity of one sample as judged at the HAL edge (the supervisor adds freshness on top)."""
+
+    NO_DATA = 0  # never received since start
+    OK = 1
+    OUT_OF_RANGE = 2  # decoded, but outside the signal's physical range: value holds the last good one
+    E2E_ERROR = 3  # CRC / DataID / sequence failure: value holds the last good one
+    DEVICE_ERROR = 4  # the device itself flags the reading invalid (no echo, sensor error bit, IMU invalid)
+
+
+class Sample:
+    """One input signal: ``value`` (SI unit named by the owning field), ``t_us`` (sample time), status.
+
+    ``count`` increments on every accepted update so the supervisor can tell new data from old and detect a
+    frozen (stuck) sender. ``value`` is always finite: the HAL never writes NaN or an out-of-range value.
+    """
+
+    __slots__ = ("value", "t_us", "status", "count", "rejects")
+
+    def __init__(self, value: float = 0.0) -> None:
+        self.value = value
+        self.t_us = 0
+        self.status = SampleStatus.NO_DATA
+        self.count = 0
+        self.rejects = 0  # updates refused (range, E2E, device error)
+
+    def update(self, value: float, t_us: int) -> None:
+        """Accept a good reading (the caller has range-checked it)."""
+        self.value = value
+        self.t_us = t_us
+        self.status = SampleStatus.OK
+        self.count += 1
+
+    def reject(self, status: SampleStatus) -> None:
+        """Mark the latest reading bad, keep the last good value."""
+        self.status = status
+        self.rejects += 1
+
+
+class LinkHealth:
+    """Bus and port health the drivers report to the supervisor (counters only grow)."""
+
+    __slots__ = (
+        "bus_off",
+        "error_frames",
+        "send_failures",
+        "e2e_errors",
+        "wrong_dlc",
+        "unknown_ids",
+        "serial_crc_errors",
+        "serial_bytes_dropped",
+        "valve_fault",
+        "valve_enabled",
+    )
+
+    def __init__(self) -> None:
+        self.bus_off = False
+        self.error_frames = 0
+        self.send_failures = 0
+        self.e2e_errors = 0
+        self.wrong_dlc = 0
+        self.unknown_ids = 0
+        self.serial_crc_errors = 0
+        self.serial_bytes_dropped = 0
+        self.valve_fault = False  # valve status word reports a fault state
+        self.valve_enabled = False  # valve status word reports its stage enabled
+
+
+class Inputs:
+    """Everything the core reads each tick. Written by the HAL (or a test), never by the core."""
+
+    __slots__ = (
+        "stroke_m",  # cylinder position from fully retracted, m (magnetostrictive sensor)
+        "p_a_pa",  # piston-side (chamber 1) pressure, Pa absolute-to-tank
+        "p_b_pa",  # rod-side (chamber 2) pressure, Pa
+        "tip_left_m",  # ultrasonic distance, left tip to ground, m
+        "tip_right_m",  # ultrasonic distance, right tip to ground, m
+        "imu_roll_rad",  # pendulum absolute roll vartheta from the IMU (EKF_EULER), rad
+        "imu_rate_rad_s",  # pendulum roll rate from the IMU gyro (IMU_SHORT), rad/s
+        "valve_spool",  # valve spool actual, fraction of full opening, -1..1
+        "link",
+    )
+
+    def __init__(self) -> None:
+        self.stroke_m = Sample(0.09)
+        self.p_a_pa = Sample(0.0)
+        self.p_b_pa = Sample(0.0)
+        self.tip_left_m = Sample(0.5)
+        self.tip_right_m = Sample(0.5)
+        self.imu_roll_rad = Sample(0.0)
+        self.imu_rate_rad_s = Sample(0.0)
+        self.valve_spool = Sample(0.0)
+        self.link = LinkHealth()
+
+
+class Mode(IntEnum):
+    INIT = 0
+    STANDBY = 1
+    ACTIVE = 2
+    DEGRADED = 3
+    SAFE = 4
+
+
+class Fault(IntFlag):
+    """Supervisor fault flags (bit positions are stable: they go on the wire and into logs)."""
+
+    NONE = 0
+    STROKE_STALE = 1 << 0
+    PRESSURE_STALE = 1 << 1
+    IMU_STALE = 1 << 2
+    TIP_LEFT_STALE = 1 << 3
+    TIP_RIGHT_STALE = 1 << 4
+    VALVE_STATUS_STALE = 1 << 5
+    RANGE = 1 << 6  # a sample reported OUT_OF_RANGE
+    E2E = 1 << 7
+    DEVICE = 1 << 8  # a device flagged its own reading invalid
+    PLAUSIBILITY_RATE = 1 << 9  # stroke-derived rate vs IMU rate
+    PLAUSIBILITY_TIPS = 1 << 10  # left/right tip heights vs roll
+    STUCK = 1 << 11
+    BUS_OFF = 1 << 12
+    SEND_FAIL = 1 << 13
+    OVERRUN = 1 << 14
+    GAIN_CHECK = 1 << 15  # eq. 29 Lambda not positive definite
+    PARAMS_INVALID = 1 << 16
+    VALVE_FAULT = 1 << 17
+    BUS_ERRORS = 1 << 18  # error frames at a rate above threshold
+    SERIAL_ERRORS = 1 << 19  # IMU CRC-error rate above threshold
+    NON_FINITE = 1 << 20  # a computed quantity in the core went non-finite
+    BOOM_LIMIT = 1 << 21  # tip too close to the ground or angle beyond limits
+
+
+class ValveCommand:
+    """What the core wants on the valve. ``u_v``: spool command, V in [-10, 10]; ``enable``: stage enable."""
+
+    __slots__ = ("u_v", "enable", "t_us")
+
+    def __init__(self) -> None:
+        self.u_v = 0.0
+        self.enable = False
+        self.t_us = 0
+
+
+class Telemetry:
+    """Per-tick figures for logging and the status frame (written by the core, read off the tick)."""
+
+    __slots__ = (
+        "t_us",
+        "mode",
+        "faults",
+        "beta_rad",  # boom absolute roll estimate
+        "vartheta_rad",  # pendulum roll
+        "zeta_rad",  # relative joint angle from the stroke
+        "zeta_dot_rad_s",
+        "x1d_rad",  # reference
+        "x3",  # (A1 P1 - A2 P2)/I_P, 1/(m s^2)
+        "d1_hat",  # rad/s^2
+        "d2_hat",  # 1/(m s^3)
+        "u_v",
+        "saturated",
+        "ground_angle_rad",  # boom-to-ground angle from the tips
+        "tick_count",
+    )
+
+    def __init__(self) -> None:
+        self.t_us = 0
+        self.mode = Mode.INIT
+        self.faults = 0
+        self.beta_rad = 0.0
+        self.vartheta_rad = 0.0
+        self.zeta_rad = 0.0
+        self.zeta_dot_rad_s = 0.0
+        self.x1d_rad = 0.0
+        self.x3 = 0.0
+        self.d1_hat = 0.0
+        self.d2_hat = 0.0
+        self.u_v = 0.0
+        self.saturated = False
+        self.ground_angle_rad = 0.0
+        self.tick_count = 0
