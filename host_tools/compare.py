@@ -1,0 +1,157 @@
+"""`boom-sim compare`: the paper's controller comparison (Tables 2-4) in lockstep SIL through the real drivers.
+
+Each controller is one lockstep run (``sim_target.lockstep.run``): plant, device emulators, HAL drivers and
+the firmware core on simulated time. Runs are independent, so they go to a small process pool; the same
+seed gives byte-identical JSON whatever the pool size (results are sorted by the requested order).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from collections.abc import Sequence
+
+from sim_target import lockstep
+from sim_target.scenarios import SCENARIOS
+
+CONTROLLERS = ("nrcdc", "flc", "rfc", "vfpi", "rigid", "passive")
+
+
+def _worker(args: tuple) -> tuple[str, dict]:
+    cfg, queue = args
+    def progress(frac: float) -> None:
+        if queue is not None:
+            queue.put((cfg.controller, frac))
+    res = lockstep.run(cfg, progress=progress)
+    return cfg.controller, res.summary()
+
+
+class _Bar:
+    """A one-line progress bar on stderr (only when stderr is a terminal or forced)."""
+
+    def __init__(self, names: Sequence[str], label: str, enabled: bool) -> None:
+        self.frac = dict.fromkeys(names, 0.0)
+        self.label = label
+        self.enabled = enabled
+        self.t0 = time.monotonic()
+        self._last = 0.0
+
+    def update(self, name: str, frac: float, force: bool = False) -> None:
+        self.frac[name] = frac
+        now = time.monotonic()
+        if not self.enabled or (not force and now - self._last < 0.25):
+            return
+        self._last = now
+        total = sum(self.frac.values()) / len(self.frac)
+        n = int(total * 30)
+        done = sum(1 for f in self.frac.values() if f >= 1.0)
+        sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {100 * total:5.1f} % "
+                         f"{done}/{len(self.frac)} runs, {now - self.t0:5.1f} s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s: float | None = None,
+            seed: int = 1, param_error: float = 0.0, jobs: int | None = None,
+            progress: bool | None = None, keep_series: bool = False) -> dict:
+    """Run every controller on ``scenario``; return the design.md JSON document (plus series if asked)."""
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad:
+        raise ValueError(f"unknown controller(s) {', '.join(bad)}; choose from {', '.join(CONTROLLERS)}")
+    if not 0.0 <= param_error < 1.0:
+        raise ValueError(f"--param-error {param_error} must be in [0, 1) (a fraction: 0.3 = +/-30 %)")
+    if duration_s is not None and not duration_s > 0:
+        raise ValueError(f"--duration {duration_s} must be positive (seconds)")
+    sc = SCENARIOS[scenario]
+    duration = sc.duration_s if duration_s is None else duration_s
+    cfgs = [lockstep.RunConfig(scenario=scenario, controller=c, seed=seed, duration_s=duration,
+                               param_error=param_error, keep_series=keep_series) for c in controllers]
+    if progress is None:
+        progress = sys.stderr.isatty()
+    bar = _Bar(list(controllers), f"{scenario:5s}", progress)
+    jobs = jobs or min(len(cfgs), os.cpu_count() or 1)
+    results: dict[str, dict] = {}
+    if jobs <= 1:
+        for cfg in cfgs:
+            res = lockstep.run(cfg, progress=lambda f, c=cfg.controller: bar.update(c, f))
+            results[cfg.controller] = res.summary()
+            bar.update(cfg.controller, 1.0, force=True)
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Manager() as mgr:
+            queue = mgr.Queue()
+            with ctx.Pool(jobs) as pool:
+                pending = pool.imap_unordered(_worker, [(c, queue) for c in cfgs])
+                remaining = len(cfgs)
+                while remaining:
+                    while not queue.empty():
+                        name, frac = queue.get_nowait()
+                        bar.update(name, frac)
+                    try:
+                        name, summary = pending.next(timeout=0.2)
+                    except mp.TimeoutError:
+                        continue
+                    results[name] = summary
+                    bar.update(name, 1.0, force=True)
+                    remaining -= 1
+    bar.close()
+    return assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers])
+
+
+def assemble(scenario: str, seed: int, duration: float, param_error: float,
+             runs: Sequence[tuple[str, dict]]) -> dict:
+    """Build the design.md JSON document from per-run summaries (order preserved)."""
+    doc: dict = {"scenario": scenario, "seed": seed, "duration_s": duration, "param_error": param_error,
+                 "excitation": {}, "controllers": {}}
+    spray: dict = {}
+    for name, s in runs:
+        doc["excitation"] = s["excitation"]
+        doc["controllers"][name] = s["metrics"]
+        if s.get("spray") is not None:
+            spray[name] = s["spray"]
+        if "series" in s:
+            doc.setdefault("series", {})[name] = s["series"]
+    if spray:
+        doc["spray"] = spray
+    return doc
+
+
+def table(doc: dict) -> str:
+    """The paper-style table (Tables 2 and 3) as text, true and measured error."""
+    lines = [f"scenario {doc['scenario']}  seed {doc['seed']}  duration {doc['duration_s']:.1f} s  "
+             f"param error +/-{100 * doc['param_error']:.0f} %  excitation roll max "
+             f"{doc['excitation'].get('roll_max_deg', float('nan')):.2f} deg",
+             f"{'controller':10s} {'Me/deg':>8s} {'mu/deg':>8s} {'sigma/deg':>9s} {'rms/deg':>8s} {'sat/%':>6s}"
+             f"   measured: {'Me':>7s} {'mu':>7s} {'sigma':>7s}"]
+    for name, m in doc["controllers"].items():
+        ms = m["measured"]
+        lines.append(f"{name:10s} {m['Me_deg']:8.3f} {m['mu_deg']:8.3f} {m['sigma_deg']:9.3f} {m['rms_deg']:8.3f} "
+                     f"{m['sat_pct']:6.1f}   {'':9s} {ms['Me_deg']:7.3f} {ms['mu_deg']:7.3f} {ms['sigma_deg']:7.3f}")
+    if "spray" in doc:
+        keys = ("L4", "L3", "L2", "R2", "R3", "R4")
+        lines.append("spray CV/% " + " ".join(f"{k:>6s}" for k in keys))
+        for name, s in doc["spray"].items():
+            lines.append(f"{name:10s} " + " ".join(f"{s['cv_pct'][k]:6.1f}" for k in keys))
+    return "\n".join(lines)
+
+
+def write_json(doc: dict, path: str) -> None:
+    """Atomic write: temp file in the same folder, fsync, rename."""
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as fh:
+        json.dump(doc, fh, indent=1, sort_keys=False)
+        fh.write("\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
