@@ -1,0 +1,228 @@
+"""Chassis / platform roll excitation and the ground under the boom tips.
+
+Both scenarios are sampled on a 1 ms grid (numpy, in chunks, extended lazily) into plain Python lists, so
+the plant's per-step lookup ``exc.at_index(k)`` is a few list reads. World frame: x to the right, y up,
+origin on the mean ground below the chassis roll axis; positive roll raises the right side. The chassis
+roll axis sits at height ``heave`` (lab: 0); the pendulum pivot O is ``pivot_height_m`` above it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+DT_S = 1e-3
+_CHUNK = 10_000        # samples per lazily computed chunk (10 s)
+
+
+class Excitation:
+    """Base: ``at_index(k)`` -> (phi, phi_dot, phi_ddot, heave_ddot) at t = k * 1 ms; ground and roll by t."""
+
+    name = "none"
+
+    def __init__(self) -> None:
+        self.dt_s = DT_S
+        self._n = 0
+        self.phi: list[float] = []
+        self.phid: list[float] = []
+        self.phidd: list[float] = []
+        self.heave: list[float] = []
+        self.heavedd: list[float] = []
+        self.ground_l: list[float] = []
+        self.ground_r: list[float] = []
+
+    def _compute(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        z = np.zeros_like(t)
+        return z, z, z, z, z, z, z
+
+    def _extend(self, k: int) -> None:
+        while self._n <= k:
+            t = (self._n + np.arange(_CHUNK)) * DT_S
+            cols = self._compute(t)
+            for lst, arr in zip((self.phi, self.phid, self.phidd, self.heave, self.heavedd, self.ground_l,
+                                 self.ground_r), cols):
+                lst.extend(arr.tolist())
+            self._n += _CHUNK
+
+    def at_index(self, k: int) -> tuple[float, float, float, float]:
+        if k >= self._n:
+            self._extend(k)
+        return self.phi[k], self.phid[k], self.phidd[k], self.heavedd[k]
+
+    def _lerp(self, lst: list[float], t_s: float) -> float:
+        x = t_s / DT_S
+        k = int(x)
+        if k + 1 >= self._n:
+            self._extend(k + 1)
+        f = x - k
+        return lst[k] + f * (lst[k + 1] - lst[k])
+
+    def roll_rad(self, t_s: float) -> float:
+        return self._lerp(self.phi, t_s)
+
+    def heave_m(self, t_s: float) -> float:
+        return self._lerp(self.heave, t_s)
+
+    def ground_left_m(self, t_s: float) -> float:
+        """Ground height under the left tip (world frame)."""
+        return self._lerp(self.ground_l, t_s)
+
+    def ground_right_m(self, t_s: float) -> float:
+        return self._lerp(self.ground_r, t_s)
+
+    def roll_max_rad(self, duration_s: float) -> float:
+        k = int(round(duration_s / DT_S))
+        self._extend(k)
+        return float(np.max(np.abs(self.phi[: k + 1])))
+
+
+class NoExcitation(Excitation):
+    """Level, still chassis and flat ground (static tests)."""
+
+
+class LabPlatform(Excitation):
+    """Lab bench: platform roll = sum of sines with a smooth ramp-in; the floor under the tips is flat."""
+
+    name = "lab"
+
+    def __init__(self, sines_deg_hz: tuple[tuple[float, float], ...] = ((1.0, 0.5), (0.3, 1.5)),
+                 ramp_s: float = 2.0) -> None:
+        super().__init__()
+        self.sines = tuple((math.radians(a), 2.0 * math.pi * f) for a, f in sines_deg_hz)
+        self.ramp_s = ramp_s
+
+    def _compute(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        s = np.zeros_like(t)
+        sd = np.zeros_like(t)
+        sdd = np.zeros_like(t)
+        for a, w in self.sines:
+            s += a * np.sin(w * t)
+            sd += a * w * np.cos(w * t)
+            sdd -= a * w * w * np.sin(w * t)
+        # smooth ramp r(t) = 3x^2 - 2x^3 (C1), phi = r * s, derivatives by the product rule
+        if self.ramp_s > 0:
+            x = np.clip(t / self.ramp_s, 0.0, 1.0)
+            inside = (t < self.ramp_s)
+            r = 3 * x * x - 2 * x ** 3
+            rd = np.where(inside, 6 * x * (1 - x) / self.ramp_s, 0.0)
+            rdd = np.where(inside, (6 - 12 * x) / self.ramp_s ** 2, 0.0)
+        else:
+            r, rd, rdd = np.ones_like(t), np.zeros_like(t), np.zeros_like(t)
+        z = np.zeros_like(t)
+        return r * s, rd * s + r * sd, rdd * s + 2 * rd * sd + r * sdd, z, z, z, z
+
+
+class PaddyField(Excitation):
+    """Field: seeded stochastic paddy-field ruts under both wheel tracks drive chassis roll and heave.
+
+    Each track profile is a random-phase sum of sines in space with a road-like displacement PSD
+    G(n) ~ n^-2 for wavelengths 1.5..40 m (ISO 8608 shape, class D-E "very poor", assumed for a paddy),
+    the two tracks partly correlated (coherence ``track_coherence``), low-passed by the tyre footprint
+    (0.3 m) and by the chassis roll mode on its tyres (``chassis_hz``, ``chassis_zeta``) applied
+    analytically per component. The roll amplitude is then scaled so that the peak chassis roll over
+    ``norm_window_s`` equals ``roll_peak_deg`` (default 5.36 deg, paper §4.3 at 4 km/h). A slow field
+    cross-slope (``slope_deg`` amplitude, ``slope_wavelength_m``) tilts chassis and ground alike; the ground
+    under each tip adds its own roughness (``tip_rough_m`` RMS) to that slope.
+    """
+
+    name = "field"
+
+    def __init__(self, seed: int = 1, half_span_m: float = 6.0, speed_kmh: float = 4.0,
+                 track_m: float = 1.8, roll_peak_deg: float = 5.36, norm_window_s: float = 60.0,
+                 track_coherence: float = 0.3, chassis_hz: float = 1.6, chassis_zeta: float = 0.35,
+                 slope_deg: float = 1.5, slope_wavelength_m: float = 60.0, tip_rough_m: float = 0.02,
+                 n_comp: int = 120) -> None:
+        super().__init__()
+        rng = np.random.default_rng(seed)
+        self.seed = seed
+        self.half_span_m = half_span_m
+        self.speed_m_s = speed_kmh / 3.6
+        self.track_m = track_m
+        v = self.speed_m_s
+        n = np.geomspace(1.0 / 40.0, 1.0 / 1.5, n_comp)            # spatial frequency, cycles/m
+        dn = np.gradient(n)
+        amp = np.sqrt(2.0 * n ** -2.0 * dn)                         # G ~ n^-2 (unit scale, fixed below)
+        amp *= np.exp(-(0.3 * n) ** 2 * 2.0)                        # tyre footprint smoothing
+        w = 2 * math.pi * n * v                                    # temporal rad/s
+        common = rng.uniform(0, 2 * math.pi, n_comp)
+        ownl = rng.uniform(0, 2 * math.pi, n_comp)
+        ownr = rng.uniform(0, 2 * math.pi, n_comp)
+        c = track_coherence
+        # left/right track = sqrt(c) common + sqrt(1-c) own, so roll ~ (zr - zl) keeps only own parts
+        # chassis roll mode on tyres: H(jw) = wn^2 / (wn^2 - w^2 + 2 j zeta wn w)
+        wn = 2 * math.pi * chassis_hz
+        h = wn ** 2 / (wn ** 2 - w ** 2 + 2j * chassis_zeta * wn * w)
+        self._w = w
+        self._amp = amp
+        self._h = h
+        # roll: (zr - zl)/track with zr-zl = sqrt(1-c) * (own_r - own_l) (sum of two sinusoid sets)
+        self._roll = [(amp * math.sqrt(1 - c) * np.abs(h) / track_m, ownr + np.angle(h)),
+                      (-amp * math.sqrt(1 - c) * np.abs(h) / track_m, ownl + np.angle(h))]
+        self._heave = [(amp * math.sqrt(c) * np.abs(h), common + np.angle(h)),
+                       (0.5 * amp * math.sqrt(1 - c) * np.abs(h), ownr + np.angle(h)),
+                       (0.5 * amp * math.sqrt(1 - c) * np.abs(h), ownl + np.angle(h))]
+        # tip ground roughness: independent sets, same PSD shape, scaled to tip_rough_m RMS
+        tl = rng.uniform(0, 2 * math.pi, n_comp)
+        tr = rng.uniform(0, 2 * math.pi, n_comp)
+        rms = math.sqrt(float(np.sum(amp ** 2)) / 2.0)
+        self._tip = [(amp * tip_rough_m / rms, tl), (amp * tip_rough_m / rms, tr)]
+        self._slope = (math.radians(slope_deg), 2 * math.pi * v / slope_wavelength_m, rng.uniform(0, 2 * math.pi))
+        # scale the ruts so that the peak chassis roll (ruts + slope) over the window is roll_peak_deg
+        t = np.arange(int(norm_window_s / DT_S) + 1) * DT_S
+        ruts = self._sum(self._roll, t, self._w, 0)
+        a, ws, ph = self._slope
+        sl = a * np.sin(ws * t + ph)
+        target = math.radians(roll_peak_deg)
+        lo, hi = 0.0, 1.0
+        while float(np.max(np.abs(hi * ruts + sl))) < target and hi < 1e6:
+            hi *= 2.0
+        for _ in range(50):                                         # bisection: peak grows with scale
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if float(np.max(np.abs(mid * ruts + sl))) < target else (lo, mid)
+        self.scale = 0.5 * (lo + hi)
+
+    @staticmethod
+    def _sum(sets, t: np.ndarray, w: np.ndarray, deriv: int) -> np.ndarray:
+        out = np.zeros_like(t)
+        for a, ph in sets:
+            arg = np.outer(t, w) + ph
+            if deriv == 0:
+                out += np.sin(arg) @ a
+            elif deriv == 1:
+                out += np.cos(arg) @ (a * w)
+            else:
+                out -= np.sin(arg) @ (a * w * w)
+        return out
+
+    def _roll_parts(self, t: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        w = self._w
+        ruts = [self._sum(self._roll, t, w, d) * scale for d in range(3)]
+        a, ws, ph = self._slope
+        sl = a * np.sin(ws * t + ph)
+        sld = a * ws * np.cos(ws * t + ph)
+        sldd = -a * ws * ws * np.sin(ws * t + ph)
+        return ruts[0] + sl, ruts[1] + sld, ruts[2] + sldd
+
+    def _compute(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        phi, phid, phidd = self._roll_parts(t, self.scale)
+        w = self._w
+        heave = self._sum(self._heave, t, w, 0) * self.scale
+        heavedd = self._sum(self._heave, t, w, 2) * self.scale
+        a, ws, ph = self._slope
+        slope = a * np.sin(ws * t + ph)
+        tan_s = np.tan(slope)
+        gl = -self.half_span_m * tan_s + self._sum(self._tip[:1], t, w, 0)
+        gr = self.half_span_m * tan_s + self._sum(self._tip[1:], t, w, 0)
+        return phi, phid, phidd, heave, heavedd, gl, gr
+
+
+def make_excitation(scenario: str, seed: int = 1, half_span_m: float | None = None, **kw) -> Excitation:
+    """``lab`` (LabPlatform), ``field`` (PaddyField, seeded) or ``none``."""
+    if scenario == "lab":
+        return LabPlatform(**kw)
+    if scenario == "field":
+        return PaddyField(seed=seed, half_span_m=6.0 if half_span_m is None else half_span_m, **kw)
+    if scenario == "none":
+        return NoExcitation()
+    raise ValueError(f"unknown scenario {scenario!r} (lab, field, none)")
