@@ -1,0 +1,195 @@
+"""The HAL the application polls: CAN drivers + SBG serial driver behind ``poll`` and ``send``.
+
+One tick (architecture.md): ``hal.poll(now_us)`` drains every received CAN frame (``bus.recv(0)``) and the
+serial bytes into ``inputs``; ``core.tick(now_us)``; ``hal.send(command, telemetry, now_us)`` sends
+VALVE_CMD every 2 ms, CTRL_STATUS every 100 ms and a DTC frame on fault-flag changes (at most one per
+100 ms), all at the DBC's cycle times. Nothing raises on bad input: send failures, error frames,
+unknown IDs and bus-off are counted in ``hal.stats`` and folded into ``inputs.link``.
+"""
+
+from __future__ import annotations
+
+import can
+
+from firmware.records import Inputs, ValveCommand
+from hal import protocol as P
+from hal.candriver import DriverStats
+from hal.e2e import E2ESender
+from hal.ionode import IoNodeDriver
+from hal.sbg import SbgDriver
+from hal.ultrasonic import UltrasonicDriver
+from hal.valve import ValveDriver
+
+_MAX_FRAMES_PER_POLL = 512  # bounds the tick's work under a babbling-node flood
+_STATE_CHECK_US = 100_000
+
+# DTC failure mode identifiers (J1939 FMI) by firmware.records.Fault bit index
+_FMI_BY_BIT = {0: 9, 1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 2, 7: 19, 8: 12, 12: 19, 13: 19, 17: 12, 18: 19, 19: 19}
+DTC_BASE = 0x100
+
+
+class Hal:
+    def __init__(self, bus: can.BusABC, serial_port, inputs: Inputs) -> None:
+        self.bus = bus
+        self.inputs = inputs
+        self.link = inputs.link
+        self.valve = ValveDriver(inputs)
+        self.ionode = IoNodeDriver(inputs)
+        self.ultrasonic = UltrasonicDriver(inputs)
+        self.sbg = SbgDriver(serial_port, inputs) if serial_port is not None else None
+        self.drivers = (self.valve, self.ionode, self.ultrasonic)
+        self.stats = DriverStats()  # bus-level: frames, unknown_ids, bus_errors, bus_off, send_failures
+        self.foreign = 0  # frames with one of our own TX IDs sent by another node (masquerade)
+        self._dispatch: dict[int, object] = {}
+        for d in self.drivers:
+            self._dispatch.update(d.handlers())
+        for c in (P.VALVE_CMD, P.CTRL_STATUS, P.DTC):
+            self._dispatch[c.frame_id] = self._on_foreign
+        self._next_cmd_us = -1
+        self._next_status_us = -1
+        self._next_dtc_us = -1
+        self._next_state_us = 0
+        self._cmd_period = P.VALVE_CMD.cycle_us
+        self._status_period = P.CTRL_STATUS.cycle_us
+        self._dtc_period = P.DTC.cycle_us
+        self._status_sender = E2ESender(P.CTRL_STATUS.data_id)
+        self._status_msg = can.Message(arbitration_id=P.CTRL_STATUS.frame_id, is_extended_id=False,
+                                       data=bytearray(P.CTRL_STATUS.length))
+        self._status_vals = [0] * len(P.CTRL_STATUS.names)
+        self._dtc_msg = can.Message(arbitration_id=P.DTC.frame_id, is_extended_id=False,
+                                    data=bytearray(P.DTC.length))
+        self._dtc_vals = [0, 0, 0, 0, 0.0]
+        self._dtc_reported = 0
+        self.dtc_occurrences = [0] * 32
+
+    # -- receive --
+    def _on_foreign(self, data, now_us: int) -> None:
+        self.foreign += 1
+        self.stats.unknown_ids += 1
+        self.link.unknown_ids += 1
+
+    def dispatch(self, msg: can.Message, now_us: int) -> None:
+        """Route one received frame (no python-can transport involved: the bench feeds this directly)."""
+        if not msg.is_rx:
+            return  # our own echo (receive_own_messages)
+        st = self.stats
+        st.frames += 1
+        if msg.is_error_frame:
+            st.bus_errors += 1
+            self.link.error_frames += 1
+            if msg.arbitration_id & P.CAN_ERR_BUSOFF:
+                st.bus_off += 1
+                self.link.bus_off = True  # latched: no automatic recovery
+            return
+        h = None if (msg.is_extended_id or msg.is_remote_frame or msg.is_fd) else self._dispatch.get(
+            msg.arbitration_id)
+        if h is None:
+            st.unknown_ids += 1
+            self.link.unknown_ids += 1
+            return
+        h(msg.data, now_us)
+
+    def poll(self, now_us: int) -> int:
+        """Drain CAN frames and serial bytes into ``inputs``; returns the number of CAN frames handled."""
+        bus = self.bus
+        dispatch = self.dispatch
+        n = 0
+        if bus is not None:
+            recv = bus.recv
+            while n < _MAX_FRAMES_PER_POLL:
+                try:
+                    msg = recv(0)
+                except (can.CanError, OSError, ValueError):
+                    self.stats.bus_errors += 1
+                    self.link.error_frames += 1
+                    break
+                if msg is None:
+                    break
+                dispatch(msg, now_us)
+                n += 1
+            if now_us >= self._next_state_us:
+                self._next_state_us = now_us + _STATE_CHECK_US
+                self._check_state()
+        if self.sbg is not None:
+            self.sbg.poll(now_us)
+        for d in self.drivers:
+            d.check_timeouts(now_us)
+        return n
+
+    def _check_state(self) -> None:
+        try:
+            state = self.bus.state
+        except (NotImplementedError, can.CanError, OSError, AttributeError):
+            return
+        if state == can.BusState.ERROR and not self.link.bus_off:
+            self.stats.bus_off += 1
+            self.link.bus_off = True
+
+    # -- transmit --
+    def _send(self, msg: can.Message) -> bool:
+        try:
+            self.bus.send(msg, timeout=0)
+        except (can.CanError, OSError, ValueError):
+            self.stats.send_failures += 1
+            self.link.send_failures += 1
+            return False
+        return True
+
+    @staticmethod
+    def _due(now_us: int, nxt: int, period: int) -> int:
+        """Next deadline if a frame is due now, else -1. Absolute cadence; resync after a long stall."""
+        if nxt < 0 or now_us - nxt >= period:
+            return now_us + period
+        if now_us >= nxt:
+            return nxt + period
+        return -1
+
+    def send(self, command: ValveCommand, telemetry, now_us: int) -> None:
+        nxt = self._due(now_us, self._next_cmd_us, self._cmd_period)
+        if nxt >= 0:
+            self._next_cmd_us = nxt
+            self.valve.send_command(self.bus, command, now_us)
+        if telemetry is None:
+            return
+        nxt = self._due(now_us, self._next_status_us, self._status_period)
+        if nxt >= 0:
+            self._next_status_us = nxt
+            v = self._status_vals
+            v[3] = int(telemetry.mode)
+            v[4] = 1 if telemetry.saturated else 0
+            v[5] = 1 if self.link.bus_off else 0
+            v[6] = int(telemetry.faults) & 0xFFFFFFFF
+            v[7] = telemetry.tick_count & 0xFF
+            data = self._status_msg.data
+            P.CTRL_STATUS.encode_into(data, v)
+            self._status_sender.protect(data)
+            self._send(self._status_msg)
+        changed = (int(telemetry.faults) ^ self._dtc_reported) & 0xFFFFFFFF
+        if changed and now_us >= self._next_dtc_us:
+            self._next_dtc_us = now_us + self._dtc_period
+            bit = changed & -changed
+            idx = bit.bit_length() - 1
+            active = bool(int(telemetry.faults) & bit)
+            if active:
+                self.dtc_occurrences[idx] = min(255, self.dtc_occurrences[idx] + 1)
+            v = self._dtc_vals
+            v[0] = DTC_BASE + idx
+            v[1] = _FMI_BY_BIT.get(idx, 31)
+            v[2] = 1 if active else 0
+            v[3] = self.dtc_occurrences[idx]
+            v[4] = now_us * 1e-6
+            P.DTC.encode_into(self._dtc_msg.data, v)
+            if self._send(self._dtc_msg):
+                self._dtc_reported ^= bit
+
+    # -- reporting --
+    def counters(self) -> dict:
+        out = {"bus": self.stats.as_dict(), "foreign": self.foreign}
+        out["valve"] = self.valve.stats.as_dict()
+        out["ionode"] = self.ionode.stats.as_dict()
+        out["ultrasonic"] = self.ultrasonic.stats.as_dict()
+        if self.sbg is not None:
+            p = self.sbg.parser
+            out["sbg"] = {**self.sbg.stats.as_dict(), "crc_errors": p.crc_errors, "etx_errors": p.etx_errors,
+                          "bad_headers": p.bad_headers, "bytes_dropped": p.bytes_dropped}
+        return out

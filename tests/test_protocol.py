@@ -1,0 +1,79 @@
+"""The struct codecs derived from hal/boom.dbc equal cantools decoding, and the DBC meets the rate plan."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import cantools
+import pytest
+
+from hal import protocol as P
+
+
+def test_dbc_loads_strict_and_has_every_frame():
+    db = cantools.database.load_file(P.DBC_PATH, strict=True)
+    names = {m.name for m in db.messages}
+    assert names == {"VALVE_CMD", "CYL_POS", "PRESS", "VALVE_STATUS", "US_LEFT", "US_RIGHT", "CTRL_STATUS", "DTC"}
+    for m in db.messages:
+        assert not m.is_extended_frame and m.frame_id < 0x800
+        assert m.cycle_time, m.name
+        assert m.comment, m.name
+        for s in m.signals:
+            assert s.minimum is not None and s.maximum is not None, (m.name, s.name)
+    # priority order of can_and_safety.md 2.3
+    order = ["VALVE_CMD", "CYL_POS", "PRESS", "VALVE_STATUS", "US_LEFT", "CTRL_STATUS", "DTC"]
+    ids = [db.get_message_by_name(n).frame_id for n in order]
+    assert ids == sorted(ids)
+
+
+def test_e2e_messages_have_unique_data_ids():
+    e2e = [c for c in P.CODECS.values() if c.data_id]
+    assert {c.name for c in e2e} >= {"VALVE_CMD", "VALVE_STATUS", "CYL_POS", "PRESS", "CTRL_STATUS"}
+    assert len({c.data_id for c in e2e}) == len(e2e)
+    assert len({(c.data_id >> 8) & 0xF for c in e2e}) == len(e2e)  # nibbles differ too
+    assert len({c.data_id & 0xFF for c in e2e}) == len(e2e)
+
+
+def test_struct_decode_equals_cantools_20000_random_frames():
+    rng = random.Random(20240601)
+    codecs = list(P.CODECS.values())
+    for _ in range(20_000):
+        c = rng.choice(codecs)
+        data = bytes(rng.getrandbits(8) for _ in range(c.length))
+        ref = P.DB.get_message_by_frame_id(c.frame_id).decode(data, decode_choices=False, scaling=True)
+        got = c.decode(data)
+        assert tuple(ref) == c.names
+        assert got == tuple(ref.values()), (c.name, data.hex())
+
+
+def test_encode_round_trips_against_cantools():
+    rng = random.Random(7)
+    for c in P.CODECS.values():
+        msg = P.DB.get_message_by_name(c.name)
+        for _ in range(500):
+            vals = []
+            for s in c.signals:
+                v = rng.uniform(s.minimum, s.maximum)
+                vals.append(round(v) if s.scale == 1 else v)
+            data = c.encode(vals)
+            ref = msg.decode(bytes(data), decode_choices=False)
+            for s, v in zip(c.signals, vals):
+                assert math.isclose(ref[s.name], v, abs_tol=s.scale / 2 + 1e-12), (c.name, s.name)
+            # cantools encodes the physical values it decoded to the same bytes
+            assert msg.encode(ref, strict=True) == bytes(data)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30, -1e30])
+def test_encoder_saturates_never_raises(bad):
+    for c in P.CODECS.values():
+        data = c.encode([bad] * len(c.names))
+        vals = c.decode(data)
+        for s, v in zip(c.signals, vals):
+            assert s.minimum <= v <= s.maximum, (c.name, s.name, v)
+
+
+def test_bus_load_rate_plan_b():
+    assert P.bus_load_pct(500_000) <= 50.0
+    assert P.frame_bits(8) == 135 and P.frame_bits(8, True) == 160 and P.frame_bits(0) == 55
+    assert P.frame_bits(1) == 65
