@@ -1,0 +1,99 @@
+"""Calibration files: TOML, schema "openboom.calibration" version 1, one flat [params] table.
+
+Read with tomllib; written by hand (flat table of floats) atomically: temp file in the same directory,
+fsync, os.replace, fsync of the directory. Not used in the tick.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import tomllib
+from collections.abc import Mapping
+
+from firmware.params import CONTROLLER_PARAMS
+from firmware.paramspec import ParamError, validate
+
+SCHEMA = "openboom.calibration"
+SCHEMA_VERSION = 1
+
+
+class CalibrationError(ParamError):
+    """The calibration file is unreadable, of the wrong schema, or holds an invalid value."""
+
+
+def parse(text: str, source: str = "<string>") -> dict[str, float]:
+    """Parse calibration TOML text; return the complete validated parameter dict."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise CalibrationError(f"{source}: not valid TOML ({e})") from e
+    if doc.get("schema") != SCHEMA:
+        raise CalibrationError(f"{source}: schema is {doc.get('schema')!r}, expected {SCHEMA!r}")
+    if doc.get("schema_version") != SCHEMA_VERSION:
+        raise CalibrationError(f"{source}: schema_version is {doc.get('schema_version')!r}, expected {SCHEMA_VERSION}")
+    params = doc.get("params")
+    if not isinstance(params, dict):
+        raise CalibrationError(f"{source}: missing [params] table")
+    try:
+        return validate(CONTROLLER_PARAMS, params, source=source)
+    except ParamError as e:
+        raise CalibrationError(str(e)) from e
+
+
+def load(path: str | os.PathLike[str]) -> dict[str, float]:
+    """Load and validate a calibration file (clear CalibrationError on any problem)."""
+    p = os.fspath(path)
+    try:
+        with open(p, "rb") as fh:
+            raw = fh.read()
+    except OSError as e:
+        raise CalibrationError(f"{p}: cannot read ({e})") from e
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise CalibrationError(f"{p}: not UTF-8 text ({e})") from e
+    return parse(text, source=p)
+
+
+def dumps(params: Mapping[str, float], comment: str = "") -> str:
+    """Serialise a parameter dict (validated first) as calibration TOML."""
+    vals = validate(CONTROLLER_PARAMS, dict(params))
+    lines = []
+    if comment:
+        lines += [f"# {c}" for c in comment.splitlines()]
+    lines += [f'schema = "{SCHEMA}"', f"schema_version = {SCHEMA_VERSION}", "", "[params]"]
+    for name, v in vals.items():
+        if not math.isfinite(v):  # validate already refuses; belt and braces for TOML output
+            raise CalibrationError(f"{name} = {v!r} is not finite")
+        lines.append(f"{name} = {v!r}")
+    return "\n".join(lines) + "\n"
+
+
+def save(path: str | os.PathLike[str], params: Mapping[str, float], comment: str = "") -> None:
+    """Write atomically: temp file + fsync + os.replace (+ directory fsync)."""
+    p = os.fspath(path)
+    text = dumps(params, comment)
+    d = os.path.dirname(os.path.abspath(p))
+    fd, tmp = tempfile.mkstemp(prefix=".cal-", suffix=".tmp", dir=d)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    try:
+        dfd = os.open(d, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass

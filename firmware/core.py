@@ -1,0 +1,244 @@
+"""The controller core: Core(params, law).tick(now_us) runs design.md's fixed order.
+
+1 supervisor.check_inputs  2 estimation  3 supervisor.check_estimates (NaN/limits/plausibility, mode)
+4 reference  5 observers.correct (y(k), stored m(k-1))  6 law  7 saturation + rate limit + mode override
+8 observers.store (m(k) with the applied u)  9 command + telemetry  10 float32 rounding (fidelity mode).
+Reads no clock, does no I/O and creates no list/dict/bytes in the tick. Derived constants are recomputed
+only in set_params(). Observers run in every mode (warm start at arming; the applied u, 0 when not
+active, feeds them).
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware.estimation import Estimator
+from firmware.fmath import f32, gain_check
+from firmware.laws import LAW_NAMES, VFPI, Law, m3_model, make_law
+from firmware.observers import Observers
+from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, defaults
+from firmware.paramspec import ParamError, validate
+from firmware.records import Inputs, Mode, Telemetry, ValveCommand
+from firmware.reference import REF_TERRAIN, Reference
+from firmware.supervisor import Supervisor
+
+H_S = 1e-3
+
+_ACTIVE = Mode.ACTIVE
+_DEGRADED = Mode.DEGRADED
+
+
+class Core:
+    __slots__ = ("p", "law_name", "law", "fallback", "est", "ref", "obs", "sup", "inputs", "command",
+                 "telemetry", "u_prev", "du_max", "u_max", "float32", "param_error", "gain_min_eig",
+                 "th4", "th5", "th6", "m3_zeta", "tick_count", "prev_mode", "last_now_us")
+
+    def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
+        if law not in LAW_NAMES:
+            raise ValueError(f"unknown law {law!r}; known: {', '.join(LAW_NAMES)}")
+        self.law_name = law
+        self.float32 = float32
+        self.inputs = Inputs()
+        self.command = ValveCommand()
+        self.telemetry = Telemetry()
+        self.u_prev = 0.0
+        self.tick_count = 0
+        self.prev_mode = Mode.INIT
+        self.last_now_us = 0
+        p = defaults()
+        self.p = p
+        self.est = Estimator(p)
+        self.ref = Reference(p)
+        self.obs = Observers(p)
+        self.sup = Supervisor(p)
+        self.law: Law = make_law(law, p)
+        self.fallback = VFPI(p, pendulum_ff=True)  # DEGRADED without pressures
+        self.param_error = ""
+        self.gain_min_eig = 0.0
+        self.set_params(params if params is not None else {})
+
+    # -- configuration (not in the tick) -----------------------------------------------------------
+    def set_params(self, params: dict[str, float]) -> bool:
+        """Validate and apply a parameter set; an invalid set keeps the defaults and refuses ACTIVE."""
+        if self.sup.mode == _ACTIVE or self.sup.mode == _DEGRADED:
+            raise RuntimeError("set_params refused while ACTIVE/DEGRADED")
+        try:
+            p = validate(CONTROLLER_PARAMS, dict(params), source="core params")
+            self.param_error = ""
+            ok = True
+        except ParamError as e:
+            p = defaults()
+            self.param_error = str(e)
+            ok = False
+        self.p = p
+        self.est.configure(p)
+        self.ref.configure(p)
+        self.obs.configure(p)
+        self.sup.configure(p)
+        self.law.configure(p)
+        self.fallback.configure(p)
+        self.fallback.pend_ff = True
+        self.obs.enabled = bool(getattr(self.law, "uses_observers", False))
+        self.u_max = p["u_max_v"]
+        self.du_max = p["u_rate_v_s"] * H_S
+        self.th4 = p["theta4"]
+        self.th5 = p["theta5"]
+        self.th6 = p["theta6"]
+        if self.law_name == "nrcdc":
+            self.m3_zeta = int(p["f32_mode"]) == F32_ZETA_DOT
+        else:
+            self.m3_zeta = int(p["baseline_f32_mode"]) == F32_ZETA_DOT
+        self.gain_min_eig = self.gain_check()
+        model_based = self.law_name in ("nrcdc", "flc", "rfc")
+        self.sup.params_ok = ok
+        self.sup.gain_ok = self.gain_min_eig > 0.0 or not model_based
+        return ok and self.sup.gain_ok
+
+    def gain_check(self, paper_form: bool = False) -> float:
+        """Smallest eigenvalue of eq. 29's Lambda over the stroke range (theta2n-corrected unless paper_form)."""
+        p = self.p
+        e = self.est
+        g1_max = 0.0
+        n = 21
+        for i in range(n):  # worst-case |g1| over the usable stroke
+            e.kinematics(p["stroke_max_m"] * i / (n - 1))
+            g1_max = max(g1_max, abs(e.g1))
+        e.kinematics(p["stroke_at_l20_m"])
+        th_a = p["theta1"] if paper_form else p["theta2"]
+        return gain_check(p["k1"], p["k2"], p["k3"], th_a, p["theta3"], p["sf_dmin"], g1_max)
+
+    def gain_report(self) -> str:
+        if self.gain_min_eig > 0.0:
+            return f"eq. 29 Lambda positive definite (smallest eigenvalue {self.gain_min_eig:.4g})"
+        return (f"eq. 29 Lambda not positive definite: smallest eigenvalue {self.gain_min_eig:.4g} "
+                f"(k1={self.p['k1']}, k2={self.p['k2']}, k3={self.p['k3']})")
+
+    def set_reference(self, kind: str, **args: float) -> None:
+        """Reference kind sine (amplitude_rad, freq_rad_s), step, chirp, terrain, hold (see reference.py)."""
+        self.ref.set(kind, **args)  # type: ignore[arg-type]
+        self.sup.terrain = self.ref.kind == REF_TERRAIN
+
+    def arm(self) -> bool:
+        """Operator request STANDBY -> ACTIVE; refused (False) with the reason in arm_reason()."""
+        if self.param_error:
+            self.sup.arm_reason = f"arm refused: invalid parameters: {self.param_error}"
+            return False
+        if not self.sup.gain_ok:
+            self.sup.arm_reason = "arm refused: " + self.gain_report()
+            return False
+        ok = self.sup.arm()
+        if ok:
+            self.law.reset()
+            self.fallback.reset()
+            e = self.est
+            self.ref.reset_to(e.beta, e.ground_slope)
+        return ok
+
+    def arm_reason(self) -> str:
+        return self.sup.arm_reason
+
+    def reset(self) -> bool:
+        """Operator reset out of SAFE (accepted only with all monitors green)."""
+        ok = self.sup.reset()
+        if ok:
+            self.obs.reset(self.est.beta_dot, self.est.x3)
+        return ok
+
+    def disarm(self) -> None:
+        self.sup.disarm()
+
+    def note_overrun(self, missed_cycles: int = 1) -> None:
+        self.sup.note_overrun(missed_cycles)
+
+    @property
+    def mode(self) -> Mode:
+        return Mode(self.sup.mode)
+
+    # -- the tick --------------------------------------------------------------------------------------
+    def tick(self, now_us: int) -> ValveCommand:
+        inp = self.inputs
+        sup = self.sup
+        est = self.est
+        obs = self.obs
+        sup.u_prev = self.u_prev
+        sup.check_inputs(inp, now_us)
+        est.update(inp)
+        sup.check_estimates(est, now_us)
+        mode = sup.mode
+        ref = self.ref
+        ref.update(now_us, est.beta, est.ground_slope, not (sup.tipl_bad or sup.tipr_bad))
+        obs.correct(est.beta_dot, est.x3)
+        active = mode == _ACTIVE or mode == _DEGRADED
+        law = self.law
+        if active and sup.press_bad and law.uses_pressures:
+            law = self.fallback
+        u = law.update(est, ref, obs) if active else 0.0
+        if u != u or u == math.inf or u == -math.inf:
+            sup.note_nonfinite(now_us)
+            obs.reset(0.0, 0.0)
+            mode = sup.mode
+            active = False
+            u = 0.0
+        # saturation, rate limit, mode override
+        um = self.u_max
+        sat = False
+        if u > um:
+            u = um
+            sat = True
+        elif u < -um:
+            u = -um
+            sat = True
+        if not active:
+            u = 0.0  # safe state: neutral, enable dropped (no ramp down: the valve blocks)
+        else:
+            du = u - self.u_prev
+            dm = self.du_max
+            if du > dm:
+                u = self.u_prev + dm
+            elif du < -dm:
+                u = self.u_prev - dm
+        law.post(u, sat)
+        if obs.enabled:
+            obs.store(law.m2 if active else _m2_idle(est, self), m3_model(est, self.th4, self.th5, self.th6, u, self.m3_zeta))
+        self.u_prev = u
+        cmd = self.command
+        cmd.u_v = u
+        cmd.enable = active
+        cmd.t_us = now_us
+        tm = self.telemetry
+        self.tick_count += 1
+        tm.t_us = now_us
+        tm.mode = mode
+        tm.faults = sup.faults | sup.latched
+        tm.beta_rad = est.beta
+        tm.vartheta_rad = est.vartheta
+        tm.zeta_rad = est.zeta
+        tm.zeta_dot_rad_s = est.zeta_dot
+        tm.x1d_rad = ref.r0
+        tm.x3 = est.x3
+        tm.d1_hat = obs.d1
+        tm.d2_hat = obs.d2
+        tm.u_v = u
+        tm.saturated = sat
+        tm.ground_angle_rad = est.ground_angle
+        tm.tick_count = self.tick_count
+        self.last_now_us = now_us
+        if self.float32:
+            self._round32()
+        return cmd
+
+    def _round32(self) -> None:
+        """float32 fidelity: every state carried to the next tick rounded to binary32."""
+        self.est.round32()
+        self.ref.round32()
+        self.obs.round32()
+        self.law.round32()
+        self.fallback.round32()
+        self.u_prev = f32(self.u_prev)
+        self.command.u_v = self.u_prev
+
+
+def _m2_idle(est: Estimator, core: Core) -> float:
+    """m2 of eq. 16 while no law runs (keeps the D1 observer consistent in STANDBY)."""
+    p = core.p
+    return est.g1 * est.x3 - p["theta1"] * est.beta - p["theta2"] * est.beta_dot

@@ -1,0 +1,191 @@
+"""Estimation (design.md tick step 3): joint angle, rates, boom angle, x3, hydraulic terms, ground angle.
+
+All state in __slots__ floats; update() allocates no containers.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware.fmath import f32
+from firmware.records import Inputs
+
+H_S = 1e-3  # the core's fixed period
+
+
+class SVF2:
+    """2nd-order state-variable filter, critically damped at w: y'' = w^2 (u - y) - 2 w y'.
+
+    Backward-Euler step (unconditionally stable at any w h); yields the filtered value and its derivative.
+    """
+
+    __slots__ = ("w2h", "den", "h", "y", "yd")
+
+    def __init__(self, w: float, h: float = H_S) -> None:
+        self.h = h
+        self.w2h = w * w * h
+        self.den = 1.0 + 2.0 * w * h + w * w * h * h
+        self.y = 0.0
+        self.yd = 0.0
+
+    def reset(self, y: float) -> None:
+        self.y = y
+        self.yd = 0.0
+
+    def step(self, u: float) -> None:
+        yd = (self.yd + self.w2h * (u - self.y)) / self.den
+        self.yd = yd
+        self.y += self.h * yd
+
+    def round32(self) -> None:
+        self.y = f32(self.y)
+        self.yd = f32(self.yd)
+
+
+class Estimator:
+    """x1 = beta, x2 = beta_dot, x3 and the terms f31 (both signs), f32, f33 of eq. 13 from the inputs."""
+
+    __slots__ = (
+        # parameters (derived once in configure)
+        "lpq", "lpr", "l20", "s20", "a_pp", "two_a", "zeta0", "a1", "a2", "v01", "v02", "ps", "pr",
+        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "inv_span",
+        # filters
+        "svf_l2", "svf_roll", "lpf_gyro", "lpf_a",
+        # outputs
+        "l2", "x_l", "zeta", "zeta_dot", "g1", "dg1", "vartheta", "vartheta_dot", "beta", "beta_dot",
+        "p1", "p2", "x3", "f31_pos", "f31_neg", "c32", "f33",
+        "tip_l", "tip_r", "ground_angle", "ground_slope", "roll_rate_diff",
+        "primed",
+    )
+
+    def __init__(self, p: dict[str, float]) -> None:
+        self.svf_l2 = SVF2(p["svf_rad_s"])
+        self.svf_roll = SVF2(20.0)  # roll derivative for the gyro plausibility check
+        self.lpf_gyro = 0.0
+        self.primed = False
+        self.l2 = self.x_l = self.zeta = self.zeta_dot = 0.0
+        self.g1 = 0.5
+        self.dg1 = 0.0
+        self.vartheta = self.vartheta_dot = self.beta = self.beta_dot = 0.0
+        self.p1 = self.p2 = self.x3 = 0.0
+        self.f31_pos = self.f31_neg = 1.0
+        self.c32 = self.f33 = 0.0
+        self.tip_l = self.tip_r = 0.0
+        self.ground_angle = self.ground_slope = self.roll_rate_diff = 0.0
+        self.configure(p)
+
+    def configure(self, p: dict[str, float]) -> None:
+        """Derived constants (only when parameters change)."""
+        self.lpq = p["l_pq_m"]
+        self.lpr = p["l_pr_m"]
+        self.l20 = p["l20_m"]
+        self.s20 = p["stroke_at_l20_m"]
+        self.a_pp = self.lpq ** 2 + self.lpr ** 2
+        self.two_a = 2.0 * self.lpq * self.lpr
+        # eq. 1 at l2 = l20 (denominator 2 lPQ lPR, model_notes #1)
+        self.zeta0 = math.acos(max(-1.0, min(1.0, (self.a_pp - self.l20 ** 2) / self.two_a)))
+        self.a1 = p["a1_m2"]
+        self.a2 = p["a2_m2"]
+        self.v01 = p["v01_m3"]
+        self.v02 = p["v02_m3"]
+        self.ps = p["ps_pa"]
+        self.pr = p["pr_pa"]
+        self.inv_ip = 1.0 / p["i_p_kgm2"]
+        self.tip_off_l = p["tip_left_offset_m"]
+        self.tip_off_r = p["tip_right_offset_m"]
+        self.imu_off = p["imu_offset_rad"]
+        self.gyro_off = p["imu_rate_offset_rad_s"]
+        self.inv_span = 0.5 / p["half_span_m"]
+        self.svf_l2 = SVF2(p["svf_rad_s"])
+        self.lpf_a = 1.0 - math.exp(-20.0 * H_S)
+        self.primed = False
+
+    def kinematics(self, stroke: float) -> None:
+        """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke."""
+        l2 = self.l20 + (stroke - self.s20)
+        self.l2 = l2
+        self.x_l = l2 - self.l20
+        c = (self.a_pp - l2 * l2) / self.two_a
+        c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
+        ang = math.acos(c)  # zeta + zeta0
+        self.zeta = ang - self.zeta0
+        half_a = 0.5 * self.two_a  # lPQ lPR
+        g1 = half_a * math.sin(ang) / l2  # eq. 5 (= dl2/dzeta)
+        self.g1 = g1
+        self.dg1 = (half_a * math.cos(ang) - g1 * g1) / l2  # d g1 / d zeta
+
+    def update(self, inp: Inputs) -> None:
+        """One estimation step from the latest samples (eq. 1-3, 5, 12, 13)."""
+        stroke = inp.stroke_m.value
+        if not self.primed:
+            self.svf_l2.reset(self.l20 + (stroke - self.s20))
+            self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)
+            self.lpf_gyro = inp.imu_rate_rad_s.value - self.gyro_off
+            self.primed = True
+        self.kinematics(stroke)
+        svf = self.svf_l2
+        svf.step(self.l2)
+        g1 = self.g1
+        # eq. 2 inverted: zeta_dot = x_L_dot / g1, x_L_dot from the SVF (model_notes #20)
+        zd = svf.yd / g1
+        self.zeta_dot = zd
+        th = inp.imu_roll_rad.value - self.imu_off
+        thd = inp.imu_rate_rad_s.value - self.gyro_off
+        self.vartheta = th
+        self.vartheta_dot = thd
+        self.beta = self.zeta + th  # eq. 3
+        self.beta_dot = zd + thd
+        # gyro vs differentiated roll (plausibility), both low-passed to ~20 rad/s
+        sr = self.svf_roll
+        sr.step(th)
+        self.lpf_gyro += self.lpf_a * (thd - self.lpf_gyro)
+        self.roll_rate_diff = self.lpf_gyro - sr.yd
+        # pressures, x3 = (A1 P1 - A2 P2)/I_P (eq. 12, I_P per model_notes #6b)
+        p1 = inp.p_a_pa.value
+        p2 = inp.p_b_pa.value
+        self.p1 = p1
+        self.p2 = p2
+        a1 = self.a1
+        a2 = self.a2
+        self.x3 = (a1 * p1 - a2 * p2) * self.inv_ip
+        xl = self.x_l
+        v1 = self.v01 + a1 * xl
+        v2 = self.v02 - a2 * xl
+        if v1 < 1e-7:
+            v1 = 1e-7
+        if v2 < 1e-7:
+            v2 = 1e-7
+        r1v = a1 / v1
+        r2v = a2 / v2
+        ps = self.ps
+        pr = self.pr
+        # eq. 9 both branches (sign chosen by the law, model_notes #13); sqrt args floored at 0
+        dps1 = ps - p1
+        dp1r = p1 - pr
+        dp2r = p2 - pr
+        dps2 = ps - p2
+        s_ps1 = math.sqrt(dps1) if dps1 > 0.0 else 0.0
+        s_p1r = math.sqrt(dp1r) if dp1r > 0.0 else 0.0
+        s_p2r = math.sqrt(dp2r) if dp2r > 0.0 else 0.0
+        s_ps2 = math.sqrt(dps2) if dps2 > 0.0 else 0.0
+        f31p = r1v * s_ps1 + r2v * s_p2r  # u >= 0
+        f31n = r1v * s_p1r + r2v * s_ps2  # u < 0
+        fmin = 1e-3 * (r1v + r2v) * math.sqrt(ps)  # keeps u = N/(theta4 f31) finite at a pressure limit
+        self.f31_pos = f31p if f31p > fmin else fmin
+        self.f31_neg = f31n if f31n > fmin else fmin
+        self.c32 = a1 * r1v + a2 * r2v  # f32 = c32 g1 * (rate), eq. 13
+        self.f33 = (r1v + r2v) * (p1 - p2)  # eq. 13 with P_L
+        # tips: boom-to-ground angle (positive: right tip higher above the ground)
+        hl = inp.tip_left_m.value - self.tip_off_l
+        hr = inp.tip_right_m.value - self.tip_off_r
+        self.tip_l = hl
+        self.tip_r = hr
+        ga = math.atan((hr - hl) * self.inv_span)
+        self.ground_angle = ga
+        self.ground_slope = self.beta - ga  # absolute slope of the ground line under the tips
+
+    def round32(self) -> None:
+        """float32 fidelity: round the filter states."""
+        self.svf_l2.round32()
+        self.svf_roll.round32()
+        self.lpf_gyro = f32(self.lpf_gyro)

@@ -1,0 +1,65 @@
+"""Small scalar helpers for the core: float32 rounding, friction shape, eq. 29 gain check.
+
+No numpy; nothing here allocates containers in the tick.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+
+_F32 = array("f", [0.0])
+TWO_OVER_PI = 2.0 / math.pi
+
+
+def f32(x: float) -> float:
+    """Round to the nearest IEEE-754 binary32 (the DSP target's float) via a preallocated array."""
+    _F32[0] = x
+    return _F32[0]
+
+
+def sf(x2: float, c: float) -> float:
+    """Friction shape function Sf = (2/pi) atan(c x2), range +-1 (section 4.2, corrected per model_notes #27)."""
+    return TWO_OVER_PI * math.atan(c * x2)
+
+
+def dsf(x2: float, c: float) -> float:
+    """dSf/dx2 = (2/pi) c / (1 + (c x2)^2)."""
+    cx = c * x2
+    return TWO_OVER_PI * c / (1.0 + cx * cx)
+
+
+def eig3sym(a11: float, a12: float, a13: float, a22: float, a23: float, a33: float) -> tuple[float, float, float]:
+    """Eigenvalues (ascending) of a real symmetric 3x3 matrix, closed form (trigonometric method)."""
+    p1 = a12 * a12 + a13 * a13 + a23 * a23
+    q = (a11 + a22 + a33) / 3.0
+    if p1 == 0.0:
+        e = sorted((a11, a22, a33))
+        return e[0], e[1], e[2]
+    p2 = (a11 - q) ** 2 + (a22 - q) ** 2 + (a33 - q) ** 2 + 2.0 * p1
+    p = math.sqrt(p2 / 6.0)
+    b11, b22, b33 = (a11 - q) / p, (a22 - q) / p, (a33 - q) / p
+    b12, b13, b23 = a12 / p, a13 / p, a23 / p
+    detb = b11 * (b22 * b33 - b23 * b23) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13)
+    r = max(-1.0, min(1.0, detb / 2.0))
+    phi = math.acos(r) / 3.0
+    e1 = q + 2.0 * p * math.cos(phi)  # largest
+    e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)  # smallest
+    e2 = 3.0 * q - e1 - e3
+    return e3, e2, e1
+
+
+def lambda29(k1: float, k2: float, k3: float, theta_a: float, theta3: float, sf_dmin: float,
+             g1: float) -> tuple[float, float, float, float, float, float]:
+    """Matrix Lambda of eq. 29 (upper triangle a11, a12, a13, a22, a23, a33).
+
+    theta_a is theta1n in the paper's print and theta2n in the corrected form (model_notes #25/#26).
+    """
+    n = abs(k1 + k2 - theta_a - theta3 * sf_dmin)
+    return k1, -0.5, 0.0, k2 - 0.5, -0.5 * g1, 0.5 * (2.0 * k3 - n - 1.0)
+
+
+def gain_check(k1: float, k2: float, k3: float, theta_a: float, theta3: float, sf_dmin: float,
+               g1_max: float) -> float:
+    """Smallest eigenvalue of eq. 29's Lambda at the worst-case g1 (largest |g1|); > 0 means PD."""
+    return eig3sym(*lambda29(k1, k2, k3, theta_a, theta3, sf_dmin, g1_max))[0]

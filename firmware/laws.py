@@ -1,0 +1,221 @@
+"""Control laws behind one interface: update(est, ref, obs) -> u_v (unsaturated), post(u_applied).
+
+NRCDC: eq. 20-27 corrected (model_notes 1.2 #13 sign(u) = sign(u_a + u_s), #17 +D1/+D2, #22 x2eq uses
+  x1d', #25 alpha2c uses the estimated x2' and D1', d alpha2/d x2 = (th2 + th3 Sf' - k1 - k2)/g1, plus the
+  dg1/dzeta term #6, #27 Sf range +-1). f32 uses the measured zeta_dot (f32_mode 1, our fix) or beta_dot
+  (0, the paper).
+FLC: the same law without disturbance compensation (D1 = D1' = D2 = 0); f32 form from baseline_f32_mode
+  (default the paper's beta_dot, like the paper's baselines).
+RFC: robust feedback only: alpha2 = -k2 z2 / g1, u = -k3 z3 / (th4 f31) (no model, no disturbance terms;
+  dividing by the nominal valve gain th4 f31 is a scaling, kept so k3 has the same meaning).
+VFPI: u = kp e + ki int e + kf x1d' (e = x1d - beta), or kf (x1d' - vartheta_dot) with vfpi_pendulum_ff
+  (model_notes 4.1); integrator clamped while saturated (anti-windup).
+"""
+
+from __future__ import annotations
+
+from firmware.estimation import Estimator
+from firmware.fmath import dsf, f32, sf
+from firmware.observers import Observers
+from firmware.params import F32_ZETA_DOT
+from firmware.reference import Reference
+
+H_S = 1e-3
+
+LAW_NAMES = ("nrcdc", "flc", "rfc", "vfpi")
+
+
+class Law:
+    """Common interface. Subclasses set m2 (for the observer) in update()."""
+
+    __slots__ = ("m2", "u_max", "th1", "th2", "th3", "th4", "th5", "th6", "c_sf", "k1", "k2", "k3",
+                 "zeta_f32", "z1", "z2", "z3", "alpha2")
+
+    uses_observers = False
+    uses_pressures = True
+
+    def __init__(self, p: dict[str, float]) -> None:
+        self.m2 = 0.0
+        self.z1 = self.z2 = self.z3 = self.alpha2 = 0.0
+        self.configure(p)
+
+    def configure(self, p: dict[str, float]) -> None:
+        self.u_max = p["u_max_v"]
+        self.th1 = p["theta1"]
+        self.th2 = p["theta2"]
+        self.th3 = p["theta3"]
+        self.th4 = p["theta4"]
+        self.th5 = p["theta5"]
+        self.th6 = p["theta6"]
+        self.c_sf = p["sf_gain_s_rad"]
+        self.k1 = p["k1"]
+        self.k2 = p["k2"]
+        self.k3 = p["k3"]
+        self.zeta_f32 = p["baseline_f32_mode"] >= 0.5
+
+    def reset(self) -> None:
+        self.z1 = self.z2 = self.z3 = self.alpha2 = 0.0
+
+    def update(self, est: Estimator, ref: Reference, obs: Observers) -> float:
+        raise NotImplementedError
+
+    def post(self, u_applied: float, saturated: bool) -> None:
+        """Told the applied (saturated, rate-limited) command after the mode override."""
+
+    def round32(self) -> None:
+        """float32 fidelity for internal state (none by default)."""
+
+
+class Backstepping(Law):
+    """NRCDC (with_obs=True) and FLC (with_obs=False): eq. 20-27 corrected."""
+
+    __slots__ = ("with_obs", "uses_observers")
+
+    def __init__(self, p: dict[str, float], with_obs: bool) -> None:
+        self.with_obs = with_obs
+        super().__init__(p)
+        self.uses_observers = with_obs
+
+    def configure(self, p: dict[str, float]) -> None:
+        super().configure(p)
+        if self.with_obs:
+            self.zeta_f32 = p["f32_mode"] >= 0.5 and int(p["f32_mode"]) == F32_ZETA_DOT
+
+    def update(self, est: Estimator, ref: Reference, obs: Observers) -> float:
+        x1 = est.beta
+        x2 = est.beta_dot
+        x3 = est.x3
+        g1 = est.g1
+        zd = est.zeta_dot
+        th1 = self.th1
+        th2 = self.th2
+        th3 = self.th3
+        k1 = self.k1
+        k2 = self.k2
+        if self.with_obs:
+            d1 = obs.d1
+            d1dot = obs.d1dot
+            d2 = obs.d2
+        else:
+            d1 = d1dot = d2 = 0.0
+        xs = zd if self.zeta_f32 else x2  # friction acts on the joint rate with the fix (model_notes 6)
+        s = sf(xs, self.c_sf)
+        sd = dsf(xs, self.c_sf)
+        r1 = ref.r1
+        r2 = ref.r2
+        # eq. 20-21 (#22: x2eq = x1d' - k1 z1)
+        z1 = x1 - ref.r0
+        z2 = x2 - r1 + k1 * z1
+        m2 = g1 * x3 - th1 * x1 - th2 * x2 - th3 * s  # eq. 16 model part
+        self.m2 = m2
+        x2dot_hat = m2 + d1  # estimated x2' (#25)
+        x2eq_dot = r2 - k1 * (x2 - r1)
+        # eq. 23: alpha2 = (alpha2a + alpha2s) / g1
+        n = x2eq_dot + th1 * x1 + th2 * x2 + th3 * s - d1 - k2 * z2
+        inv_g1 = 1.0 / g1
+        alpha2 = n * inv_g1
+        # eq. 26 corrected: alpha2c' with x2' estimated, D1' estimated and the dg1/dzeta term (#6)
+        x2eq_ddot = ref.r3 - k1 * (x2dot_hat - r2)
+        ndot = x2eq_ddot + th1 * x2 + (th2 + th3 * sd) * x2dot_hat - d1dot - k2 * (x2dot_hat - x2eq_dot)
+        alpha2c_dot = (ndot - n * est.dg1 * zd * inv_g1) * inv_g1
+        z3 = x3 - alpha2
+        # eq. 27: u = (u_a + u_s) / (th4 f31), f31 branch by sign(u_a + u_s) (#13)
+        rate = zd if self.zeta_f32 else x2
+        f32v = est.c32 * g1 * rate
+        num = self.th5 * f32v + self.th6 * est.f33 - d2 + alpha2c_dot - self.k3 * z3
+        f31 = est.f31_pos if num >= 0.0 else est.f31_neg
+        self.z1 = z1
+        self.z2 = z2
+        self.z3 = z3
+        self.alpha2 = alpha2
+        return num / (self.th4 * f31)
+
+
+class RFC(Law):
+    """Robust feedback only (paper section 4.2, item 3)."""
+
+    __slots__ = ()
+
+    def update(self, est: Estimator, ref: Reference, obs: Observers) -> float:
+        x1 = est.beta
+        x2 = est.beta_dot
+        g1 = est.g1
+        z1 = x1 - ref.r0
+        z2 = x2 - ref.r1 + self.k1 * z1
+        alpha2 = -self.k2 * z2 / g1
+        z3 = est.x3 - alpha2
+        num = -self.k3 * z3
+        f31 = est.f31_pos if num >= 0.0 else est.f31_neg
+        xs = est.zeta_dot if self.zeta_f32 else x2
+        self.m2 = g1 * est.x3 - self.th1 * x1 - self.th2 * x2 - self.th3 * sf(xs, self.c_sf)
+        self.z1 = z1
+        self.z2 = z2
+        self.z3 = z3
+        self.alpha2 = alpha2
+        return num / (self.th4 * f31)
+
+
+class VFPI(Law):
+    """PI with velocity feed-forward (paper section 4.2, item 4); needs no pressures."""
+
+    __slots__ = ("kp", "ki", "kf", "pend_ff", "integ", "e", "u_unsat")
+
+    uses_pressures = False
+
+    def __init__(self, p: dict[str, float], pendulum_ff: bool | None = None) -> None:
+        self.integ = 0.0
+        self.e = 0.0
+        self.u_unsat = 0.0
+        super().__init__(p)
+        if pendulum_ff is not None:
+            self.pend_ff = pendulum_ff
+
+    def configure(self, p: dict[str, float]) -> None:
+        super().configure(p)
+        self.kp = p["vfpi_kp"]
+        self.ki = p["vfpi_ki"]
+        self.kf = p["vfpi_kf"]
+        self.pend_ff = p["vfpi_pendulum_ff"] >= 0.5
+
+    def reset(self) -> None:
+        super().reset()
+        self.integ = 0.0
+
+    def update(self, est: Estimator, ref: Reference, obs: Observers) -> float:
+        e = ref.r0 - est.beta
+        self.e = e
+        self.z1 = -e
+        ff = ref.r1 - est.vartheta_dot if self.pend_ff else ref.r1
+        u = self.kp * e + self.ki * (self.integ + H_S * e) + self.kf * ff
+        self.u_unsat = u
+        self.m2 = est.g1 * est.x3 - self.th1 * est.beta - self.th2 * est.beta_dot
+        return u
+
+    def post(self, u_applied: float, saturated: bool) -> None:
+        e = self.e
+        # conditional integration: freeze while saturated in the direction of e
+        if not (saturated and ((self.u_unsat > 0.0) == (e > 0.0))):
+            self.integ += H_S * e
+
+    def round32(self) -> None:
+        self.integ = f32(self.integ)
+
+
+def make_law(name: str, p: dict[str, float]) -> Law:
+    """Factory by name: nrcdc, flc, rfc, vfpi."""
+    if name == "nrcdc":
+        return Backstepping(p, with_obs=True)
+    if name == "flc":
+        return Backstepping(p, with_obs=False)
+    if name == "rfc":
+        return RFC(p)
+    if name == "vfpi":
+        return VFPI(p)
+    raise ValueError(f"unknown law {name!r}; known: {', '.join(LAW_NAMES)}")
+
+
+def m3_model(est: Estimator, p_th4: float, p_th5: float, p_th6: float, u: float, zeta_f32: bool) -> float:
+    """m3 = th4 f31(sign u) u - th5 f32 - th6 f33 (eq. 16) for the observer, with the applied u."""
+    f31 = est.f31_pos if u >= 0.0 else est.f31_neg
+    rate = est.zeta_dot if zeta_f32 else est.beta_dot
+    return p_th4 * f31 * u - p_th5 * est.c32 * est.g1 * rate - p_th6 * est.f33

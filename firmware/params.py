@@ -1,0 +1,116 @@
+"""CONTROLLER_PARAMS: the one table of every controller parameter (name, unit, default, lo, hi, doc).
+
+Defaults are the 28 m lab bench (model_notes.md section 2a): theta derived from physical values with
+I_P = I1 + M d^2 = 32 722 kg m^2, not the paper's printed vector (model_notes 1.2 #29).
+Choices (observer kind, f32 form, ...) are coded as floats because ParamSpec is numeric; the codes are
+named in the doc strings and as module constants below.
+"""
+
+from __future__ import annotations
+
+from firmware.paramspec import ParamSpec, validate
+
+# observer kinds (param "observer")
+OBS_FTDO_IMPLICIT = 0  # eq. 18 corrected, backward Euler, bounded solve (model_notes 3)
+OBS_ESO = 1  # linear extended-state observer
+OBS_FTDO_EXPLICIT = 2  # eq. 18 corrected, explicit Euler as the paper implies (fails at 1 ms)
+
+# f32 forms (params "f32_mode", "baseline_f32_mode")
+F32_PAPER = 0  # f32 ~ g1 * beta_dot (eq. 13 as printed)
+F32_ZETA_DOT = 1  # f32 ~ g1 * zeta_dot (model_notes finding 5, "f32 fix")
+
+_P = ParamSpec
+
+CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
+    # --- model, eq. 14 (theta_n), corrected per model_notes 1.2 #29 ------------------------------
+    _P("theta1", "1/s^2", 0.04365, 0.0, 1e3, "K/I_P, stiffness acting on beta (gravity M g d for the lab)"),
+    _P("theta2", "1/s", 0.05472, 0.0, 1e3, "C/I_P, viscous damping on beta"),
+    _P("theta3", "1/s^2", 0.003714, 0.0, 1e2, "A_f/I_P, Coulomb friction amplitude"),
+    _P("theta4", "1/(kg m^2) * Pa m^3/(s V sqrt(Pa))", 2.588e-4, 1e-9, 1.0, "beta_e k_u / I_P, valve gain"),
+    _P("theta5", "Pa/(kg m^2)", 2.139e4, 1.0, 1e8, "beta_e / I_P"),
+    _P("theta6", "Pa/(kg m^2) m^3/(s Pa)", 2.139e-8, 0.0, 1e-3, "beta_e C_t / I_P, leakage"),
+    _P("i_p_kgm2", "kg m^2", 32722.0, 1.0, 1e6, "boom inertia about P (I1 + M d^2); defines x3 = (A1 P1 - A2 P2)/I_P "
+       "consistently with theta (eq. 12, model_notes #6b)"),
+    _P("sf_gain_s_rad", "s/rad", 900.0, 1.0, 1e5, "friction shape Sf = (2/pi) atan(c x2) (model_notes #27)"),
+    # --- linkage, eq. 1-2, 5 (Table 1) ---------------------------------------------------------
+    _P("l_pq_m", "m", 0.615, 0.05, 5.0, "distance P-Q"),
+    _P("l_pr_m", "m", 0.570, 0.05, 5.0, "distance P-R"),
+    _P("l20_m", "m", 0.460, 0.05, 5.0, "cylinder length Q-R at zeta = 0"),
+    _P("stroke_at_l20_m", "m", 0.09, 0.0, 2.0, "stroke reading at l2 = l20, i.e. the cylinder zero (zeta = 0)"),
+    _P("stroke_max_m", "m", 0.18, 0.01, 2.0, "usable stroke"),
+    # --- cylinder and hydraulics, eq. 6-9 -------------------------------------------------------
+    _P("a1_m2", "m^2", 1.2566e-3, 1e-6, 1.0, "piston area (bore 40 mm)"),
+    _P("a2_m2", "m^2", 8.765e-4, 1e-6, 1.0, "annulus area (40/22 mm)"),
+    _P("v01_m3", "m^3", 153e-6, 1e-7, 1e-1, "chamber 1 volume at x_L = 0 (eq. 6)"),
+    _P("v02_m3", "m^3", 119e-6, 1e-7, 1e-1, "chamber 2 volume at x_L = 0 (eq. 7)"),
+    _P("ps_pa", "Pa", 10e6, 1e5, 50e6, "supply pressure"),
+    _P("pr_pa", "Pa", 0.08e6, 0.0, 5e6, "return pressure"),
+    _P("u_max_v", "V", 10.0, 0.1, 24.0, "valve command saturation"),
+    _P("u_rate_v_s", "V/s", 5000.0, 1.0, 1e6, "valve command rate limit"),
+    # --- boom and sensors -------------------------------------------------------------------------
+    _P("half_span_m", "m", 14.0, 0.5, 30.0, "distance from P to each tip sensor (lab 28 m boom)"),
+    _P("tip_left_offset_m", "m", 0.0, -2.0, 2.0, "subtracted from the left ultrasonic reading"),
+    _P("tip_right_offset_m", "m", 0.0, -2.0, 2.0, "subtracted from the right ultrasonic reading"),
+    _P("imu_offset_rad", "rad", 0.0, -0.2, 0.2, "IMU mounting roll offset, subtracted from imu_roll"),
+    _P("imu_rate_offset_rad_s", "rad/s", 0.0, -0.1, 0.1, "gyro bias, subtracted from imu_rate"),
+    _P("svf_rad_s", "rad/s", 200.0, 10.0, 2000.0, "state-variable filter bandwidth for zeta_dot from the stroke"),
+    # --- gains, eq. 21-27 (must pass eq. 29) -----------------------------------------------------
+    _P("k1", "1/s", 100.0, 0.01, 1e4, "position error gain (eq. 21)"),
+    _P("k2", "1/s", 4.0, 0.01, 1e4, "velocity error gain (eq. 23)"),
+    _P("k3", "1/s", 55.0, 0.01, 1e4, "pressure error gain (eq. 27); eq. 29 needs >= 52.5 with k1=100, k2=4 "
+       "and the lab theta2 (46.5 with the paper's theta)"),
+    _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
+    _P("f32_mode", "-", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
+    _P("baseline_f32_mode", "-", 0.0, 0.0, 1.0, "FLC/RFC f32 form: 0 paper (as the paper's baselines), 1 fix"),
+    # --- observers, eq. 18 corrected ---------------------------------------------------------------
+    _P("observer", "-", 0.0, 0.0, 2.0, "0 implicit FTDO, 1 linear ESO, 2 explicit FTDO (paper, fails at 1 ms)"),
+    _P("ftdo_l1", "rad/s^4", 0.5, 1e-6, 1e9, "Levant bound on |D1''|: a1,a2,a3 = 2 L1^(1/3), 1.5 L1^(1/2), 1.1 L1"),
+    _P("ftdo_l2", "1/(m s^4)", 50.0, 1e-6, 1e9, "Levant bound on |D2'|: a4,a5 = 1.5 L2^(1/2), 1.1 L2"),
+    _P("ftdo_paper_gains", "-", 0.0, 0.0, 1.0, "1: use the paper's a1..a5 = 1000, 200, 150, 1000, 120"),
+    _P("ftdo_newton_iter", "-", 6.0, 1.0, 12.0, "fixed Newton iteration count of the implicit cubic solve"),
+    _P("eso_w1_rad_s", "rad/s", 20.0, 0.1, 200.0, "ESO D1 observer triple pole"),
+    _P("eso_w2_rad_s", "rad/s", 40.0, 0.1, 400.0, "ESO D2 observer double pole"),
+    _P("d1_max", "rad/s^2", 5.0, 1e-3, 1e4, "clamp on |D1 hat|"),
+    _P("d2_max", "1/(m s^3)", 500.0, 1e-3, 1e7, "clamp on |D2 hat|"),
+    # --- VFPI baseline -----------------------------------------------------------------------------
+    _P("vfpi_kp", "V/rad", 40.0, 0.0, 1e4, "VFPI proportional (paper 140 without units; model_notes #30)"),
+    _P("vfpi_ki", "V/(rad s)", 8.9, 0.0, 1e4, "VFPI integral"),
+    _P("vfpi_kf", "V/(rad/s)", 25.2, 0.0, 1e4, "VFPI velocity feed-forward (ideal 1/valve velocity gain)"),
+    _P("vfpi_pendulum_ff", "-", 0.0, 0.0, 1.0, "1: feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1)"),
+    # --- reference, Hypothesis 2 -----------------------------------------------------------------
+    _P("ref_prefilter_rad_s", "rad/s", 10.0, 0.1, 200.0, "3rd-order prefilter triple pole"),
+    _P("terrain_lpf_rad_s", "rad/s", 2.0, 0.01, 100.0, "low-pass of the ground-slope estimate before the prefilter"),
+    _P("ref_max_rad", "rad", 0.2, 0.0, 0.5, "clamp on the commanded boom angle"),
+    # --- supervisor (can_and_safety 4.5) ---------------------------------------------------------
+    _P("timeout_stroke_us", "us", 10_000.0, 1e3, 1e6, "stroke freshness"),
+    _P("timeout_pressure_us", "us", 20_000.0, 1e3, 1e6, "pressure freshness"),
+    _P("timeout_imu_us", "us", 25_000.0, 1e3, 1e6, "IMU freshness"),
+    _P("timeout_tip_us", "us", 150_000.0, 1e3, 1e7, "ultrasonic tip freshness"),
+    _P("timeout_valve_us", "us", 30_000.0, 1e3, 1e6, "valve status freshness"),
+    _P("zeta_max_rad", "rad", 0.20, 0.01, 1.0, "|zeta| limit (stroke range is about +-0.17 rad)"),
+    _P("beta_max_rad", "rad", 0.35, 0.01, 1.5, "|beta| limit"),
+    _P("tip_min_m", "m", 0.02, 0.0, 5.0, "tip too close to the ground below this"),
+    _P("zeta_dot_max_rad_s", "rad/s", 1.0, 0.01, 10.0, "stroke-derived |zeta_dot| beyond the cylinder's speed"),
+    _P("plaus_rate_tol_rad_s", "rad/s", 0.06, 0.001, 10.0, "gyro vs differentiated IMU roll (both low-passed)"),
+    _P("plaus_tips_tol_rad", "rad", 0.06, 0.001, 1.0, "tip-derived ground slope jump vs its slow average"),
+    _P("plaus_window_us", "us", 30_000.0, 1e3, 1e6, "a plausibility error must persist this long"),
+    _P("stuck_window_us", "us", 30_000.0, 1e3, 1e6, "identical fresh values this long while the valve is commanded"),
+    _P("stuck_u_min_v", "V", 1.0, 0.0, 24.0, "the valve counts as commanded above this |u|"),
+    _P("send_fail_max", "-", 3.0, 1.0, 1e4, "send failures within ~50 ms before SEND_FAIL"),
+    _P("error_frames_max", "-", 10.0, 1.0, 1e4, "CAN error frames within ~100 ms before BUS_ERRORS"),
+    _P("serial_crc_max", "-", 5.0, 1.0, 1e4, "IMU CRC errors within ~100 ms before SERIAL_ERRORS"),
+    _P("e2e_errors_max", "-", 5.0, 1.0, 1e4, "E2E failures within ~100 ms before E2E"),
+    _P("overrun_max_cycles", "-", 2.0, 1.0, 100.0, "missed cycles (one overrun, or summed over ~50 ms) before OVERRUN"),
+)
+
+PARAM_TABLE: dict[str, ParamSpec] = {p.name: p for p in CONTROLLER_PARAMS}
+
+
+def defaults() -> dict[str, float]:
+    """The default (lab bench) parameter set."""
+    return {p.name: p.default for p in CONTROLLER_PARAMS}
+
+
+def check(values: dict[str, object], source: str = "") -> dict[str, float]:
+    """Validate against the table; defaults fill gaps; raises ParamError naming key, value and range."""
+    return validate(CONTROLLER_PARAMS, values, source=source)

@@ -1,0 +1,412 @@
+"""Supervisor and modes (design.md "Safety concept", can_and_safety.md 4.5).
+
+check_inputs() runs first in the tick (freshness, sample status, stuck, link health, overrun);
+check_estimates() runs right after estimation (NaN, limits, plausibility) and decides the mode.
+
+Critical faults (-> SAFE, latched until reset() with every monitor green): stroke/IMU/valve-status stale
+or bad, stroke/IMU stuck, rate plausibility, link (bus-off, send failures, error-frame / CRC / E2E rates,
+valve fault), overrun, non-finite, boom limits. Degrading (-> DEGRADED, clears itself): pressures stale,
+bad or stuck (pressure-based law replaced by VFPI), one tip lost or tip plausibility (terrain target
+held); both tips lost -> SAFE when following terrain, else DEGRADED. Safe state: u_v = 0, enable False.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware.estimation import Estimator
+from firmware.records import Fault, Inputs, Mode, Sample, SampleStatus
+
+H_S = 1e-3
+
+_ST_OK = SampleStatus.OK
+_ST_NO = SampleStatus.NO_DATA
+_ST_RANGE = SampleStatus.OUT_OF_RANGE
+_ST_E2E = SampleStatus.E2E_ERROR
+_ST_DEV = SampleStatus.DEVICE_ERROR
+
+F_STROKE = int(Fault.STROKE_STALE)
+F_PRESS = int(Fault.PRESSURE_STALE)
+F_IMU = int(Fault.IMU_STALE)
+F_TIPL = int(Fault.TIP_LEFT_STALE)
+F_TIPR = int(Fault.TIP_RIGHT_STALE)
+F_VALVE_ST = int(Fault.VALVE_STATUS_STALE)
+F_RANGE = int(Fault.RANGE)
+F_E2E = int(Fault.E2E)
+F_DEVICE = int(Fault.DEVICE)
+F_PL_RATE = int(Fault.PLAUSIBILITY_RATE)
+F_PL_TIPS = int(Fault.PLAUSIBILITY_TIPS)
+F_STUCK = int(Fault.STUCK)
+F_BUS_OFF = int(Fault.BUS_OFF)
+F_SEND = int(Fault.SEND_FAIL)
+F_OVERRUN = int(Fault.OVERRUN)
+F_GAIN = int(Fault.GAIN_CHECK)
+F_PARAMS = int(Fault.PARAMS_INVALID)
+F_VALVE = int(Fault.VALVE_FAULT)
+F_BUS_ERR = int(Fault.BUS_ERRORS)
+F_SERIAL = int(Fault.SERIAL_ERRORS)
+F_NAN = int(Fault.NON_FINITE)
+F_LIMIT = int(Fault.BOOM_LIMIT)
+
+M_INIT = Mode.INIT
+M_STANDBY = Mode.STANDBY
+M_ACTIVE = Mode.ACTIVE
+M_DEGRADED = Mode.DEGRADED
+M_SAFE = Mode.SAFE
+
+
+class StuckMonitor:
+    """Identical fresh values for longer than the window while the valve is commanded."""
+
+    __slots__ = ("last_count", "last_value", "since_us")
+
+    def __init__(self) -> None:
+        self.last_count = -1
+        self.last_value = math.nan
+        self.since_us = 0
+
+    def update(self, s: Sample, now_us: int, commanded: bool) -> int:
+        """Return the time (us) the value has been frozen while commanded."""
+        c = s.count
+        if c != self.last_count:
+            v = s.value
+            if v != self.last_value or not commanded:
+                self.since_us = now_us
+            self.last_value = v
+            self.last_count = c
+        elif not commanded:
+            self.since_us = now_us
+        return now_us - self.since_us
+
+
+class RateMonitor:
+    """Leaky count of a growing counter: score = score * decay + increments; trips above the limit."""
+
+    __slots__ = ("last", "score", "decay", "limit")
+
+    def __init__(self, tau_s: float, limit: float) -> None:
+        self.last = -1
+        self.score = 0.0
+        self.decay = math.exp(-H_S / tau_s)
+        self.limit = limit
+
+    def update(self, count: int) -> bool:
+        if self.last < 0:
+            self.last = count
+        inc = count - self.last
+        self.last = count
+        self.score = self.score * self.decay + inc
+        return self.score >= self.limit
+
+
+class Supervisor:
+    __slots__ = (
+        "mode", "faults", "latched", "crit", "degr", "both_tips_lost", "params_ok", "gain_ok",
+        "to_stroke", "to_press", "to_imu", "to_tip", "to_valve",
+        "zeta_max", "beta_max", "tip_min", "zd_max", "pl_rate_tol", "pl_tips_tol", "pl_window",
+        "stuck_window", "stuck_u", "pl_rate_since", "pl_tips_since", "slope_slow", "slope_a",
+        "st_stroke", "st_rate", "st_roll", "st_pa", "st_pb",
+        "rm_send", "rm_err", "rm_crc", "rm_e2e", "rm_over", "overrun_max", "overrun_flag", "overrun_cycles",
+        "u_prev", "terrain", "press_bad", "tipl_bad", "tipr_bad", "seen_all", "trip_us", "arm_reason",
+    )
+
+    def __init__(self, p: dict[str, float]) -> None:
+        self.mode = M_INIT
+        self.faults = 0
+        self.latched = 0
+        self.crit = False
+        self.degr = False
+        self.both_tips_lost = False
+        self.params_ok = True
+        self.gain_ok = True
+        self.terrain = False
+        self.u_prev = 0.0
+        self.press_bad = self.tipl_bad = self.tipr_bad = False
+        self.seen_all = False
+        self.trip_us = 0
+        self.arm_reason = ""
+        self.overrun_flag = False
+        self.overrun_cycles = 0
+        self.configure(p)
+
+    def configure(self, p: dict[str, float]) -> None:
+        self.to_stroke = int(p["timeout_stroke_us"])
+        self.to_press = int(p["timeout_pressure_us"])
+        self.to_imu = int(p["timeout_imu_us"])
+        self.to_tip = int(p["timeout_tip_us"])
+        self.to_valve = int(p["timeout_valve_us"])
+        self.zeta_max = p["zeta_max_rad"]
+        self.beta_max = p["beta_max_rad"]
+        self.tip_min = p["tip_min_m"]
+        self.zd_max = p["zeta_dot_max_rad_s"]
+        self.pl_rate_tol = p["plaus_rate_tol_rad_s"]
+        self.pl_tips_tol = p["plaus_tips_tol_rad"]
+        self.pl_window = int(p["plaus_window_us"])
+        self.stuck_window = int(p["stuck_window_us"])
+        self.stuck_u = p["stuck_u_min_v"]
+        self.pl_rate_since = -1
+        self.pl_tips_since = -1
+        self.slope_slow = math.nan
+        self.slope_a = 1.0 - math.exp(-0.5 * H_S)  # slow ground-slope average, 0.5 rad/s
+        self.st_stroke = StuckMonitor()
+        self.st_rate = StuckMonitor()
+        self.st_roll = StuckMonitor()
+        self.st_pa = StuckMonitor()
+        self.st_pb = StuckMonitor()
+        self.rm_send = RateMonitor(0.05, p["send_fail_max"])
+        self.rm_err = RateMonitor(0.1, p["error_frames_max"])
+        self.rm_crc = RateMonitor(0.1, p["serial_crc_max"])
+        self.rm_e2e = RateMonitor(0.1, p["e2e_errors_max"])
+        self.rm_over = RateMonitor(0.05, p["overrun_max_cycles"] + 0.5)
+        self.overrun_max = int(p["overrun_max_cycles"])
+
+    def note_overrun(self, missed_cycles: int = 1) -> None:
+        """Called by the app when a tick deadline was missed by missed_cycles periods."""
+        self.overrun_cycles += missed_cycles
+        if missed_cycles >= self.overrun_max:
+            self.overrun_flag = True
+
+    # -- step 2 of the tick ----------------------------------------------------------------------
+    def check_inputs(self, inp: Inputs, now_us: int) -> None:
+        f = 0
+        crit = False
+        degr = False
+        # critical signals: stroke, IMU (angle + rate), valve status
+        s = inp.stroke_m
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_stroke:
+            f |= F_STROKE
+            crit = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            crit = True
+        s = inp.imu_roll_rad
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_imu:
+            f |= F_IMU
+            crit = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            crit = True
+        s = inp.imu_rate_rad_s
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_imu:
+            f |= F_IMU
+            crit = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            crit = True
+        s = inp.valve_spool
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_valve:
+            f |= F_VALVE_ST
+            crit = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            crit = True
+        # pressures (degrading)
+        pb = False
+        s = inp.p_a_pa
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_press:
+            f |= F_PRESS
+            pb = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            pb = True
+        s = inp.p_b_pa
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_press:
+            f |= F_PRESS
+            pb = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            pb = True
+        # tips (degrading)
+        tl = False
+        s = inp.tip_left_m
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_tip:
+            f |= F_TIPL
+            tl = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            tl = True
+        tr = False
+        s = inp.tip_right_m
+        st = s.status
+        if st == _ST_NO or now_us - s.t_us > self.to_tip:
+            f |= F_TIPR
+            tr = True
+        elif st != _ST_OK:
+            f |= _status_bit(st)
+            tr = True
+        # stuck (identical fresh values while the valve is commanded)
+        cmd = abs(self.u_prev) > self.stuck_u
+        w = self.stuck_window
+        imu_frozen = self.st_rate.update(inp.imu_rate_rad_s, now_us, cmd) > w  # IMU: angle and rate both frozen
+        imu_frozen = self.st_roll.update(inp.imu_roll_rad, now_us, cmd) > w and imu_frozen
+        if self.st_stroke.update(inp.stroke_m, now_us, cmd) > w or imu_frozen:
+            f |= F_STUCK
+            crit = True
+        if self.st_pa.update(inp.p_a_pa, now_us, cmd) > w or self.st_pb.update(inp.p_b_pa, now_us, cmd) > w:
+            f |= F_STUCK
+            pb = True
+        # link health
+        lk = inp.link
+        if lk.bus_off:
+            f |= F_BUS_OFF
+            crit = True
+        if lk.valve_fault:
+            f |= F_VALVE
+            crit = True
+        if self.rm_send.update(lk.send_failures):
+            f |= F_SEND
+            crit = True
+        if self.rm_err.update(lk.error_frames):
+            f |= F_BUS_ERR
+            crit = True
+        if self.rm_crc.update(lk.serial_crc_errors):
+            f |= F_SERIAL
+            crit = True
+        if self.rm_e2e.update(lk.e2e_errors):
+            f |= F_E2E
+            crit = True
+        if self.rm_over.update(self.overrun_cycles) or self.overrun_flag:
+            self.overrun_flag = False
+            f |= F_OVERRUN
+            crit = True
+        if not self.params_ok:
+            f |= F_PARAMS
+            crit = True
+        if not self.gain_ok:
+            f |= F_GAIN
+            crit = True
+        if pb:
+            degr = True
+        if tl or tr:
+            degr = True
+        self.press_bad = pb
+        self.tipl_bad = tl
+        self.tipr_bad = tr
+        self.both_tips_lost = tl and tr
+        self.faults = f
+        self.crit = crit
+        self.degr = degr
+
+    # -- after estimation: NaN, limits, plausibility, then the mode ------------------------------
+    def check_estimates(self, est: Estimator, now_us: int) -> None:
+        f = self.faults
+        crit = self.crit
+        b = est.beta
+        x3 = est.x3
+        zd = est.zeta_dot
+        if not (math.isfinite(b) and math.isfinite(est.beta_dot) and math.isfinite(x3) and math.isfinite(zd)):
+            f |= F_NAN
+            crit = True
+        else:
+            if abs(est.zeta) > self.zeta_max or abs(b) > self.beta_max:
+                f |= F_LIMIT
+                crit = True
+            if (not self.tipl_bad and est.tip_l < self.tip_min) or (not self.tipr_bad and est.tip_r < self.tip_min):
+                f |= F_LIMIT
+                crit = True
+            # stroke-derived rate beyond what the cylinder can do: the sensor jumped
+            if abs(zd) > self.zd_max:
+                f |= F_PL_RATE
+                crit = True
+            # gyro vs differentiated IMU roll, persisting for the window
+            if abs(est.roll_rate_diff) > self.pl_rate_tol:
+                if self.pl_rate_since < 0:
+                    self.pl_rate_since = now_us
+                if now_us - self.pl_rate_since >= self.pl_window:
+                    f |= F_PL_RATE
+                    crit = True
+            else:
+                self.pl_rate_since = -1
+            # tips vs roll: the ground slope (beta - boom-to-ground angle) must not jump
+            if not (self.tipl_bad or self.tipr_bad):
+                gs = est.ground_slope
+                if self.slope_slow != self.slope_slow:  # NaN: first use
+                    self.slope_slow = gs
+                self.slope_slow += self.slope_a * (gs - self.slope_slow)
+                if abs(gs - self.slope_slow) > self.pl_tips_tol:
+                    if self.pl_tips_since < 0:
+                        self.pl_tips_since = now_us
+                    if now_us - self.pl_tips_since >= self.pl_window:
+                        f |= F_PL_TIPS
+                        self.degr = True
+                else:
+                    self.pl_tips_since = -1
+            else:
+                self.pl_tips_since = -1
+        if self.both_tips_lost and self.terrain:
+            crit = True
+        self.faults = f
+        self.crit = crit
+        self._decide(now_us)
+
+    def _decide(self, now_us: int) -> None:
+        m = self.mode
+        if m == M_SAFE:
+            return
+        if m == M_INIT:
+            if not self.crit:
+                self.mode = M_STANDBY
+            return
+        if m == M_STANDBY:
+            return
+        # ACTIVE / DEGRADED
+        if self.crit:
+            self.mode = M_SAFE
+            self.latched = self.faults
+            self.trip_us = now_us
+        elif self.degr:
+            self.mode = M_DEGRADED
+        else:
+            self.mode = M_ACTIVE
+
+    def note_nonfinite(self, now_us: int) -> None:
+        """A computed quantity (e.g. u) went non-finite after the checks: trip at once."""
+        self.faults |= F_NAN
+        self.crit = True
+        if self.mode == M_ACTIVE or self.mode == M_DEGRADED:
+            self.mode = M_SAFE
+            self.latched = self.faults
+            self.trip_us = now_us
+
+    # -- operator requests (not in the tick) ---------------------------------------------------------
+    def arm(self) -> bool:
+        """STANDBY -> ACTIVE only with every monitor green; the reason is kept in arm_reason."""
+        if self.mode != M_STANDBY:
+            self.arm_reason = f"arm refused: mode is {Mode(self.mode).name}"
+            return False
+        if self.faults:
+            self.arm_reason = f"arm refused: faults {Fault(self.faults)!r}"
+            return False
+        self.mode = M_ACTIVE
+        self.arm_reason = ""
+        return True
+
+    def reset(self) -> bool:
+        """SAFE -> STANDBY when every monitor is green (no automatic restart)."""
+        if self.mode != M_SAFE:
+            return self.mode == M_STANDBY
+        if self.faults:
+            self.arm_reason = f"reset refused: faults {Fault(self.faults)!r}"
+            return False
+        self.mode = M_STANDBY
+        self.latched = 0
+        return True
+
+    def disarm(self) -> None:
+        if self.mode == M_ACTIVE or self.mode == M_DEGRADED:
+            self.mode = M_STANDBY
+
+
+def _status_bit(st: int) -> int:
+    if st == _ST_RANGE:
+        return F_RANGE
+    if st == _ST_E2E:
+        return F_E2E
+    return F_DEVICE
