@@ -26,7 +26,7 @@ from .excitation import Excitation, NoExcitation, make_excitation
 from .params import G_M_S2, areas_m2, load_plant
 
 DT_S = 1e-3
-DEFAULT_SUBSTEPS = 4        # 0.25 ms: see tests/test_plant.py::test_convergence and the report
+DEFAULT_SUBSTEPS = 2        # 0.5 ms RK4: 60 s field run differs from 0.05 ms by 1e-7 % of RMS beta (see tests)
 
 
 class Plant:

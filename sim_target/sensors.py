@@ -1,0 +1,123 @@
+"""Sensor models: what each device would report about the plant's truth (SI), with faults.
+
+One model per channel; ``measure(now_us)`` returns the measured value: truth delayed by the device's
+latency, held at its sample rate (ZOH), with offset, scale error, noise and quantisation, and the value
+faults of ``FaultKnob`` (stuck, wrong, slow, delayed). Wire faults (off, garbage, intermittent) are the
+emulators' job. Noise figures follow model_notes §2 "Sensors" and the paper's §4.1 data sheets.
+Cheap per call: a deque append, a few float ops and one random draw.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from collections.abc import Callable
+
+from .faults import FaultKnob
+
+SOUND_M_S_20C = 343.2
+
+
+class SensorModel:
+    """Truth ``read()`` -> measured value. ``knob`` is the fault knob for this channel."""
+
+    __slots__ = ("name", "read", "rate_hz", "latency_s", "offset", "scale", "noise", "uniform", "quantum",
+                 "lo", "hi", "knob", "_rng", "_hist", "_held", "_t_next", "_stuck", "_period_s", "_t_s")
+
+    def __init__(self, name: str, read: Callable[[], float], rng: random.Random, *, rate_hz: float,
+                 latency_s: float = 0.0, offset: float = 0.0, scale: float = 1.0, noise: float = 0.0,
+                 uniform: bool = False, quantum: float = 0.0, lo: float = -math.inf, hi: float = math.inf,
+                 clock: Callable[[], float] | None = None) -> None:
+        self.name = name
+        self.read = read
+        self.rate_hz = rate_hz
+        self.latency_s = latency_s
+        self.offset = offset
+        self.scale = scale
+        self.noise = noise              # sigma (gaussian) or half-width (uniform)
+        self.uniform = uniform
+        self.quantum = quantum
+        self.lo, self.hi = lo, hi
+        self.knob = FaultKnob()
+        self._rng = rng
+        self._hist: deque[tuple[float, float]] = deque(maxlen=4096)
+        self._held = math.nan
+        self._t_next = -math.inf
+        self._stuck: float | None = None
+        self._period_s = 1.0 / rate_hz
+
+    def _truth_at(self, t_s: float) -> float:
+        """Latest recorded truth not newer than t_s (the oldest one if history is too short)."""
+        h = self._hist
+        for i in range(len(h) - 1, -1, -1):
+            if h[i][0] <= t_s:
+                return h[i][1]
+        return h[0][1]
+
+    def measure(self, now_us: int) -> float:
+        t = now_us * 1e-6
+        self._hist.append((t, self.read()))
+        knob = self.knob
+        fault = knob.kind if knob.active(t) else "ok"
+        if fault == "stuck":
+            if self._stuck is None:
+                self._stuck = self._held if self._held == self._held else self._hist[-1][1]
+            return self._stuck
+        self._stuck = None
+        period = self._period_s * (max(1.0, knob.magnitude) if fault == "slow" else 1.0)
+        if t >= self._t_next or self._held != self._held:
+            lat = self.latency_s + (knob.magnitude if fault == "delayed" else 0.0)
+            v = self._truth_at(t - lat) * self.scale + self.offset
+            if self.noise:
+                v += (self._rng.uniform(-self.noise, self.noise) if self.uniform else self._rng.gauss(0.0, self.noise))
+            if self.quantum:
+                v = round(v / self.quantum) * self.quantum
+            self._held = min(self.hi, max(self.lo, v))
+            self._t_next = (t if self._t_next == -math.inf else max(self._t_next, t - period)) + period
+        out = self._held
+        if fault == "wrong":
+            out += knob.magnitude
+        return out
+
+
+class SensorSuite:
+    """``SensorSuite(plant, params, seed)``: stroke, p_a, p_b, tip_left, tip_right, imu_roll, imu_rate."""
+
+    CHANNELS = ("stroke", "p_a", "p_b", "tip_left", "tip_right", "imu_roll", "imu_rate")
+
+    def __init__(self, plant, params=None, seed: int = 0) -> None:
+        p = params if params is not None else plant.p
+        rng = random.Random(seed)
+        self.rng = rng
+        slen = p["stroke_length_m"]
+        # magnetostrictive RHM0200MD60: +/-2.5 um (uniform), 1 um resolution, 1 kHz (notes §2)
+        self.stroke = SensorModel("stroke", lambda: plant.stroke_m, rng, rate_hz=1000.0, noise=2.5e-6,
+                                  uniform=True, quantum=1e-6, lo=0.0, hi=slen)
+        # US5300-200BG: fixed offset U(+/-0.2 MPa) per seed, sigma 0.02 MPa, 16 bit over 20 MPa, 1 kHz
+        q = 20e6 / 65536
+        self.p_a = SensorModel("p_a", lambda: plant.p_a_pa, rng, rate_hz=1000.0, noise=2e4, quantum=q,
+                               offset=rng.uniform(-2e5, 2e5), lo=0.0, hi=20e6)
+        self.p_b = SensorModel("p_b", lambda: plant.p_b_pa, rng, rate_hz=1000.0, noise=2e4, quantum=q,
+                               offset=rng.uniform(-2e5, 2e5), lo=0.0, hi=20e6)
+        # ultrasonic tips (Bonner class, +/-1 mm): 50 Hz, 20 ms latency, sigma 1 mm, 1 mm steps; the
+        # speed of sound at the real air temperature (U(5..35) C per seed) vs the 20 C the device assumes
+        # gives a scale error sqrt(T/293 K) of about +/-2.5 %
+        temp_c = rng.uniform(5.0, 35.0)
+        scale = math.sqrt((273.15 + temp_c) / 293.15)
+        self.air_temp_c = temp_c
+        self.tip_left = SensorModel("tip_left", lambda: plant.tip_left_height_m, rng, rate_hz=50.0,
+                                    latency_s=0.02, noise=1e-3, quantum=1e-3, scale=scale, lo=0.05, hi=5.0)
+        self.tip_right = SensorModel("tip_right", lambda: plant.tip_right_height_m, rng, rate_hz=50.0,
+                                     latency_s=0.02, noise=1e-3, quantum=1e-3, scale=scale, lo=0.05, hi=5.0)
+        # SBG Ellipse: 200 Hz, 2 ms latency, roll sigma 0.025 deg, gyro sigma 0.03 deg/s (assumed)
+        self.imu_roll = SensorModel("imu_roll", lambda: plant.vartheta_rad, rng, rate_hz=200.0,
+                                    latency_s=0.002, noise=math.radians(0.025), lo=-math.pi, hi=math.pi)
+        self.imu_rate = SensorModel("imu_rate", lambda: plant.vartheta_dot_rad_s, rng, rate_hz=200.0,
+                                    latency_s=0.002, noise=math.radians(0.03), lo=-10.0, hi=10.0)
+
+    def models(self) -> dict[str, SensorModel]:
+        return {name: getattr(self, name) for name in self.CHANNELS}
+
+    def measure_all(self, now_us: int) -> dict[str, float]:
+        return {name: getattr(self, name).measure(now_us) for name in self.CHANNELS}
