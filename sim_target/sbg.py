@@ -1,0 +1,174 @@
+"""SBG Ellipse emulator: sbgECom EKF_EULER + IMU_SHORT at 200 Hz and STATUS at 1 Hz on a pty or file.
+
+Frames are built with ``hal.sbg`` (the driver's own definitions). Roll from ``sensors.imu_roll``, roll rate
+(gyro X) from ``sensors.imu_rate``; each knob's wire faults act on its log (``off``: not written;
+``intermittent``: dropped with probability ``magnitude``; ``garbage``: random bytes of the frame's length).
+Commands written by the driver are answered: OUTPUT_CONF set changes that log's rate and is ACKed.
+
+Injection hooks for the fault matrix: ``crc_error_frames = N`` (the next N frames carry a bad CRC),
+``byte_loss = p`` (each frame loses one random byte with probability p), ``inject_garbage(n)`` (n random
+bytes before the next frame). ``ts_offset_us`` starts the device clock elsewhere (e.g. near its 2^32 wrap).
+
+By hand: ``pty = Pty(); emu = SbgEmulator(pty.master, sensors)``; the firmware opens ``pty.path`` with
+pyserial like ``/dev/ttyUSB0``; call ``emu.step(now_us)`` every ms.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import tty
+
+from hal import sbg as S
+from sim_target.can_device import DROP, GARBAGE, Schedule, wire_action
+
+SOLUTION_AHRS_OK = 2 | S.SOL_ATTITUDE_VALID | (1 << 27)  # AHRS, attitude valid, alignment valid
+GENERAL_OK = 0x7F
+
+
+class Pty:
+    """A raw pseudo-terminal pair: the emulator writes ``master``, the driver opens ``path``."""
+
+    def __init__(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)  # no echo, no CR/LF translation: binary bytes pass unchanged
+        os.set_blocking(self.master, False)
+        self.path = os.ttyname(self.slave)
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class SbgEmulator:
+    def __init__(self, out, sensors, *, seed: int = 0, legacy: bool = False, ts_offset_us: int = 0,
+                 roll_acc_rad: float = math.radians(0.1)) -> None:
+        self.out = out  # an int fd (pty master) or a file-like with write()
+        self.sensors = sensors
+        self.rng = random.Random(seed)
+        self.legacy = legacy  # fw <= 2.x: 32-byte EKF_EULER without the magnetic fields
+        self.ts_offset_us = ts_offset_us
+        self.roll_acc_rad = roll_acc_rad
+        self.solution_status = SOLUTION_AHRS_OK
+        self.imu_status = S.IMU_ALL_OK
+        self.crc_error_frames = 0
+        self.byte_loss = 0.0
+        self._garbage = 0
+        self.frames = 0
+        self.bytes_written = 0
+        self.overflow_bytes = 0  # nobody reading: the UART drops them
+        self.commands = 0
+        self._start_us: int | None = None
+        self._sched = {
+            S.LOG_EKF_EULER: Schedule(S.MODE_PERIOD_MS[S.MODE_200HZ]),
+            S.LOG_IMU_SHORT: Schedule(S.MODE_PERIOD_MS[S.MODE_200HZ]),
+            S.LOG_STATUS: Schedule(S.MODE_PERIOD_MS[S.MODE_1HZ]),
+        }
+        self._enabled = {k: True for k in self._sched}
+        self._rx = S.SbgParser(self._on_command)
+
+    def inject_garbage(self, n: int) -> None:
+        self._garbage += n
+
+    # -- commands from the driver --
+    def _on_command(self, msg: int, cls: int, buf, off: int, length: int) -> None:
+        if cls != S.CLASS_CMD_0:
+            return
+        self.commands += 1
+        if msg == S.CMD_OUTPUT_CONF and length >= S.OUTPUT_CONF_SET.size:
+            _port, log, log_cls, mode = S.OUTPUT_CONF_SET.unpack_from(buf, off)
+            if log_cls == S.CLASS_LOG_ECOM_0 and log in self._sched and (mode == 0 or mode in S.MODE_PERIOD_MS):
+                self._enabled[log] = mode != 0
+                if mode:
+                    self._sched[log].period_us = S.MODE_PERIOD_MS[mode]
+                self._write(S.build_ack(msg, cls, 0))
+            else:
+                self._write(S.build_ack(msg, cls, 9))  # INVALID_PARAMETER
+        else:
+            self._write(S.build_ack(msg, cls, 9))
+
+    def _read_commands(self) -> None:
+        out = self.out
+        try:
+            if isinstance(out, int):
+                data = os.read(out, 4096)
+            elif hasattr(out, "in_waiting"):
+                n = out.in_waiting
+                data = out.read(n) if n else b""
+            else:
+                return
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:  # EIO once the slave side is closed
+            return
+        if data:
+            self._rx.feed(data)
+
+    # -- output --
+    def _write(self, data: bytes) -> None:
+        out = self.out
+        try:
+            if isinstance(out, int):
+                n = os.write(out, data)
+                self.overflow_bytes += len(data) - n
+            else:
+                out.write(data)
+                n = len(data)
+            self.bytes_written += n
+        except (BlockingIOError, InterruptedError):
+            self.overflow_bytes += len(data)
+        except OSError:
+            self.overflow_bytes += len(data)
+
+    def _emit(self, frame: bytes, knob, now_us: int) -> None:
+        action = wire_action(knob, now_us * 1e-6, self.rng)
+        if action == DROP:
+            return
+        if action == GARBAGE:
+            frame = bytes(self.rng.getrandbits(8) for _ in range(len(frame)))
+        elif self.crc_error_frames > 0:
+            self.crc_error_frames -= 1
+            b = bytearray(frame)
+            b[-3] ^= 0xA5
+            frame = bytes(b)
+        if self.byte_loss > 0 and self.rng.random() < self.byte_loss:
+            k = self.rng.randrange(len(frame))
+            frame = frame[:k] + frame[k + 1:]
+        if self._garbage:
+            frame = bytes(self.rng.getrandbits(8) for _ in range(self._garbage)) + frame
+            self._garbage = 0
+        self.frames += 1
+        self._write(frame)
+
+    def step(self, now_us: int) -> None:
+        self._read_commands()
+        if self._start_us is None:
+            self._start_us = now_us
+        ts = (now_us + self.ts_offset_us) & 0xFFFFFFFF
+        s = self.sensors
+        sch = self._sched
+        if self._enabled[S.LOG_EKF_EULER] and sch[S.LOG_EKF_EULER].due(now_us):
+            roll = s.imu_roll.measure(now_us)
+            mag = None if self.legacy else 0.0
+            p = S.encode_ekf_euler(ts, roll, 0.0, 0.0, self.roll_acc_rad, self.roll_acc_rad, math.radians(5.0),
+                                   self.solution_status, mag, None if self.legacy else 1.0)
+            self._emit(S.build_frame(S.LOG_EKF_EULER, S.CLASS_LOG_ECOM_0, p), s.imu_roll.knob, now_us)
+        if self._enabled[S.LOG_IMU_SHORT] and sch[S.LOG_IMU_SHORT].due(now_us):
+            rate = s.imu_rate.measure(now_us)
+            p = S.encode_imu_short(ts, self.imu_status, (0.0, 0.0, -9.80665), (rate, 0.0, 0.0), 30.0)
+            self._emit(S.build_frame(S.LOG_IMU_SHORT, S.CLASS_LOG_ECOM_0, p), s.imu_rate.knob, now_us)
+        if self._enabled[S.LOG_STATUS] and sch[S.LOG_STATUS].due(now_us):
+            up = (now_us - self._start_us) // 1_000_000
+            p = S.encode_status(ts, GENERAL_OK, 0, 0x3F, 0, None if self.legacy else up,
+                                None if self.legacy else 5)
+            self._emit(S.build_frame(S.LOG_STATUS, S.CLASS_LOG_ECOM_0, p), None, now_us)

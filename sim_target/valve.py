@@ -1,0 +1,102 @@
+"""Proportional valve emulator: receives VALVE_CMD (E2E checked), drives the plant, sends VALVE_STATUS.
+
+Exposes ``u_v`` (V) and ``enable`` for ``plant.step(u_v, enable)``. Its own command timeout (10 ms, the
+valve-side layer of the safety concept) centres the spool and drops the enable when valid commands
+stop; a command failing E2E is not used. ``REPEATED`` frames do not refresh the timeout, so a frozen
+sender times out too.
+
+By hand: ``emu = ValveEmulator(open_bus("interface=virtual,channel=sil"), plant)``; each ms
+``emu.step(now_us)``; ``plant.step(emu.u_v, emu.enable)``. This emulator must be the only reader of its
+bus object (it drains it).
+"""
+
+from __future__ import annotations
+
+import can
+
+from hal import protocol as P
+from hal.e2e import E2EChecker, E2ESender, E2EStatus
+from sim_target.can_device import CanEmulator, Schedule
+
+_C = P.VALVE_CMD
+_I_U = _C.index("SpoolSetpoint")
+_I_EN = _C.index("Enable")
+_I_MODE = _C.index("ControlMode")
+_U_LO, _U_HI = _C.lo[_I_U], _C.hi[_I_U]
+
+
+class ValveEmulator(CanEmulator):
+    def __init__(self, bus: can.BusABC, plant=None, *, knob=None, timeout_us: int = 10_000, seed: int = 0) -> None:
+        super().__init__(bus, seed)
+        self.plant = plant  # spool actual from plant.spool when given, else the commanded fraction
+        self.knob = knob  # wire faults on VALVE_STATUS
+        self.timeout_us = timeout_us
+        self.u_v = 0.0
+        self.enable = False
+        self.fault_bits = 0
+        self.cmd_frames = 0
+        self.cmd_errors = 0
+        self.cmd_repeated = 0
+        self.timeouts = 0
+        self.last_ok_us = -1
+        self._timed_out = False
+        self._checker = E2EChecker(_C.data_id)
+        self._sender = E2ESender(P.VALVE_STATUS.data_id)
+        self._sched = Schedule(P.VALVE_STATUS.cycle_us, 500)
+
+    @property
+    def state(self) -> int:
+        if self.fault_bits & P.VALVE_FAULT_CMD_TIMEOUT:
+            return P.VALVE_STATE_FAULT
+        return P.VALVE_STATE_ACTIVE if self.enable else P.VALVE_STATE_DISABLED
+
+    def _on_cmd(self, data, now_us: int) -> None:
+        self.cmd_frames += 1
+        if len(data) != _C.length:
+            self.cmd_errors += 1
+            self.fault_bits |= P.VALVE_FAULT_CMD_E2E
+            return
+        status = self._checker.check(data)
+        if status is E2EStatus.REPEATED:
+            self.cmd_repeated += 1
+            return
+        if status is not E2EStatus.OK and status is not E2EStatus.OKSOMELOST:
+            self.cmd_errors += 1
+            self.fault_bits |= P.VALVE_FAULT_CMD_E2E
+            return
+        v = _C.decode(data)
+        u = v[_I_U]
+        self.u_v = _U_LO if u < _U_LO else _U_HI if u > _U_HI else float(u)
+        self.enable = bool(v[_I_EN]) and v[_I_MODE] == P.CONTROL_MODE_ACTIVE
+        if not self.enable:
+            self.u_v = 0.0
+        self.fault_bits &= ~(P.VALVE_FAULT_CMD_E2E | P.VALVE_FAULT_CMD_TIMEOUT)
+        self.last_ok_us = now_us
+        self._timed_out = False
+
+    def step(self, now_us: int) -> None:
+        bus = self.bus
+        while True:
+            try:
+                msg = bus.recv(0)
+            except (can.CanError, OSError):
+                break
+            if msg is None:
+                break
+            if msg.arbitration_id == _C.frame_id and not msg.is_error_frame and not msg.is_extended_id:
+                self._on_cmd(msg.data, now_us)
+        if self.last_ok_us >= 0 and now_us - self.last_ok_us > self.timeout_us:
+            if not self._timed_out:
+                self._timed_out = True
+                self.timeouts += 1
+            self.u_v = 0.0
+            self.enable = False
+            self.fault_bits |= P.VALVE_FAULT_CMD_TIMEOUT
+        self._flush_errors()
+        if self._sched.due(now_us):
+            if self.plant is not None:
+                spool = float(self.plant.spool)
+            else:
+                spool = self.u_v / _U_HI if self.enable else 0.0
+            vals = (0, 0, 0, spool, self.state, 1 if self.enable else 0, self.fault_bits, self.cmd_errors & 0xFF)
+            self.send_frame(P.VALVE_STATUS, vals, self._sender, self.knob, now_us)
