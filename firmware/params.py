@@ -55,9 +55,9 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("imu_rate_offset_rad_s", "rad/s", 0.0, -0.1, 0.1, "gyro bias, subtracted from imu_rate"),
     _P("svf_rad_s", "rad/s", 200.0, 10.0, 2000.0, "state-variable filter bandwidth for zeta_dot from the stroke"),
     # --- gains, eq. 21-27 (must pass eq. 29) -----------------------------------------------------
-    _P("k1", "1/s", 100.0, 0.01, 1e4, "position error gain (eq. 21)"),
+    _P("k1", "1/s", 50.0, 0.01, 1e4, "position error gain (eq. 21)"),
     _P("k2", "1/s", 4.0, 0.01, 1e4, "velocity error gain (eq. 23)"),
-    _P("k3", "1/s", 55.0, 0.01, 1e4, "pressure error gain (eq. 27); eq. 29 needs >= 52.5 with k1=100, k2=4 "
+    _P("k3", "1/s", 30.0, 0.01, 1e4, "pressure error gain (eq. 27); eq. 29 needs k3 >= 27.5 here, >= 52.5 with k1=100, k2=4 "
        "and the lab theta2 (46.5 with the paper's theta)"),
     _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
     _P("f32_mode", "-", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
@@ -89,7 +89,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("timeout_valve_us", "us", 30_000.0, 1e3, 1e6, "valve status freshness"),
     _P("zeta_max_rad", "rad", 0.20, 0.01, 1.0, "|zeta| limit (stroke range is about +-0.17 rad)"),
     _P("beta_max_rad", "rad", 0.35, 0.01, 1.5, "|beta| limit"),
-    _P("tip_min_m", "m", 0.02, 0.0, 5.0, "tip too close to the ground below this"),
+    _P("tip_min_m", "m", 0.0, 0.0, 5.0, "tip too close to the ground below this (0 disables: the lab floor sits 0.52 m below)"),
     _P("zeta_dot_max_rad_s", "rad/s", 1.0, 0.01, 10.0, "stroke-derived |zeta_dot| beyond the cylinder's speed"),
     _P("plaus_rate_tol_rad_s", "rad/s", 0.06, 0.001, 10.0, "gyro vs differentiated IMU roll (both low-passed)"),
     _P("plaus_tips_tol_rad", "rad", 0.06, 0.001, 1.0, "tip-derived ground slope jump vs its slow average"),

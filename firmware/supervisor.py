@@ -308,7 +308,8 @@ class Supervisor:
             if abs(est.zeta) > self.zeta_max or abs(b) > self.beta_max:
                 f |= F_LIMIT
                 crit = True
-            if (not self.tipl_bad and est.tip_l < self.tip_min) or (not self.tipr_bad and est.tip_r < self.tip_min):
+            tm = self.tip_min
+            if tm > 0.0 and ((not self.tipl_bad and est.tip_l < tm) or (not self.tipr_bad and est.tip_r < tm)):
                 f |= F_LIMIT
                 crit = True
             # stroke-derived rate beyond what the cylinder can do: the sensor jumped
