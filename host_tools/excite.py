@@ -14,6 +14,7 @@ optional staircase of hold offsets (several stroke positions make the chamber vo
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ def chirp(t_s, f0_hz: float, f1_hz: float, duration_s: float, amplitude: float, 
 
 
 def _taper(t: np.ndarray, duration_s: float, taper_s: float) -> np.ndarray:
+    t = np.atleast_1d(t)
     w = np.ones_like(t)
     if taper_s > 0:
         a = np.clip(t / taper_s, 0, 1)
@@ -54,21 +56,27 @@ def _taper(t: np.ndarray, duration_s: float, taper_s: float) -> np.ndarray:
 _TAPS = {5: (5, 3), 6: (6, 5), 7: (7, 6), 8: (8, 6, 5, 4), 9: (9, 5), 10: (10, 7), 11: (11, 9)}
 
 
-def mls(order: int, seed: int = 1) -> np.ndarray:
-    """Maximum-length sequence of +-1 values, length 2^order - 1 (order 5..11); ``seed`` rotates it."""
-    if order not in _TAPS:
-        raise ExciteError(f"PRBS order must be one of {sorted(_TAPS)}, got {order}")
+@functools.lru_cache(maxsize=32)
+def _mls(order: int) -> tuple[float, ...]:
     n = (1 << order) - 1
     state = 1
-    out = np.empty(n)
+    out = []
     taps = _TAPS[order]
-    for i in range(n):
-        out[i] = 1.0 if state & 1 else -1.0
+    for _ in range(n):
+        out.append(1.0 if state & 1 else -1.0)
         fb = 0
         for tp in taps:
             fb ^= (state >> (order - tp)) & 1
         state = (state >> 1) | (fb << (order - 1))
-    return np.roll(out, int(seed) % n)
+    return tuple(out)
+
+
+def mls(order: int, seed: int = 1) -> np.ndarray:
+    """Maximum-length sequence of +-1 values, length 2^order - 1 (order 5..11); ``seed`` rotates it."""
+    if order not in _TAPS:
+        raise ExciteError(f"PRBS order must be one of {sorted(_TAPS)}, got {order}")
+    out = np.array(_mls(order))
+    return np.roll(out, int(seed) % out.size)
 
 
 def prbs(t_s, bit_s: float, amplitude: float, order: int = 9, seed: int = 1, duration_s: float | None = None,
@@ -150,7 +158,13 @@ def signal(plan: Plan, t_s):
 
 def command(plan: Plan, t_s: float, zeta_rad: float) -> float:
     """Valve command (V) at time ``t_s`` for the measured joint angle: hold loop + excitation, clipped."""
-    u = plan.kp_v_rad * (float(reference(plan, t_s)) - zeta_rad) + float(signal(plan, t_s))
+    return hold_command(plan, float(np.ravel(reference(plan, t_s))[0]), float(np.ravel(signal(plan, t_s))[0]),
+                        zeta_rad)
+
+
+def hold_command(plan: Plan, zeta_ref_rad: float, u_exc_v: float, zeta_rad: float) -> float:
+    """The same with precomputed reference and excitation samples (for a 1 kHz loop)."""
+    u = plan.kp_v_rad * (zeta_ref_rad - zeta_rad) + u_exc_v
     return float(min(max(u, -plan.u_limit_v), plan.u_limit_v))
 
 

@@ -214,6 +214,7 @@ class Identification:
     duration_s: float
     disturbance: dict[str, float]
     source: str
+    options: dict[str, float] = field(default_factory=dict)
 
     def theta(self) -> dict[str, float]:
         return {k: self.estimates[k].value for k in THETA_NAMES}
@@ -227,7 +228,7 @@ class Identification:
             params[name] = d
         return {"params": params, "source": self.source, "duration_s": self.duration_s, "fc_hz": self.fc_hz,
                 "fit": {"x2": self.mech.summary(), "x3": self.hyd.summary()},
-                "disturbance": self.disturbance}
+                "disturbance": self.disturbance, "nuisance": self.options}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -278,7 +279,10 @@ class Options:
     min_zeta_rate_rms: float = 2e-3  # rad/s: below this the joint barely moved
     min_u_rms_v: float = 0.05      # V
     use_spool: bool = True
+    p_min_pa: float = 0.3e6        # samples with a chamber below this (cavitation) are not used
     sf_slope: float = SF_SLOPE
+    imu_delay_s: float | None = None        # None: chosen by profile least squares
+    coulomb_eps_rad_s: float | None = None  # None: chosen by profile least squares; 0: arctan shape
     progress: bool = False
 
 
@@ -303,9 +307,46 @@ def _auto_fc(rec: Recording, fs: float) -> float:
     return float(min(max(2.5 * f99, 3.0), 15.0, 0.4 * fs))
 
 
+IMU_DELAY_GRID_S = (0.0, 0.001, 0.002, 0.003, 0.004, 0.006)
+COULOMB_EPS_GRID_RAD_S = (0.0, 0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3)
+
+
 def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = None) -> Identification:
-    """Identify theta1..theta6 (and I_P, the pendulum coupling and offsets) from one recording."""
+    """Identify theta1..theta6 (and I_P, the pendulum coupling and offsets) from one recording.
+
+    Two nuisance quantities are chosen by profile least squares (smallest x2-equation residual): the IMU's
+    latency against the CAN signals (a 200 Hz zero-order hold alone delays it by about 2 ms) and the
+    width of the Coulomb friction shape v/(|v| + eps) (eps = 0 means the controller's arctan shape).
+    """
+    import dataclasses
     opts = opts or Options()
+    quiet = dataclasses.replace(opts, progress=False)
+    delays = IMU_DELAY_GRID_S if opts.imu_delay_s is None else (opts.imu_delay_s,)
+    epss = COULOMB_EPS_GRID_RAD_S if opts.coulomb_eps_rad_s is None else (opts.coulomb_eps_rad_s,)
+    best = None
+    n_total = len(delays) + len(epss)
+    i = 0
+    eps0 = epss[0] if len(epss) == 1 else 2e-3
+    for dly in delays:
+        i += 1
+        _progress(opts, 0.9 * i / n_total, f"IMU delay {dly * 1e3:.0f} ms")
+        r = _identify_once(rec, calib, dataclasses.replace(quiet, imu_delay_s=dly, coulomb_eps_rad_s=eps0))
+        if best is None or r.mech.residual_rms < best.mech.residual_rms:
+            best = r
+    dly = best.options["imu_delay_s"]
+    for eps in epss:
+        i += 1
+        _progress(opts, 0.9 * i / n_total, f"friction eps {eps * 1e3:.1f} mrad/s")
+        if eps == eps0:
+            continue
+        r = _identify_once(rec, calib, dataclasses.replace(quiet, imu_delay_s=dly, coulomb_eps_rad_s=eps))
+        if r.mech.residual_rms < best.mech.residual_rms:
+            best = r
+    _progress(opts, 1.0, "done")
+    return best
+
+
+def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) -> Identification:
     g = _geometry(calib)
     fs = 1.0 / rec.dt_s
     if rec.duration_s < 4 * opts.trim_s + 5.0:
@@ -318,14 +359,19 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
     dt = rec.dt_s
     lp = dsp.zero_phase_lowpass
     d = dsp.derivative
-    _progress(opts, 0.05, "pre-filtering")
+    pass
 
     # --- stage 1: clean measured signals, derived joint and hydraulic quantities -------------------
     stroke = lp(rec.stroke_m, fs, fpre)
     pa = lp(rec.p_a_pa, fs, fpre)
     pb = lp(rec.p_b_pa, fs, fpre)
-    th = lp(rec.imu_roll_rad, fs, fpre)
-    thd = lp(rec.imu_rate_rad_s, fs, fpre)
+    shift = int(round(opts.imu_delay_s / dt))
+    th_raw, thd_raw = rec.imu_roll_rad, rec.imu_rate_rad_s
+    if shift > 0:  # advance the IMU channels by their latency
+        th_raw = np.concatenate([th_raw[shift:], np.repeat(th_raw[-1:], shift)])
+        thd_raw = np.concatenate([thd_raw[shift:], np.repeat(thd_raw[-1:], shift)])
+    th = lp(th_raw, fs, fpre)
+    thd = lp(thd_raw, fs, fpre)
     zeta, g1, xl = stroke_to_joint(stroke, g)
     zd = d(zeta, dt)
     beta = zeta + th
@@ -343,13 +389,17 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
         u_eff = lp(rec.u_v, fs, fpre)
     up = u_eff >= 0
     ps, pr = g["ps_pa"], g["pr_pa"]
-    r1 = np.where(up, np.sqrt(np.clip(ps - pa, 0, None)), np.sqrt(np.clip(pa - pr, 0, None)))
-    r2 = np.where(up, np.sqrt(np.clip(pb - pr, 0, None)), np.sqrt(np.clip(ps - pb, 0, None)))
+    def ssqrt(x):  # signed root: the orifice flow reverses when a chamber exceeds Ps (overrunning load)
+        return np.sign(x) * np.sqrt(np.abs(x))
+    r1 = np.where(up, ssqrt(ps - pa), ssqrt(pa - pr))
+    r2 = np.where(up, ssqrt(pb - pr), ssqrt(ps - pb))
     a1v1, a2v2 = g["a1_m2"] / v1, g["a2_m2"] / v2
-    f31u = (a1v1 * r1 + a2v2 * r2) * u_eff
+    f31r = a1v1 * r1 + a2v2 * r2
+    f31u = f31r * u_eff
+    f31lap = f31r * np.sign(u_eff) * g["u_max_v"]   # valve lap/null-leak term (opening offset per land)
     f32 = (g["a1_m2"] * a1v1 + g["a2_m2"] * a2v2) * g1 * zd
     f33 = (a1v1 + a2v2) * (pa - pb)
-    _progress(opts, 0.35, "equation filter")
+
 
     # excitation checks on the raw-ish signals (inside the trimmed window)
     sl = slice(int(opts.trim_s * fs), rec.t_s.size - int(opts.trim_s * fs))
@@ -362,24 +412,35 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
             "--amplitude")
 
     # --- stage 2: same zero-phase filter on every equation term, derivatives, decimation ----------
-    sig = np.vstack([zeta, th, thd, g1 * force, np.sin(beta), bd, zd, sf(zd, opts.sf_slope),
-                     np.cos(zeta) * thdd + np.sin(zeta) * thd ** 2, force, f31u, f32, f33])
+    sig = np.vstack([zeta, th, thd, g1 * force, np.sin(beta), bd, zd, (sf(zd, opts.sf_slope) if not opts.coulomb_eps_rad_s else zd / (np.abs(zd) + opts.coulomb_eps_rad_s)),
+                     np.cos(zeta) * thdd + np.sin(zeta) * thd ** 2, force, f31u, f32, f33, f31lap])
     sig = lp(sig, fs, fc)
-    (zeta_f, _th_f, thd_f, g1f_f, sinb_f, bd_f, zd_f, sf_f, pend_f, force_f, f31u_f, f32_f, f33_f) = sig
+    (zeta_f, _th_f, thd_f, g1f_f, sinb_f, bd_f, zd_f, sf_f, pend_f, force_f, f31u_f, f32_f, f33_f, lap_f) = sig
     bdd = d(d(zeta_f, dt), dt) + d(thd_f, dt)
     fdot = d(force_f, dt)
     step = max(1, int(round(fs / opts.fs_reg_hz)))
     idx = np.arange(sl.start, sl.stop, step)
+    # drop samples near cavitation (the chamber equation does not hold at the pressure floor), widened by
+    # the filter's impulse-response length
+    bad = (rec.p_a_pa < opts.p_min_pa) | (rec.p_b_pa < opts.p_min_pa)
+    if np.any(bad):
+        w = int(round(fs / fc))
+        bad = np.convolve(bad.astype(float), np.ones(2 * w + 1), mode="same") > 0
+        idx = idx[~bad[idx]]
+    if idx.size < 20 * len(CHANNELS):
+        raise NotExcitingError(f"only {idx.size} usable samples after removing cavitation (pressure < "
+                               f"{opts.p_min_pa / 1e6:.2f} MPa) and the ends; reduce the --amplitude")
     fs_reg = fs / step
-    _progress(opts, 0.7, "least squares")
+
 
     one = np.ones(idx.size)
     mech_cols = {"inv_i_p": g1f_f[idx], "theta1": -sinb_f[idx], "theta2": -zd_f[idx], "c_aero_vartheta": -(bd_f - zd_f)[idx],
                  "theta3": -sf_f[idx], "kappa": -pend_f[idx], "d1_0": -one}
     mech = _lstsq("x2 (boom/joint)", bdd[idx], mech_cols, opts.cond_max, fs_reg)
-    hyd_cols = {"beta_e_k_u": f31u_f[idx], "beta_e": -f32_f[idx], "beta_e_c_t": -f33_f[idx], "d2_0": -one}
+    hyd_cols = {"beta_e_k_u": f31u_f[idx], "beta_e": -f32_f[idx], "beta_e_c_t": -f33_f[idx],
+                "beta_e_k_u_lap": lap_f[idx], "d2_0": -one}
     hyd = _lstsq("x3 (hydraulic)", fdot[idx], hyd_cols, opts.cond_max, fs_reg)
-    _progress(opts, 0.9, "intervals")
+
 
     mi = {k: i for i, k in enumerate(mech.columns)}
     hi = {k: i for i, k in enumerate(hyd.columns)}
@@ -420,5 +481,5 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
     k = max(1, int(0.5 * fs_reg))
     dist = {"d1_max_rad_s2": float(np.max(np.abs(d1[k:-k]))), "d1_ddot_max_rad_s4": float(np.max(np.abs(dd1[k:-k]))),
             "d2_max_per_m_s3": float(np.max(np.abs(d2[k:-k]))), "d2_dot_max_per_m_s4": float(np.max(np.abs(dd2[k:-k])))}
-    _progress(opts, 1.0, "done")
-    return Identification(est, mech, hyd, fc, rec.duration_s, dist, rec.source)
+    return Identification(est, mech, hyd, fc, rec.duration_s, dist, rec.source,
+                          {"imu_delay_s": opts.imu_delay_s, "coulomb_eps_rad_s": opts.coulomb_eps_rad_s})

@@ -1,0 +1,154 @@
+"""``boom-bench identify``: identification from a recording or a SIL run; writes a calibration file.
+
+``register(subparsers)`` adds the subcommand to the boom-bench argparse tree (host_tools/cli.py);
+``python -m host_tools.bench_cli_identify identify ...`` runs it standalone.
+
+``--log DIR`` reads ``DIR/signals.npz`` (uniform-time arrays t_s, stroke_m, p_a_pa, p_b_pa, imu_roll_rad,
+imu_rate_rad_s, u_v and optionally spool, as written by ``--save-signals``); decoding the raw CAN/SBG
+logs of ``boom-bench excite`` into that form is not implemented yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+from host_tools import identify as ident
+
+
+def calibration_from(base: dict[str, float], res: ident.Identification, levant_safety: float = 2.0) -> tuple[dict, dict]:
+    """Controller parameters with the identified theta, I_P and observer bounds; plus a report dict."""
+    from firmware import fmath
+    from firmware.params import PARAM_TABLE
+    out = {k: v for k, v in base.items() if k in PARAM_TABLE}
+    notes = {}
+    for k in (*ident.THETA_NAMES, "i_p_kgm2"):
+        v = res.estimates[k].value
+        spec = PARAM_TABLE[k]
+        if not spec.lo <= v <= spec.hi:
+            notes[k] = f"identified {v:.4g} outside {spec.lo}..{spec.hi}; clamped"
+            v = min(max(v, spec.lo), spec.hi)
+        out[k] = v
+    # Levant bounds from the residual disturbance (still platform: a floor keeps field disturbances in view)
+    l1 = max(levant_safety * res.disturbance["d1_ddot_max_rad_s4"], PARAM_TABLE["ftdo_l1"].default)
+    l2 = max(levant_safety * res.disturbance["d2_dot_max_per_m_s4"], PARAM_TABLE["ftdo_l2"].default)
+    out["ftdo_l1"], out["ftdo_l2"] = l1, l2
+    k1, k2, k3 = (out.get(k, PARAM_TABLE[k].default) for k in ("k1", "k2", "k3"))
+    g1_max = 0.56
+    lam = fmath.gain_check(k1, k2, k3, out["theta2"], out["theta3"], out.get("sf_dmin", 0.0), g1_max)
+    if lam <= 0:
+        lo, hi = k3, 1e4
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if fmath.gain_check(k1, k2, mid, out["theta2"], out["theta3"], out.get("sf_dmin", 0.0), g1_max) > 0:
+                hi = mid
+            else:
+                lo = mid
+        notes["k3"] = f"raised from {k3:.4g} to {hi * 1.05:.4g} so that eq. 29's Lambda is positive definite"
+        out["k3"] = hi * 1.05
+        lam = fmath.gain_check(k1, k2, out["k3"], out["theta2"], out["theta3"], out.get("sf_dmin", 0.0), g1_max)
+    report = {"ftdo_l1": l1, "ftdo_l2": l2, "eq29_lambda_min": lam, "notes": notes}
+    return out, report
+
+
+def _load_signals(d: str) -> ident.Recording:
+    path = os.path.join(d, "signals.npz")
+    if not os.path.isdir(d):
+        raise ident.IdentificationError(f"--log {d}: not a directory")
+    if not os.path.exists(path):
+        raise ident.IdentificationError(f"--log {d}: no signals.npz in it (CAN/SBG log decoding is not implemented)")
+    try:
+        z = np.load(path)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is reported the same way
+        raise ident.IdentificationError(f"{path}: not a readable .npz ({e})") from e
+    missing = [k for k in ("t_s", *ident.CHANNELS) if k not in z.files]
+    if missing:
+        raise ident.IdentificationError(f"{path}: missing array(s) {', '.join(missing)}")
+    kw = {k: z[k] for k in ("t_s", *ident.CHANNELS)}
+    return ident.Recording(spool=z["spool"] if "spool" in z.files else None, source=path, **kw)
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from firmware import calibration
+    from host_tools import sil_ident
+    truth = None
+    if args.sil:
+        rec, truth = sil_ident.simulate_direct(args.scenario, args.seed, params_path=args.params, progress=True)
+        base = sil_ident.nominal_params(args.scenario, args.params)
+        from firmware.params import defaults
+        base = {**defaults(), **base}
+    else:
+        rec = _load_signals(args.log)
+        base = calibration.load(args.calibration) if args.calibration else None
+        if base is None:
+            from firmware.params import defaults
+            base = defaults()
+    if args.save_signals:
+        os.makedirs(args.save_signals, exist_ok=True)
+        np.savez(os.path.join(args.save_signals, "signals.npz"),
+                 **{k: getattr(rec, k) for k in ("t_s", *ident.CHANNELS)}, **({"spool": rec.spool} if rec.spool is not None else {}))
+    res = ident.identify(rec, base, ident.Options(progress=True, fc_hz=args.fc))
+    doc = res.to_json(truth)
+    cal, rep = calibration_from(base, res)
+    doc["calibration"] = rep
+    if args.out:
+        calibration.save(args.out, cal, comment=f"identified by boom-bench identify from {rec.source}")
+        doc["calibration"]["path"] = args.out
+    print(f"{'param':10s} {'value':>12s} {'ci95 lo':>12s} {'ci95 hi':>12s}" + ("  true" if truth else ""))
+    for name, p in doc["params"].items():
+        line = f"{name:10s} {p['value']:12.5g} {p['ci95'][0]:12.5g} {p['ci95'][1]:12.5g}"
+        if "true" in p:
+            line += f"  {p['true']:.5g} ({100 * (p['value'] / p['true'] - 1):+.2f} %)"
+        print(line)
+    print(f"fit R^2: x2 {res.mech.r2:.5f}, x3 {res.hyd.r2:.5f}; cond {res.mech.cond:.3g}, {res.hyd.cond:.3g}; "
+          f"Levant L1 {rep['ftdo_l1']:.3g}, L2 {rep['ftdo_l2']:.3g}; eq. 29 min eig {rep['eq29_lambda_min']:.3g}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh, indent=2, default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else o)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("identify", help="identify theta1..theta6 (eq. 14) and size the observers")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--log", metavar="DIR", help="recording directory (signals.npz)")
+    src.add_argument("--sil", action="store_true", help="run the excitation against the SIL plant")
+    p.add_argument("--params", metavar="FILE", help="plant parameter file for --sil (default: the scenario's)")
+    p.add_argument("--scenario", choices=("lab", "field"), default="lab")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--calibration", metavar="FILE", help="starting calibration (geometry) for --log")
+    p.add_argument("--fc", type=float, default=None, help="equation filter cut-off, Hz (default: automatic)")
+    p.add_argument("--out", metavar="FILE", help="write the identified calibration TOML here")
+    p.add_argument("--save-signals", metavar="DIR", help="also write the recording as DIR/signals.npz")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=_guarded(cmd_identify))
+
+
+def _guarded(fn):
+    def run(args):
+        if getattr(args, "params", None) and not getattr(args, "sil", False):
+            print("boom-bench identify: --params only applies with --sil", file=sys.stderr)
+            return 2
+        try:
+            return fn(args)
+        except ident.IdentificationError as e:
+            print(f"boom-bench identify: {e}", file=sys.stderr)
+            return 3
+    return run
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="boom-bench")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    register(sub)
+    args = ap.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
