@@ -172,3 +172,22 @@ class SbgEmulator:
             p = S.encode_status(ts, GENERAL_OK, 0, 0x3F, 0, None if self.legacy else up,
                                 None if self.legacy else 5)
             self._emit(S.build_frame(S.LOG_STATUS, S.CLASS_LOG_ECOM_0, p), None, now_us)
+
+
+def wait_delivered(emu: SbgEmulator, driver, timeout_s: float = 0.05) -> bool:
+    """Lockstep helper: wait until every byte the emulator wrote is readable on the driver's port.
+
+    A pty hands bytes to the slave side from a kernel worker, so right after ``os.write`` they may not be
+    readable yet; running faster than real time, that lag would become simulated latency and make runs
+    non-deterministic. Call this between ``emu.step`` and ``hal.poll``. Returns False on timeout.
+    """
+    import time
+
+    port = driver.port
+    target = emu.bytes_written
+    deadline = time.monotonic() + timeout_s
+    while driver.parser.bytes_in + port.in_waiting < target:
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0)
+    return True
