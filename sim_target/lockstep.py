@@ -1,0 +1,305 @@
+"""One-process lockstep SIL: plant, device emulators, the real drivers and the firmware core on simulated time.
+
+The buses are python-can ``virtual`` (two Bus objects on one private channel) and the IMU link is a real
+pseudo-terminal opened by pyserial, so every frame and byte goes through the same code as on the machine.
+One millisecond (docs/architecture.md):
+
+    plant.step(valve_emu.u_v, valve_emu.enable)    # t -> t + 1 ms, command held (ZOH)
+    emulators.step(now_us)                         # frames and IMU bytes due now
+    hal.poll(now_us); core.tick(now_us); hal.send(...)
+
+Nothing reads a wall clock, so the same seed gives the same result, byte for byte.
+
+By hand::
+
+    python -c "from sim_target import lockstep as L; print(L.run(L.RunConfig('lab', 'nrcdc')).summary()['metrics'])"
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import random
+import select
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import serial
+
+from firmware.app import App
+from firmware.core import Core
+from firmware.records import Mode
+from hal.bus import open_bus
+from hal.hal import Hal
+from sim_target.excitation import make_excitation
+from sim_target.faults import FaultKnob
+from sim_target.ionode import IoNodeEmulator
+from sim_target.params import load_plant, nominal_calibration
+from sim_target.plant import Plant
+from sim_target.scenarios import SCENARIOS, Scenario
+from sim_target.sbg import Pty, SbgEmulator
+from sim_target.sensors import SensorSuite
+from sim_target.ultrasonic import UltrasonicEmulator
+from sim_target.valve import ValveEmulator
+
+LAWS = ("nrcdc", "flc", "rfc", "vfpi")
+REFERENCES = ("rigid", "passive")  # no controller: unsuspended boom, and the suspension with the valve blocked
+# Model parameters that --param-error perturbs. Geometry (linkage, span, stroke zero) is measured with a
+# rule and by `boom-bench zero`, not identified, so it stays exact.
+PERTURBED = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta6", "a1_m2", "a2_m2", "v01_m3", "v02_m3",
+             "ps_pa", "pr_pa")
+_channel_ids = itertools.count()
+
+
+@dataclass
+class RunConfig:
+    scenario: str
+    controller: str
+    seed: int = 1
+    duration_s: float | None = None
+    param_error: float = 0.0
+    keep_series: bool = False
+    series_every_ms: int = 10
+    faults: dict[str, FaultKnob] = field(default_factory=dict)  # sensor channel or device name -> knob
+    calibration: dict[str, float] | None = None  # controller parameters (default: from the nominal set)
+    plant_file: str | None = None  # plant parameter set (default: the scenario's)
+    arm_at_s: float = 0.3
+
+
+def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
+    """The controller's parameters: the nominal (data-sheet) set, or the truth perturbed by +/-param_error."""
+    if cfg.calibration is not None:
+        return dict(cfg.calibration)
+    if cfg.param_error <= 0.0:
+        return nominal_calibration(ps.nominal)
+    cal = nominal_calibration(ps.truth)
+    rng = random.Random(7919 * cfg.seed + 17)
+    for k in PERTURBED:
+        cal[k] *= 1.0 + rng.uniform(-cfg.param_error, cfg.param_error)
+    return cal
+
+
+class PlantSide:
+    """Plant, sensor models and device emulators on one CAN bus and one serial fd (the `serve` half)."""
+
+    def __init__(self, bus, imu_fd: int, scenario: Scenario, seed: int, controller: str = "nrcdc",
+                 plant_file: str | None = None, faults: dict[str, FaultKnob] | None = None) -> None:
+        self.ps = load_plant(plant_file or scenario.plant)
+        p = self.ps.truth
+        self.excitation = make_excitation(scenario.plant, seed=seed, half_span_m=p["half_span_m"])
+        self.plant = Plant(p, self.excitation, seed=seed, rigid=(controller == "rigid"))
+        self.sensors = SensorSuite(self.plant, p, seed=seed + 1000)
+        self.valve = ValveEmulator(bus, self.plant)
+        self.ionode = IoNodeEmulator(bus, self.sensors)
+        self.ultrasonic = UltrasonicEmulator(bus, self.sensors)
+        self.sbg = SbgEmulator(imu_fd, self.sensors)
+        self.emulators = (self.valve, self.ionode, self.ultrasonic, self.sbg)
+        self.blocked = controller in REFERENCES
+        for name, knob in (faults or {}).items():
+            self.set_fault(name, knob)
+
+    def set_fault(self, name: str, knob: FaultKnob) -> None:
+        models = self.sensors.models()
+        if name in models:
+            models[name].knob = knob
+        elif hasattr(self, name) and hasattr(getattr(self, name), "knob"):
+            getattr(self, name).knob = knob
+        else:
+            raise ValueError(f"no sensor or device named {name!r}; known: {', '.join(list(models) + ['valve', 'ionode', 'ultrasonic', 'sbg'])}")
+
+    def step(self, now_us: int) -> None:
+        v = self.valve
+        if self.blocked:
+            self.plant.step(0.0, False)
+        else:
+            self.plant.step(v.u_v, v.enable)
+        for emu in self.emulators:
+            emu.step(now_us)
+
+
+class Rig:
+    """The whole one-process SIL: use as a context manager; ``step()`` advances 1 ms."""
+
+    def __init__(self, cfg: RunConfig) -> None:
+        if cfg.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
+        if cfg.controller not in LAWS + REFERENCES:
+            raise ValueError(f"unknown controller {cfg.controller!r}; choose one of {', '.join(LAWS + REFERENCES)}")
+        self.cfg = cfg
+        self.scenario = SCENARIOS[cfg.scenario]
+        channel = f"sil-{os.getpid()}-{next(_channel_ids)}"
+        self._closers: list[Callable[[], None]] = []
+        try:
+            self.bus_plant = open_bus(f"interface=virtual,channel={channel}")
+            self._closers.append(self.bus_plant.shutdown)
+            self.bus_ctrl = open_bus(f"interface=virtual,channel={channel}")
+            self._closers.append(self.bus_ctrl.shutdown)
+            self.pty = Pty()
+            self._closers.append(self.pty.close)
+            self.serial = serial.Serial(self.pty.path, baudrate=115200, timeout=0)
+            self._closers.insert(0, self.serial.close)
+            self.side = PlantSide(self.bus_plant, self.pty.master, self.scenario, cfg.seed, cfg.controller,
+                                  cfg.plant_file, cfg.faults)
+            law = cfg.controller if cfg.controller in LAWS else "nrcdc"
+            self.core = Core(controller_params(self.side.ps, cfg), law=law)
+            sc = self.scenario
+            self.core.set_reference(sc.reference, **sc.reference_args)
+            self.hal = Hal(self.bus_ctrl, self.serial, self.core.inputs)
+            self.app = App(self.hal, self.core)
+        except BaseException:
+            self.close()
+            raise
+        self.k = 0
+        self._serial_seen = 0
+        self.serial_stalls = 0
+        self.armed = False
+        self.arm_refusals = 0
+        self.wants_arm = cfg.controller in LAWS
+
+    @property
+    def now_us(self) -> int:
+        return self.k * 1000
+
+    def _serial_barrier(self) -> None:
+        """Wait until the kernel has moved every byte the IMU emulator wrote to the pty's slave side.
+
+        A pty hands bytes over in a kernel worker, tens of ms later on a busy machine; lockstep must see
+        them in the millisecond they were sent, or the result would depend on the machine's load.
+        """
+        need = self.side.sbg.bytes_written - self._serial_seen
+        if need <= 0:
+            return
+        ser = self.serial
+        for _ in range(100_000):
+            if ser.in_waiting >= need:
+                break
+            select.select([ser.fileno()], [], [], 0.001)
+        else:
+            self.serial_stalls += 1
+        self._serial_seen = self.side.sbg.bytes_written
+
+    def step(self) -> None:
+        self.k += 1
+        now = self.k * 1000
+        self.side.step(now)
+        self._serial_barrier()
+        self.app.step(now)
+        if self.wants_arm and not self.armed and now >= self.cfg.arm_at_s * 1e6 and self.k % 50 == 0:
+            self.armed = self.core.arm()
+            self.arm_refusals += not self.armed
+
+    def target_rad(self) -> float:
+        """The true target: the bench trajectory, or the ground line under the boom (terrain following)."""
+        sc = self.scenario
+        if sc.reference == "sine":
+            a = sc.reference_args
+            return a["amplitude_rad"] * math.sin(a["freq_rad_s"] * self.k * 1e-3)
+        return self.side.plant.target_beta_rad
+
+    def close(self) -> None:
+        for c in self._closers:
+            try:
+                c()
+            except Exception:
+                pass
+        self._closers.clear()
+
+    def __enter__(self) -> Rig:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class RunResult:
+    def __init__(self, cfg: RunConfig, scenario: Scenario, duration_s: float) -> None:
+        self.cfg = cfg
+        self.scenario = scenario
+        self.duration_s = duration_s
+        self.t0, self.t1 = scenario.window(duration_s)
+        self.err_true = array("d")  # within the metric window, 1 ms
+        self.err_meas = array("d")
+        self.sat = 0
+        self.n = 0
+        self.series: dict[str, array] = {k: array("d") for k in (
+            "t_s", "err_true_rad", "err_meas_rad", "beta_rad", "target_rad", "phi_rad", "u_v",
+            "tip_left_m", "tip_right_m")}
+        self.modes: dict[str, int] = {}
+        self.roll_max_rad = 0.0
+        self.arm_refusals = 0
+        self.spray: dict | None = None
+        self.tips: tuple[array, array] = (array("d"), array("d"))
+
+    def summary(self) -> dict:
+        from host_tools.metrics import roll_metrics_deg
+        if len(self.err_true) == 0:
+            raise RuntimeError(f"{self.cfg.controller}: no samples in the metric window {self.t0:.1f}-{self.t1:.1f} s")
+        m = roll_metrics_deg(self.err_true)
+        mm = roll_metrics_deg(self.err_meas)
+        out = {"excitation": {"roll_max_deg": math.degrees(self.roll_max_rad)},
+               "metrics": {**{k: m[k] for k in ("Me_deg", "mu_deg", "sigma_deg", "rms_deg")},
+                           "sat_pct": 100.0 * self.sat / max(1, self.n),
+                           "measured": {k: mm[k] for k in ("Me_deg", "mu_deg", "sigma_deg")},
+                           "modes": self.modes, "arm_refusals": self.arm_refusals},
+               "spray": self.spray}
+        if self.cfg.keep_series:
+            out["series"] = {k: list(v) for k, v in self.series.items()}
+        return out
+
+
+def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunResult:
+    """Run one controller on one scenario; metrics over the scenario's window."""
+    sc = SCENARIOS[cfg.scenario] if cfg.scenario in SCENARIOS else None
+    if sc is None:
+        raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    duration = sc.duration_s if cfg.duration_s is None else cfg.duration_s
+    n_steps = int(round(duration * 1000))
+    res = RunResult(cfg, sc, duration)
+    every = max(1, cfg.series_every_ms)
+    report_every = max(1, n_steps // 50)
+    with Rig(cfg) as rig:
+        plant, tel, core = rig.side.plant, rig.core.telemetry, rig.core
+        t0_k, t1_k = int(res.t0 * 1000), int(res.t1 * 1000)
+        u_lim = 0.999 * core.u_max
+        modes: dict[int, int] = {}
+        tl, tr = res.tips
+        for k in range(1, n_steps + 1):
+            rig.step()
+            target = rig.target_rad()
+            beta = plant.beta_rad
+            e_true = beta - target
+            e_meas = tel.beta_rad - tel.x1d_rad
+            modes[core.sup.mode] = modes.get(core.sup.mode, 0) + 1
+            phi = plant.phi_rad
+            if abs(phi) > res.roll_max_rad:
+                res.roll_max_rad = abs(phi)
+            if t0_k <= k <= t1_k:
+                res.err_true.append(e_true)
+                res.err_meas.append(e_meas)
+                res.n += 1
+                res.sat += abs(core.command.u_v) >= u_lim
+                if sc.spray and k % 10 == 0:
+                    tl.append(plant.tip_left_height_m)
+                    tr.append(plant.tip_right_height_m)
+            if cfg.keep_series and k % every == 0:
+                s = res.series
+                s["t_s"].append(k * 1e-3)
+                s["err_true_rad"].append(e_true)
+                s["err_meas_rad"].append(e_meas)
+                s["beta_rad"].append(beta)
+                s["target_rad"].append(target)
+                s["phi_rad"].append(phi)
+                s["u_v"].append(core.command.u_v)
+                s["tip_left_m"].append(plant.tip_left_height_m)
+                s["tip_right_m"].append(plant.tip_right_height_m)
+            if progress is not None and k % report_every == 0:
+                progress(k / n_steps)
+        res.modes = {Mode(m).name: n for m, n in sorted(modes.items())}
+        res.arm_refusals = rig.arm_refusals
+        if sc.spray:
+            from sim_target import spray
+            speed = getattr(rig.side.excitation, "speed_m_s", 4.0 / 3.6)
+            res.spray = {"cv_pct": spray.cv_table(tl, tr, 0.01, speed, rig.side.ps.truth["half_span_m"])}
+    return res
