@@ -1,0 +1,213 @@
+"""``boom-bench``: bench tool entry point (argparse subcommands).
+
+Built in here: ``decode FILE [--json PATH]`` (CAN logs .log/.asc/.blf/... through python-can's readers, raw
+sbgECom captures) and ``busload [--json PATH]``. Other modules add subcommands with
+``register(subparsers)`` (each sets ``func`` via ``set_defaults``); list them in ``PLUGINS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib
+import json
+import re
+import sys
+
+PLUGINS = ("host_tools.bench_cli_identify",)
+CAN_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
+BITRATES = (250_000, 500_000, 1_000_000)
+
+_UNIT_SUFFIX = {"m": "m", "Pa": "pa", "V": "v", "%": "pct", "s": "s", "rad": "rad", "rad/s": "rad_s"}
+
+
+def snake(name: str, unit: str = "") -> str:
+    s = re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name).lower()
+    suffix = _UNIT_SUFFIX.get(unit, re.sub(r"\W+", "_", unit).strip("_").lower())
+    return f"{s}_{suffix}" if suffix else s
+
+
+# ---- decode ----------------------------------------------------------------------------------------
+
+def decode_can_log(path: str):
+    """Yield (record, kind) for each frame of a python-can readable log; kind is ok/unknown/error."""
+    import can
+
+    from hal import protocol as P
+
+    names = {c.frame_id: {s.name: snake(s.name, s.unit) for s in c.signals} for c in P.CODECS.values()}
+    with can.LogReader(path) as reader:
+        for msg in reader:
+            ts_us = int(round(msg.timestamp * 1e6))
+            if msg.is_error_frame:
+                yield {"source": "can", "name": "ERROR_FRAME",
+                       "fields": {"ts_us": ts_us, "error_flags": msg.arbitration_id}}, "error"
+                continue
+            codec = None if msg.is_extended_id else P.BY_ID.get(msg.arbitration_id)
+            if codec is None or len(msg.data) != codec.length:
+                yield {"source": "can", "name": f"ID_{msg.arbitration_id:X}",
+                       "fields": {"ts_us": ts_us, "dlc": msg.dlc, "data_hex": bytes(msg.data).hex()}}, "unknown"
+                continue
+            fields = {"ts_us": ts_us}
+            nm = names[codec.frame_id]
+            for sig, v in zip(codec.names, codec.decode(bytes(msg.data))):
+                fields[nm[sig]] = v
+            yield {"source": "can", "name": codec.name, "fields": fields}, "ok"
+
+
+def decode_sbg_file(path: str, stats: dict):
+    from hal import sbg as S
+
+    out = []
+
+    def on_frame(msg, cls, buf, off, n):
+        payload = bytes(buf[off:off + n])
+        d = S.decode_payload(msg, cls, payload)
+        if d is None:
+            out.append({"source": "sbg", "name": f"MSG_{cls:02X}_{msg:02X}",
+                        "fields": {"msg_class": cls, "msg_id": msg, "length": n}})
+        else:
+            out.append({"source": "sbg", "name": d[0], "fields": d[1]})
+
+    p = S.SbgParser(on_frame)
+    with open(path, "rb") as fh:
+        while chunk := fh.read(65536):
+            p.feed(chunk)
+    p.flush()
+    stats.update({"sbg_frames": p.frames, "crc_errors": p.crc_errors, "etx_errors": p.etx_errors,
+                  "bad_headers": p.bad_headers, "bytes": p.bytes_in, "bytes_dropped": p.bytes_dropped})
+    return out
+
+
+def is_can_log(path: str) -> bool:
+    low = path.lower()
+    if low.endswith(".raw") or low.endswith(".bin"):
+        return False
+    return low.endswith(CAN_SUFFIXES)
+
+
+def decode_file(path: str) -> dict:
+    stats: dict = {"file": path}
+    if is_can_log(path):
+        frames = []
+        kinds = {"ok": 0, "unknown": 0, "error": 0}
+        for rec, kind in decode_can_log(path):
+            frames.append(rec)
+            kinds[kind] += 1
+        stats.update({"can_frames": len(frames), "decoded": kinds["ok"], "unknown": kinds["unknown"],
+                      "error_frames": kinds["error"]})
+    else:
+        frames = decode_sbg_file(path, stats)
+    by_name: dict[str, int] = {}
+    for f in frames:
+        by_name[f["name"]] = by_name.get(f["name"], 0) + 1
+    stats["frames"] = len(frames)
+    stats["by_name"] = by_name
+    return {"frames": frames, "stats": stats}
+
+
+def write_csv(result: dict, out) -> None:
+    cols: dict[str, None] = {}
+    for f in result["frames"]:
+        for k in f["fields"]:
+            cols.setdefault(k, None)
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(["source", "name", *cols])
+    for f in result["frames"]:
+        fl = f["fields"]
+        w.writerow([f["source"], f["name"], *(fl.get(k, "") for k in cols)])
+
+
+def _json_safe(obj):
+    if isinstance(obj, float) and obj != obj:
+        return None
+    if isinstance(obj, float) and obj in (float("inf"), float("-inf")):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def write_json(obj, path: str) -> None:
+    text = json.dumps(_json_safe(obj), indent=1, allow_nan=False)
+    if path == "-":
+        sys.stdout.write(text + "\n")
+    else:
+        with open(path, "w") as fh:
+            fh.write(text + "\n")
+
+
+def cmd_decode(args) -> int:
+    try:
+        result = decode_file(args.file)
+    except OSError as exc:
+        print(f"boom-bench decode: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        write_json(result, args.json)
+    else:
+        write_csv(result, sys.stdout)
+    st = result["stats"]
+    print(f"boom-bench decode: {st['frames']} frames from {args.file}", file=sys.stderr)
+    return 0
+
+
+# ---- busload ---------------------------------------------------------------------------------------
+
+def busload() -> dict:
+    from hal import protocol as P
+
+    msgs = []
+    for m in P.DB.messages:
+        bits = P.frame_bits(m.length, m.is_extended_frame)
+        rate = 1000.0 / m.cycle_time if m.cycle_time else 0.0
+        msgs.append({"name": m.name, "id": m.frame_id, "dlc": m.length, "cycle_ms": m.cycle_time,
+                     "frames_per_s": rate, "worst_case_bits": bits})
+    return {"load_pct": {str(b): round(P.bus_load_pct(b), 3) for b in BITRATES},
+            "bitrate": P.BITRATE, "frames_per_s": sum(m["frames_per_s"] for m in msgs),
+            "formula": "C = g + 8s + 13 + floor((g + 8s - 1)/4), g = 34 (11-bit) / 54 (29-bit)",
+            "messages": msgs}
+
+
+def cmd_busload(args) -> int:
+    res = busload()
+    if args.json:
+        write_json(res, args.json)
+    print(f"{'message':<14}{'id':>6}{'dlc':>5}{'cycle ms':>10}{'bits':>6}")
+    for m in res["messages"]:
+        print(f"{m['name']:<14}{m['id']:>#6x}{m['dlc']:>5}{m['cycle_ms']:>10}{m['worst_case_bits']:>6}")
+    print(f"{res['frames_per_s']:.0f} frames/s; worst-case load: "
+          + ", ".join(f"{int(k) // 1000} kbit/s {v:.1f} %" for k, v in res["load_pct"].items()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="boom-bench", description="bench tools for the boom-roll controller")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("decode", help="decode a CAN log or a raw sbgECom capture to CSV (or JSON)")
+    p.add_argument("file")
+    p.add_argument("--json", metavar="PATH", help="write JSON here ('-' for stdout) instead of CSV")
+    p.set_defaults(func=cmd_decode)
+    p = sub.add_parser("busload", help="worst-case bus load of the DBC rate plan")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=cmd_busload)
+    for mod in PLUGINS:
+        try:
+            m = importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+            continue
+        m.register(sub)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
