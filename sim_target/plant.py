@@ -68,6 +68,8 @@ class Plant:
         self.p2 = 0.5 * self.ps
         self.p1 = self.p2 * self.a2 / self.a1
         self._xref = 0.0
+        self._bk = -1
+        self._bcache = (0.0, 0.0, 0.0, 0.0, 0.0)
         self._deriv = self._make_deriv()
         phi, phid, _, _ = self.exc.at_index(0)
         if rigid:
@@ -210,8 +212,11 @@ class Plant:
         else:
             xref = 0.0
         self._xref = xref
-        phi0, phid0, ax0, ay0, pdd0 = self._base(k)
-        phi1, phid1, ax1, ay1, pdd1 = self._base(k + 1)
+        b0 = self._bcache if self._bk == k else self._base(k)
+        b1 = self._base(k + 1)
+        self._bk, self._bcache = k + 1, b1                  # reused as the next step's start
+        phi0, phid0, ax0, ay0, pdd0 = b0
+        phi1, phid1, ax1, ay1, pdd1 = b1
         n = self.substeps
         h = DT_S / n
         h2, h6 = 0.5 * h, h / 6.0
