@@ -121,7 +121,7 @@ def test_safe_latches_and_reset_only_when_green():
     c.tick(now)  # still stale
     assert not c.reset()
     assert c.mode == Mode.SAFE
-    for k in range(5):  # signal back: still latched (no automatic restart)
+    for _k in range(5):  # signal back: still latched (no automatic restart)
         now += 1000
         feed(c, now)
         c.tick(now)
@@ -135,7 +135,7 @@ def test_safe_latches_and_reset_only_when_green():
 def test_one_tip_lost_degrades_and_recovers():
     c = armed_core()
     now = 31_000
-    for k in range(200):
+    for _k in range(200):
         now += 1000
         feed(c, now, skip=("tip_left_m",))
         c.tick(now)
@@ -150,7 +150,7 @@ def test_one_tip_lost_degrades_and_recovers():
 def test_pressures_lost_degrades_to_pressure_free_law():
     c = armed_core()
     now = 31_000
-    for k in range(40):
+    for _k in range(40):
         now += 1000
         feed(c, now, skip=("p_a_pa",))
         c.tick(now)
