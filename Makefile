@@ -19,8 +19,8 @@ test: setup
 	$(VPY) -m pytest -q
 
 sim: setup
-	$(VPY) -m sim_target.cli compare --scenario lab --report out/lab --json out/lab.json
-	$(VPY) -m sim_target.cli compare --scenario field --report out/field --json out/field.json
+	$(VENV)/bin/boom-sim compare --scenario lab --report out/lab --json out/lab.json
+	$(VENV)/bin/boom-sim compare --scenario field --report out/field --json out/field.json
 
 bench: setup
 	$(VPY) -m host_tools.bench --json bench.json

@@ -38,8 +38,8 @@ from sim_target.faults import FaultKnob
 from sim_target.ionode import IoNodeEmulator
 from sim_target.params import load_plant, nominal_calibration
 from sim_target.plant import Plant
-from sim_target.scenarios import SCENARIOS, Scenario
 from sim_target.sbg import Pty, SbgEmulator
+from sim_target.scenarios import SCENARIOS, Scenario
 from sim_target.sensors import SensorSuite
 from sim_target.ultrasonic import UltrasonicEmulator
 from sim_target.valve import ValveEmulator

@@ -1,0 +1,88 @@
+"""SIL through the real drivers: determinism, the compare contract, and the paper's Tables 2-4 claims."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from host_tools import compare as cmp
+from host_tools.sim_cli import main as boom_sim
+from sim_target import lockstep as L
+
+pytestmark = pytest.mark.sil
+
+
+def test_lockstep_same_seed_same_bytes():
+    a = L.run(L.RunConfig("lab", "nrcdc", seed=3, duration_s=2.0)).summary()
+    b = L.run(L.RunConfig("lab", "nrcdc", seed=3, duration_s=2.0)).summary()
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    c = L.run(L.RunConfig("lab", "nrcdc", seed=4, duration_s=2.0)).summary()
+    assert json.dumps(a, sort_keys=True) != json.dumps(c, sort_keys=True)  # the seed does matter
+
+
+def test_lockstep_arms_and_tracks_through_the_drivers():
+    res = L.run(L.RunConfig("lab", "nrcdc", duration_s=4.0))
+    s = res.summary()
+    assert s["metrics"]["modes"].get("ACTIVE", 0) > 3000, s["metrics"]["modes"]
+    assert "SAFE" not in s["metrics"]["modes"]
+    # the measured error is what the drivers decoded: close to the truth, not identical (sensor noise)
+    assert s["metrics"]["measured"]["Me_deg"] != s["metrics"]["Me_deg"]
+    assert abs(s["metrics"]["measured"]["mu_deg"] - s["metrics"]["mu_deg"]) < 0.2
+
+
+def test_compare_cli_writes_the_design_json(tmp_path, capsys):
+    path = tmp_path / "lab.json"
+    assert boom_sim(["compare", "--scenario", "field", "--controllers", "nrcdc,rigid", "--duration", "12",
+                     "--jobs", "1", "--json", str(path), "--report", str(tmp_path / "rep")]) == 0
+    doc = json.loads(path.read_text())
+    assert set(doc) >= {"scenario", "seed", "duration_s", "param_error", "excitation", "controllers", "spray"}
+    assert doc["scenario"] == "field" and doc["duration_s"] == 12.0
+    for name in ("nrcdc", "rigid"):
+        m = doc["controllers"][name]
+        assert set(m) >= {"Me_deg", "mu_deg", "sigma_deg", "rms_deg", "sat_pct", "measured"}
+        assert set(m["measured"]) == {"Me_deg", "mu_deg", "sigma_deg"}
+        assert set(doc["spray"][name]["cv_pct"]) == {"L2", "L3", "L4", "R2", "R3", "R4"}
+    out = capsys.readouterr().out
+    assert "nrcdc" in out and "Me/deg" in out
+    rep = (tmp_path / "rep" / "report.md").read_text()
+    assert "fig8_boom_vs_chassis.png" in rep and (tmp_path / "rep" / "table4_spray_cv.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--param-error", "1.5"], ["1.5", "fraction"]),
+    (["--controllers", "nrcdc,pid"], ["pid", "nrcdc,flc"]),
+    (["--duration", "-3"], ["-3", "positive"]),
+])
+def test_compare_cli_rejects_bad_input(argv, words, capsys):
+    with pytest.raises(SystemExit) as e:
+        boom_sim(["compare", "--scenario", "lab", *argv])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    for w in words:
+        assert w in err
+
+
+@pytest.mark.slow
+def test_lab_table2_claims():
+    doc = cmp.compare("lab", ("nrcdc", "flc", "rfc", "vfpi"), seed=1, progress=False)
+    c = doc["controllers"]
+    n = c["nrcdc"]
+    assert n["Me_deg"] <= 0.134  # the paper's own lab figure
+    for other in ("flc", "rfc", "vfpi"):
+        for k in ("Me_deg", "mu_deg", "sigma_deg"):
+            assert n[k] <= c[other][k], (other, k)
+    assert n["Me_deg"] <= 0.5 * c["vfpi"]["Me_deg"] and n["Me_deg"] <= 0.5 * c["rfc"]["Me_deg"]
+
+
+@pytest.mark.slow
+def test_field_table3_table4_claims():
+    doc = cmp.compare("field", ("nrcdc", "flc", "vfpi", "rigid"), seed=1, progress=False)
+    c = doc["controllers"]
+    assert doc["excitation"]["roll_max_deg"] >= 5.0
+    n = c["nrcdc"]["Me_deg"]
+    assert n <= 1.246  # the paper's field figure
+    assert n <= 0.5 * c["flc"]["Me_deg"] and n <= 0.5 * c["vfpi"]["Me_deg"]
+    assert n <= 0.25 * c["rigid"]["Me_deg"]
+    for k, v in doc["spray"]["nrcdc"]["cv_pct"].items():
+        assert v < doc["spray"]["rigid"]["cv_pct"][k], k
