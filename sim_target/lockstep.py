@@ -48,7 +48,7 @@ LAWS = ("nrcdc", "flc", "rfc", "vfpi")
 REFERENCES = ("rigid", "passive")  # no controller: unsuspended boom, and the suspension with the valve blocked
 # Model parameters that --param-error perturbs. Geometry (linkage, span, stroke zero) is measured with a
 # rule and by `boom-bench zero`, not identified, so it stays exact.
-PERTURBED = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta6", "a1_m2", "a2_m2", "v01_m3", "v02_m3",
+PERTURBED = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta6", "i_p_kgm2", "a1_m2", "a2_m2", "v01_m3", "v02_m3",
              "ps_pa", "pr_pa")
 _channel_ids = itertools.count()
 

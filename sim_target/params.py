@@ -29,6 +29,8 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
     _S("pendulum_cog_m", "m", 0.49, 0.0, 5.0, "pendulum CoG below O, lc"),
     _S("pendulum_inertia_cog_kgm2", "kg m2", 6.4, 0.0, 1e3, "pendulum inertia about its CoG, J_c"),
     _S("pivot_height_m", "m", 1.5, 0.1, 5.0, "O above the chassis/platform roll axis, h_O"),
+    _S("floor_below_axis_m", "m", 0.0, 0.0, 5.0,
+       "ground (or bench target plates) below the roll axis plane: the tip sensors' zero"),
     _S("half_span_m", "m", 14.0, 1.0, 30.0, "boom half-span (P to a tip)"),
     _S("mount_stiffness_nm_rad", "N m/rad", 7.28e5, 0.0, 1e8, "pendulum mount stiffness K_O on vartheta-phi"),
     _S("mount_damping_nms_rad", "N m s/rad", 3.97e5, 0.0, 1e8, "pendulum mount damping C_O on vartheta-phi"),
@@ -182,4 +184,5 @@ def nominal_calibration(nominal: Mapping[str, float]) -> dict[str, float]:
         "v02_m3": p["dead_volume_b_m3"] + a2 * (slen - s0),
         "ps_pa": p["supply_pressure_pa"], "pr_pa": p["return_pressure_pa"],
         "u_max_v": p["u_max_v"], "half_span_m": p["half_span_m"],
+        "i_p_kgm2": ip, "stroke_max_m": slen,
     }

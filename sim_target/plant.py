@@ -335,7 +335,8 @@ class Plant:
         yl = py - s * math.sin(self.be)
         yr = py + s * math.sin(self.be)
         t = self.t_s
-        return yl - self.exc.ground_left_m(t), yr - self.exc.ground_right_m(t)
+        f = self.p["floor_below_axis_m"]
+        return yl + f - self.exc.ground_left_m(t), yr + f - self.exc.ground_right_m(t)
 
     @property
     def tip_left_height_m(self) -> float:
