@@ -38,6 +38,20 @@ class DriverStats:
         "bus_errors",
         "bus_off",
     )
+    frames: int
+    ok: int
+    wrong_dlc: int
+    e2e_errors: int
+    repeated: int
+    invalid: int
+    lost: int
+    range_errors: int
+    device_errors: int
+    timeouts: int
+    unknown_ids: int
+    send_failures: int
+    bus_errors: int
+    bus_off: int
 
     def __init__(self) -> None:
         for name in self.__slots__:

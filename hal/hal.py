@@ -9,6 +9,8 @@ unknown IDs and bus-off are counted in ``hal.stats`` and folded into ``inputs.li
 
 from __future__ import annotations
 
+from typing import Any
+
 import can
 
 from firmware.records import Inputs, ValveCommand
@@ -40,7 +42,7 @@ class Hal:
         self.drivers = (self.valve, self.ionode, self.ultrasonic)
         self.stats = DriverStats()  # bus-level: frames, unknown_ids, bus_errors, bus_off, send_failures
         self.foreign = 0  # frames with one of our own TX IDs sent by another node (masquerade)
-        self._dispatch: dict[int, object] = {}
+        self._dispatch: dict[int, Any] = {}
         for d in self.drivers:
             self._dispatch.update(d.handlers())
         for c in (P.VALVE_CMD, P.CTRL_STATUS, P.DTC):
@@ -58,9 +60,11 @@ class Hal:
         self._status_vals = [0] * len(P.CTRL_STATUS.names)
         self._dtc_msg = can.Message(arbitration_id=P.DTC.frame_id, is_extended_id=False,
                                     data=bytearray(P.DTC.length))
-        self._dtc_vals = [0, 0, 0, 0, 0.0]
+        self._dtc_vals: list[float] = [0, 0, 0, 0, 0.0]
         self._dtc_reported = 0
         self.dtc_occurrences = [0] * 32
+        self.tap = None  # optional callable(msg, now_us, tx): a recorder's view of every frame in and out
+        self._tx_us = 0
 
     # -- receive --
     def _on_foreign(self, data, now_us: int) -> None:
@@ -105,6 +109,8 @@ class Hal:
                     break
                 if msg is None:
                     break
+                if self.tap is not None:
+                    self.tap(msg, now_us, False)
                 dispatch(msg, now_us)
                 n += 1
             if now_us >= self._next_state_us:
@@ -133,6 +139,8 @@ class Hal:
             self.stats.send_failures += 1
             self.link.send_failures += 1
             return False
+        if self.tap is not None:
+            self.tap(msg, self._tx_us, True)
         return True
 
     @staticmethod
@@ -145,10 +153,12 @@ class Hal:
         return -1
 
     def send(self, command: ValveCommand, telemetry, now_us: int) -> None:
+        self._tx_us = now_us
         nxt = self._due(now_us, self._next_cmd_us, self._cmd_period)
         if nxt >= 0:
             self._next_cmd_us = nxt
-            self.valve.send_command(self.bus, command, now_us)
+            if self.valve.send_command(self.bus, command, now_us) and self.tap is not None:
+                self.tap(self.valve._msg, now_us, True)
         if telemetry is None:
             return
         nxt = self._due(now_us, self._next_status_us, self._status_period)
@@ -172,13 +182,13 @@ class Hal:
             active = bool(int(telemetry.faults) & bit)
             if active:
                 self.dtc_occurrences[idx] = min(255, self.dtc_occurrences[idx] + 1)
-            v = self._dtc_vals
-            v[0] = DTC_BASE + idx
-            v[1] = _FMI_BY_BIT.get(idx, 31)
-            v[2] = 1 if active else 0
-            v[3] = self.dtc_occurrences[idx]
-            v[4] = now_us * 1e-6
-            P.DTC.encode_into(self._dtc_msg.data, v)
+            dv = self._dtc_vals
+            dv[0] = DTC_BASE + idx
+            dv[1] = _FMI_BY_BIT.get(idx, 31)
+            dv[2] = 1 if active else 0
+            dv[3] = self.dtc_occurrences[idx]
+            dv[4] = now_us * 1e-6
+            P.DTC.encode_into(self._dtc_msg.data, dv)
             if self._send(self._dtc_msg):
                 self._dtc_reported ^= bit
 

@@ -19,6 +19,7 @@ import math
 import os
 import struct
 from dataclasses import dataclass
+from typing import Any
 
 import cantools
 
@@ -56,6 +57,19 @@ class Codec:
         "hi",
         "comment",
     )
+    name: str
+    frame_id: int
+    length: int
+    cycle_us: int
+    data_id: int
+    signals: tuple
+    names: tuple
+    struct: Any
+    decode: Any
+    encode_into: Any
+    lo: tuple
+    hi: tuple
+    comment: str
 
     def index(self, signal: str) -> int:
         return self.names.index(signal)
@@ -95,7 +109,7 @@ def _build(msg) -> Codec:
         )
     # containers: byte offset -> (struct code, size); bit fields share a 'B' container
     containers: dict[int, tuple[str, int]] = {}
-    where = []  # per signal: (container byte offset, shift, mask or None)
+    where: list[tuple[int, int, int | None]] = []  # per signal: (container byte offset, shift, mask or None)
     for s in sigs:
         if s.start % 8 == 0 and s.length in (8, 16, 32):
             byte = s.start // 8
@@ -112,12 +126,12 @@ def _build(msg) -> Codec:
         else:
             raise ValueError(f"{msg.name}.{s.name}: layout not supported by the struct codec")
     fmt = "<"
-    order = []
+    order: list[int] = []
     b = 0
     while b < msg.length:
         if b in containers:
-            code, size = containers[b]
-            fmt += code
+            ccode, size = containers[b]
+            fmt += ccode
             order.append(b)
             b += size
         else:

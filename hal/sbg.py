@@ -366,6 +366,19 @@ class SbgCommandError(RuntimeError):
 class SbgStats:
     __slots__ = ("frames", "euler", "imu", "status", "utc", "acks", "unknown", "too_short", "old_ts",
                  "invalid_solution", "imu_invalid", "range_errors", "read_errors")
+    frames: int
+    euler: int
+    imu: int
+    status: int
+    utc: int
+    acks: int
+    unknown: int
+    too_short: int
+    old_ts: int
+    invalid_solution: int
+    imu_invalid: int
+    range_errors: int
+    read_errors: int
 
     def __init__(self) -> None:
         for name in self.__slots__:
@@ -409,6 +422,7 @@ class SbgDriver:
         self.gps_tow_ms = -1
         self.last_ack: tuple[int, int, int] | None = None
         self.acks = 0
+        self.tap = None  # optional callable(bytes): a recorder's copy of every byte read (hal.logdir)
         self._handlers = {
             (CLASS_LOG_ECOM_0 << 8) | LOG_EKF_EULER: self._on_euler,
             (CLASS_LOG_ECOM_0 << 8) | LOG_IMU_SHORT: self._on_imu,
@@ -431,6 +445,8 @@ class SbgDriver:
             return 0
         if not data:
             return 0
+        if self.tap is not None:
+            self.tap(data)
         return self.feed(data, now_us)
 
     def feed(self, data, now_us: int) -> int:
