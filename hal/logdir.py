@@ -1,0 +1,164 @@
+"""LogDir: the recording of one run in one directory (what ``boom-bench excite`` and the SIL leave behind).
+
+    DIR/can.log     every CAN frame received and sent, python-can writer chosen by extension (default
+                    candump text ``.log``; ``.asc``/``.blf`` also work); timestamps are controller-clock
+                    seconds (``now_us * 1e-6``), the same clock as seam.bin
+    DIR/imu.sbg     the raw sbgECom bytes exactly as the SBG driver read them (``boom-bench decode`` reads it)
+    DIR/seam.bin    the core-seam log (``firmware.seamlog``): decoded inputs, operator calls, commands
+    DIR/meta.json   what ran (written atomically at start with ``"complete": false`` and again at close)
+
+Text logs and the seam log are flushed at least once a second of controller time, so a SIGKILL leaves
+readable files (the last partial line or record is ignored by the readers). Attach with
+``LogDir.attach(app, hal, core, law=..., params=..., reference=...)``; the drivers only tee through their
+optional ``tap`` hooks, so a run without a LogDir pays one ``is None`` test per poll.
+
+By hand::
+
+    with LogDir("run1") as ld:
+        seam = ld.attach(app, hal, core, law="nrcdc", params=params)
+        ... app.step(now_us) ...
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+
+import can
+
+from firmware.seamlog import SeamWriter
+
+CAN_DEFAULT = "can.log"
+SBG_NAME = "imu.sbg"
+SEAM_NAME = "seam.bin"
+META_NAME = "meta.json"
+TEXT_CAN = (".log", ".asc")
+
+
+def write_json_atomic(path: str, obj) -> None:
+    """Temp file in the same directory, fsync, os.replace."""
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=d)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(obj, fh, indent=2, sort_keys=True)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+class LogDir:
+    """Recorder for one run; a context manager. ``can_name`` picks the python-can writer by extension."""
+
+    def __init__(self, path: str, can_name: str = CAN_DEFAULT, meta: dict | None = None,
+                 flush_us: int = 1_000_000) -> None:
+        ext = os.path.splitext(can_name)[1].lower()
+        if ext not in (".log", ".asc", ".blf"):
+            raise ValueError(f"CAN log name {can_name!r}: extension must be .log (candump), .asc or .blf")
+        os.makedirs(path, exist_ok=True)
+        self.path = path
+        self.can_path = os.path.join(path, can_name)
+        self.sbg_path = os.path.join(path, SBG_NAME)
+        self.seam_path = os.path.join(path, SEAM_NAME)
+        self.meta_path = os.path.join(path, META_NAME)
+        self.meta = {"schema": "openboom.logdir", "schema_version": 1, "files": {
+            "can": can_name, "sbg": SBG_NAME, "seam": SEAM_NAME}, "started_unix_s": time.time(),
+            "complete": False, **(meta or {})}
+        self._flush_us = flush_us
+        self._last_flush_us = 0
+        self._can_text = ext in TEXT_CAN
+        self.can_writer = can.Logger(self.can_path)
+        self.sbg_fh = open(self.sbg_path, "wb")
+        self.seam_fh = open(self.seam_path, "wb")
+        self.seam: SeamWriter | None = None
+        self.frames = 0
+        self.sbg_bytes = 0
+        self._prev_on_tick = None
+        self._closed = False
+        write_json_atomic(self.meta_path, self.meta)
+
+    # -- taps (called from the drivers) ----------------------------------------------------------------
+    def can_tap(self, msg: can.Message, now_us: int, tx: bool) -> None:
+        copy = can.Message(timestamp=now_us * 1e-6, arbitration_id=msg.arbitration_id,
+                           is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                           is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
+                           is_rx=not tx, channel="can0", is_fd=msg.is_fd)
+        self.can_writer.on_message_received(copy)
+        self.frames += 1
+
+    def sbg_tap(self, data) -> None:
+        self.sbg_fh.write(data)
+        self.sbg_bytes += len(data)
+
+    # -- wiring ------------------------------------------------------------------------------------
+    def attach(self, app, hal, core, *, law: str, params: dict[str, float], reference: dict | None = None,
+               float32: bool = False) -> SeamWriter:
+        """Tee the HAL, add the seam writer to ``app.on_tick``; returns the writer (route operator calls
+        through it: ``seam.arm()``)."""
+        self.seam = SeamWriter(self.seam_fh, core, law=law, params=params, reference=reference, float32=float32,
+                               meta={"logdir": os.path.abspath(self.path)})
+        hal.tap = self.can_tap
+        if getattr(hal, "sbg", None) is not None:
+            hal.sbg.tap = self.sbg_tap
+        self._hal = hal
+        self._prev_on_tick = app.on_tick
+        app.on_tick = self.on_tick
+        self._app = app
+        self.meta.update({"law": law, "reference": reference})
+        write_json_atomic(self.meta_path, self.meta)
+        return self.seam
+
+    def on_tick(self, now_us: int) -> None:
+        if self._prev_on_tick is not None:
+            self._prev_on_tick(now_us)
+        if self.seam is not None:
+            self.seam.on_tick(now_us)
+        if now_us - self._last_flush_us >= self._flush_us:
+            self._last_flush_us = now_us
+            self.flush()
+
+    def flush(self) -> None:
+        w = self.can_writer
+        if self._can_text:
+            f = getattr(w, "file", None)
+            if f is not None:
+                f.flush()
+        self.sbg_fh.flush()
+        if self.seam is not None:
+            self.seam.flush()
+
+    def close(self, **extra) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        hal = getattr(self, "_hal", None)
+        if hal is not None:
+            hal.tap = None
+            if getattr(hal, "sbg", None) is not None:
+                hal.sbg.tap = None
+        app = getattr(self, "_app", None)
+        if app is not None:
+            app.on_tick = self._prev_on_tick
+        if self.seam is not None:
+            self.seam.close()
+        self.can_writer.stop()
+        self.sbg_fh.close()
+        self.seam_fh.close()
+        self.meta.update({"complete": True, "frames": self.frames, "sbg_bytes": self.sbg_bytes,
+                          "ticks": self.seam.ticks if self.seam else 0, "stopped_unix_s": time.time(), **extra})
+        write_json_atomic(self.meta_path, self.meta)
+
+    def __enter__(self) -> LogDir:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
