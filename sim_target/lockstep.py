@@ -66,6 +66,7 @@ class RunConfig:
     calibration: dict[str, float] | None = None  # controller parameters (default: from the nominal set)
     plant_file: str | None = None  # plant parameter set (default: the scenario's)
     arm_at_s: float = 0.3
+    log_dir: str | None = None  # record the run (hal.logdir.LogDir: can.log, imu.sbg, seam.bin, meta.json)
 
 
 def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
@@ -143,11 +144,21 @@ class Rig:
             self.side = PlantSide(self.bus_plant, self.pty.master, self.scenario, cfg.seed, cfg.controller,
                                   cfg.plant_file, cfg.faults)
             law = cfg.controller if cfg.controller in LAWS else "nrcdc"
-            self.core = Core(controller_params(self.side.ps, cfg), law=law)
+            params = controller_params(self.side.ps, cfg)
+            self.core = Core(params, law=law)
             sc = self.scenario
             self.core.set_reference(sc.reference, **sc.reference_args)
             self.hal = Hal(self.bus_ctrl, self.serial, self.core.inputs)
             self.app = App(self.hal, self.core)
+            self.ops = self.core  # operator calls (arm); the seam writer when recording
+            self.logdir = None
+            if cfg.log_dir is not None:
+                from hal.logdir import LogDir
+                self.logdir = LogDir(cfg.log_dir, meta={"scenario": cfg.scenario, "seed": cfg.seed,
+                                                        "controller": cfg.controller, "source": "lockstep"})
+                self._closers.insert(0, self.logdir.close)
+                self.ops = self.logdir.attach(self.app, self.hal, self.core, law=law, params=params,
+                                              reference={"kind": sc.reference, "args": dict(sc.reference_args)})
         except BaseException:
             self.close()
             raise
@@ -187,7 +198,7 @@ class Rig:
         self._serial_barrier()
         self.app.step(now)
         if self.wants_arm and not self.armed and now >= self.cfg.arm_at_s * 1e6 and self.k % 50 == 0:
-            self.armed = self.core.arm()
+            self.armed = self.ops.arm()
             self.arm_refusals += not self.armed
 
     def target_rad(self) -> float:
