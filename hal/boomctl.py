@@ -1,0 +1,252 @@
+"""`boomctl`: the controller process. The real HAL and the core on a real-time 1 ms loop.
+
+    boomctl run --can interface=socketcan,channel=can0 --serial /dev/ttyUSB0 --calibration cal.toml --arm
+    boomctl run --can interface=remote,channel=ws://127.0.0.1:54701/ --serial /tmp/boom-imu --duration 10 --arm
+
+The loop is ``firmware.app.App.run_realtime``: absolute deadlines on the monotonic clock, sleep then spin,
+overrun and lateness counters; overruns of more than two periods are reported to the supervisor. The
+status (CTRL_STATUS, and DTC frames on fault changes) goes out on the CAN bus at the DBC's rates.
+
+``--arm`` requests ACTIVE (as an operator would) once the inputs are fresh: every 50 ms from 0.3 s on,
+until accepted; a later SAFE stays latched (no automatic re-arm). Without ``--arm`` the controller sits
+in STANDBY with the valve neutral and disabled.
+
+SIGINT / SIGTERM: the loop stops, the core is disarmed and the valve is sent neutral with its enable
+dropped for 10 ms (five commands through the normal E2E path), then the process exits 0. The valve's own
+command timeout is the independent layer if this process dies without that.
+
+The end of the run prints a one-line JSON summary (loop figures, modes, HAL counters, the measured
+tracking error) on stdout; ``--stats-json PATH`` also writes it atomically to PATH.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import gc
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import time
+
+from firmware.app import App
+from firmware.calibration import CalibrationError, load
+from firmware.core import Core
+from firmware.laws import LAW_NAMES
+from firmware.records import Mode, ValveCommand
+from hal.bus import BusConfigError, open_bus
+from hal.hal import Hal
+
+REFERENCES = {  # the SIL scenarios' references (sim_target.scenarios), so a bench run matches `serve`
+    "lab": ("sine", {"amplitude_rad": 0.05, "freq_rad_s": 1.0}),
+    "field": ("terrain", {}),
+}
+ARM_FROM_US = 300_000
+ARM_EVERY_US = 50_000
+SETTLE_US = 2_000_000  # tracking figures start this long after ACTIVE
+SAFE_TICKS = 5
+
+
+class Monitor:
+    """The off-tick hook: arming, mode counts, measured tracking error and a status line (no growth)."""
+
+    __slots__ = ("core", "want_arm", "armed", "arm_requests", "arm_refusals", "mode_ms", "active_since_us",
+                 "n_err", "sum_e2", "max_e", "status", "status_every_us", "next_status_us", "app",
+                 "last_reason")
+
+    def __init__(self, core: Core, want_arm: bool, status=None, status_every_s: float = 1.0) -> None:
+        self.core = core
+        self.app = None
+        self.want_arm = want_arm
+        self.armed = False
+        self.arm_requests = 0
+        self.arm_refusals = 0
+        self.mode_ms = [0] * len(Mode)
+        self.active_since_us = -1
+        self.n_err = 0
+        self.sum_e2 = 0.0
+        self.max_e = 0.0
+        self.status = status
+        self.status_every_us = int(status_every_s * 1e6)
+        self.next_status_us = self.status_every_us
+        self.last_reason = ""
+
+    def __call__(self, now_us: int) -> None:
+        core = self.core
+        mode = core.sup.mode
+        self.mode_ms[mode] += 1
+        active = mode == Mode.ACTIVE or mode == Mode.DEGRADED
+        if active:
+            if self.active_since_us < 0:
+                self.active_since_us = now_us
+            elif now_us - self.active_since_us >= SETTLE_US:
+                tm = core.telemetry
+                e = tm.beta_rad - tm.x1d_rad
+                self.n_err += 1
+                self.sum_e2 += e * e
+                if abs(e) > self.max_e:
+                    self.max_e = abs(e)
+        if (self.want_arm and not self.armed and now_us >= ARM_FROM_US and now_us % ARM_EVERY_US < 1000
+                and mode == Mode.STANDBY):
+            self.arm_requests += 1
+            self.armed = core.arm()
+            if not self.armed:
+                self.arm_refusals += 1
+                self.last_reason = core.arm_reason()
+        if self.status is not None and now_us >= self.next_status_us:
+            self.next_status_us += self.status_every_us
+            self._status_line(now_us)
+
+    def _status_line(self, now_us: int) -> None:
+        core = self.core
+        tm = core.telemetry
+        st = self.app.stats if self.app is not None else None
+        line = (f"t={now_us / 1e6:7.1f} s  {core.mode.name:8s} beta={math.degrees(tm.beta_rad):+6.2f} deg "
+                f"x1d={math.degrees(tm.x1d_rad):+6.2f} deg u={tm.u_v:+6.2f} V faults={int(tm.faults):#x}")
+        if st is not None:
+            line += f"  overruns={st.overruns} max_late={st.max_late_us} us"
+        try:
+            self.status.write(line + "\n")
+            self.status.flush()
+        except (OSError, ValueError):
+            pass
+
+    def as_dict(self) -> dict:
+        d = {"modes_ms": {m.name: self.mode_ms[m] for m in Mode if self.mode_ms[m]},
+             "armed": self.armed, "arm_requests": self.arm_requests, "arm_refusals": self.arm_refusals,
+             "went_active": self.active_since_us >= 0,
+             "active_since_s": self.active_since_us / 1e6 if self.active_since_us >= 0 else None,
+             "tracking": {"samples": self.n_err,
+                          "rms_deg": math.degrees(math.sqrt(self.sum_e2 / self.n_err)) if self.n_err else None,
+                          "max_deg": math.degrees(self.max_e) if self.n_err else None}}
+        if self.arm_refusals and not self.armed:
+            d["arm_reason"] = self.last_reason
+        return d
+
+
+def write_json_atomic(path: str, doc: dict) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(doc, fh, indent=2, sort_keys=True)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def safe_state(app: App, clock_ns=time.monotonic_ns, sleep=time.sleep) -> None:
+    """Disarm, then send the valve neutral with its enable dropped for SAFE_TICKS commands (2 ms apart)."""
+    core, hal = app.core, app.hal
+    core.disarm()
+    now_us = core.last_now_us
+    for _ in range(SAFE_TICKS):
+        now_us += 2000
+        app.step(now_us)  # the core is no longer ACTIVE: u = 0, enable False; hal.send sends VALVE_CMD
+        sleep(0.002)
+    cmd = ValveCommand()  # belt and braces: one more explicit neutral, disabled command
+    hal.valve.send_command(hal.bus, cmd, now_us + 2000)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="boomctl", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run the controller in real time on a CAN bus and the IMU serial port")
+    r.add_argument("--can", required=True, help="python-can config string, e.g. interface=socketcan,channel=can0")
+    r.add_argument("--serial", required=True, metavar="PORT", help="the SBG Ellipse port, e.g. /dev/ttyUSB0")
+    r.add_argument("--baud", type=int, default=115200)
+    r.add_argument("--law", choices=LAW_NAMES, default="nrcdc")
+    r.add_argument("--calibration", metavar="FILE", help="calibration TOML (default: the built-in defaults)")
+    r.add_argument("--scenario", choices=tuple(REFERENCES), default="lab",
+                   help="reference: lab = 0.05 sin(t) rad bench trajectory, field = terrain following")
+    r.add_argument("--duration", type=float, default=None, help="seconds (default: until SIGINT/SIGTERM)")
+    r.add_argument("--arm", action="store_true", help="request ACTIVE once the inputs are fresh")
+    r.add_argument("--stats-json", metavar="PATH", help="also write the end-of-run summary here")
+    r.add_argument("--spin-us", type=int, default=200,
+                   help="busy-wait this long before each deadline (0: sleep only, less CPU, more jitter)")
+    r.add_argument("--quiet", action="store_true", help="no status line on stderr")
+    return p
+
+
+def run(args) -> int:
+    params: dict[str, float] = {}
+    if args.calibration:
+        try:
+            params = load(args.calibration)
+        except (CalibrationError, OSError) as exc:
+            print(f"boomctl: {exc}", file=sys.stderr)
+            return 2
+    if args.duration is not None and not args.duration > 0:
+        print(f"boomctl: --duration {args.duration} must be positive", file=sys.stderr)
+        return 2
+    import serial  # pyserial: imported here so `boomctl --help` works without it
+
+    try:
+        bus = open_bus(args.can)
+    except BusConfigError as exc:
+        print(f"boomctl: {exc}", file=sys.stderr)
+        return 2
+    port = None
+    old = {}
+    try:
+        try:
+            port = serial.Serial(args.serial, baudrate=args.baud, timeout=0)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            print(f"boomctl: cannot open serial port {args.serial!r}: {exc}", file=sys.stderr)
+            return 2
+        core = Core(params, law=args.law)
+        if core.param_error:
+            print(f"boomctl: calibration refused: {core.param_error}", file=sys.stderr)
+        kind, ref_args = REFERENCES[args.scenario]
+        core.set_reference(kind, **ref_args)
+        hal = Hal(bus, port, core.inputs)
+        mon = Monitor(core, args.arm, None if args.quiet else sys.stderr)
+        app = App(hal, core, on_tick=mon)
+        mon.app = app
+        stop = [False]
+
+        def on_signal(signum, _frame) -> None:
+            stop[0] = True
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, on_signal)
+        print(f"controller: law {args.law}, reference {kind}, CAN {args.can!r}, IMU {args.serial}; "
+              f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
+        gc.collect()
+        gc.freeze()  # start-up objects out of future collections; the tick allocates nothing retained
+        stats = app.run_realtime(args.duration, should_stop=lambda: stop[0], spin_us=max(0, args.spin_us))
+        safe_state(app)
+        gc.unfreeze()
+        doc = {"law": args.law, "reference": kind, "stopped_by_signal": stop[0],
+               "mode_at_end": core.mode.name, "faults_at_end": int(core.telemetry.faults),
+               "loop": stats.as_dict(), **mon.as_dict(), "hal": hal.counters()}
+        print(json.dumps(doc, sort_keys=True), flush=True)
+        if args.stats_json:
+            write_json_atomic(args.stats_json, doc)
+        return 0
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        if port is not None:
+            port.close()
+        bus.shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.cmd == "run":
+        return run(args)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,191 @@
+"""`boom-sim serve`: the plant process. Plant, sensor models and device emulators in real time.
+
+    boom-sim serve --can interface=remote,channel=ws://127.0.0.1:54701/ --pty-link /tmp/boom-imu
+
+The CAN side is any python-can config string (``hal.bus.open_bus``); the IMU is an SBG Ellipse emulator
+on a fresh pseudo-terminal whose slave path is printed first (``imu pty: /dev/pts/N``) and optionally
+symlinked to ``--pty-link``; the controller opens it with pyserial like ``/dev/ttyUSB0``.
+
+Pacing: one ``PlantSide.step`` per millisecond on absolute deadlines (``t_next += 1 ms`` on the monotonic
+clock; sleep, then spin the last 150 us). A step that starts more than a period late is an overrun; the
+plant does not catch up (simulated time follows wall time), so a stalled host shows as overruns, not as
+a burst of frames. SIGINT/SIGTERM stop the loop; the last line on stdout is a one-line JSON summary.
+A status line goes to stderr every second.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import json
+import math
+import os
+import signal
+import sys
+import time
+
+from firmware.app import LoopStats
+from hal.bus import BusConfigError, open_bus
+from sim_target.lockstep import PlantSide
+from sim_target.sbg import Pty
+from sim_target.scenarios import SCENARIOS
+
+PERIOD_NS = 1_000_000
+SPIN_NS = 150_000
+STATUS_EVERY_MS = 1000
+WINDOW_MS = 5000  # the summary's beta range covers the last WINDOW_MS of the run
+
+
+class Server:
+    """The plant process proper; ``run`` returns the summary dict."""
+
+    def __init__(self, bus, scenario: str, seed: int, pty_link: str | None = None, status=sys.stderr,
+                 valve_timeout_ms: float = 10.0, spin_us: int = SPIN_NS // 1000) -> None:
+        self.bus = bus
+        self.scenario = SCENARIOS[scenario]
+        self.seed = seed
+        self.pty = Pty()
+        self.pty_link = pty_link
+        self.status = status
+        try:
+            if pty_link:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(pty_link)
+                os.symlink(self.pty.path, pty_link)
+            self.side = PlantSide(bus, self.pty.master, self.scenario, seed, "nrcdc")
+            self.side.valve.timeout_us = int(valve_timeout_ms * 1000)
+        except BaseException:
+            self.close()
+            raise
+        self.spin_ns = max(0, int(spin_us)) * 1000
+        self.stats = LoopStats()
+        self.stop_requested = False
+        n = WINDOW_MS
+        self._beta_ring = [0.0] * n  # last WINDOW_MS of truth beta (preallocated, fixed size)
+        self._enabled_ms = 0
+        self._last_drop = ""
+        self._drops = [0, 0]  # enable True -> False: [by a command, by the valve's command timeout]
+
+    def request_stop(self, *_args) -> None:
+        self.stop_requested = True
+
+    def _status_line(self, k: int) -> None:
+        v = self.side.valve
+        line = (f"t={k / 1000:7.1f} s  beta={math.degrees(self.side.plant.beta_rad):+6.2f} deg  "
+                f"valve cmd={v.cmd_frames} err={v.cmd_errors} timeouts={v.timeouts} "
+                f"enable={int(v.enable)}  overruns={self.stats.overruns} max_late={self.stats.max_late_us} us")
+        try:
+            self.status.write(line + "\n")
+            self.status.flush()
+        except (OSError, ValueError):
+            pass
+
+    def run(self, duration_s: float | None = None, clock_ns=time.monotonic_ns, sleep=time.sleep) -> dict:
+        side = self.side
+        plant = side.plant
+        n_max = None if duration_s is None else int(round(duration_s * 1000))
+        if n_max is not None:
+            plant.exc.at_index(n_max + 2)  # precompute the excitation outside the paced loop
+        ring = self._beta_ring
+        nr = len(ring)
+        stats = self.stats
+        spin_ns = self.spin_ns
+        valve = side.valve
+        prev_en = False
+        prev_timeouts = valve.timeouts
+        gc.collect()
+        gc.freeze()
+        t0 = clock_ns()
+        t_next = t0 + PERIOD_NS
+        k = 0
+        while not self.stop_requested and (n_max is None or k < n_max):
+            wait = t_next - clock_ns()
+            if wait > spin_ns:
+                sleep((wait - spin_ns) / 1e9)
+                if self.stop_requested:
+                    break
+            while clock_ns() < t_next:
+                pass
+            start = clock_ns()
+            late_us = (start - t_next) // 1000
+            if late_us > 1000:
+                stats.overruns += 1
+                t_next += ((start - t_next) // PERIOD_NS) * PERIOD_NS  # skip the missed slots
+            k += 1
+            side.step(k * 1000)
+            ring[k % nr] = plant.beta_rad
+            en = valve.enable
+            if en:
+                self._enabled_ms += 1
+            elif prev_en:  # enable dropped this step: by a command, or by the valve's own timeout
+                by_timeout = valve.timeouts != prev_timeouts
+                self._drops[by_timeout] += 1
+                self._last_drop = "timeout" if by_timeout else "command"
+            prev_en = en
+            prev_timeouts = valve.timeouts
+            stats.note(late_us, (clock_ns() - start) // 1000)
+            t_next += PERIOD_NS
+            if k % STATUS_EVERY_MS == 0:
+                self._status_line(k)
+        wall_s = (clock_ns() - t0) / 1e9
+        gc.unfreeze()
+        return self.summary(k, wall_s)
+
+    def summary(self, k: int, wall_s: float) -> dict:
+        side = self.side
+        v = side.valve
+        nr = len(self._beta_ring)
+        last = [self._beta_ring[(k - i) % nr] for i in range(min(k, nr))]
+        beta = {"min": math.degrees(min(last)), "max": math.degrees(max(last))} if last else {}
+        return {
+            "scenario": self.scenario.name, "seed": self.seed, "sim_s": k / 1000, "wall_s": round(wall_s, 3),
+            "pty": self.pty.path,
+            "loop": self.stats.as_dict(),
+            "valve": {"cmd_frames": v.cmd_frames, "cmd_errors": v.cmd_errors, "cmd_repeated": v.cmd_repeated,
+                      "timeouts": v.timeouts, "timeout_ms": v.timeout_us / 1000, "enabled_ms": self._enabled_ms, "enable_at_end": v.enable,
+                      "disabled_by_command": self._drops[0], "disabled_by_timeout": self._drops[1],
+                      "last_disabled_by": self._last_drop},
+            "frames_sent": {e: getattr(side, e).sent for e in ("valve", "ionode", "ultrasonic")},
+            "send_failures": sum(getattr(side, e).send_failures for e in ("valve", "ionode", "ultrasonic")),
+            "sbg": {"frames": side.sbg.frames, "bytes_written": side.sbg.bytes_written,
+                    "overflow_bytes": side.sbg.overflow_bytes, "commands": side.sbg.commands},
+            f"beta_deg_last_{WINDOW_MS // 1000}s": beta,
+            "roll_deg_at_end": math.degrees(side.plant.phi_rad),
+        }
+
+    def close(self) -> None:
+        if self.pty_link:
+            with contextlib.suppress(OSError):
+                if os.path.islink(self.pty_link) and os.readlink(self.pty_link) == self.pty.path:
+                    os.unlink(self.pty_link)
+        self.pty.close()
+
+
+def main(args) -> int:
+    try:
+        bus = open_bus(args.can)
+    except BusConfigError as exc:
+        print(f"boom-sim serve: {exc}", file=sys.stderr)
+        return 2
+    server = None
+    old = {}
+    try:
+        server = Server(bus, args.scenario, args.seed, args.pty_link,
+                        valve_timeout_ms=getattr(args, "valve_timeout_ms", 10.0),
+                        spin_us=getattr(args, "spin_us", SPIN_NS // 1000))
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, server.request_stop)
+        print(f"imu pty: {server.pty.path}", flush=True)
+        if args.pty_link:
+            print(f"imu link: {args.pty_link} -> {server.pty.path}", flush=True)
+        print(f"plant: scenario {args.scenario}, seed {args.seed}, CAN {args.can!r}; "
+              f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
+        doc = server.run(args.duration)
+        print(json.dumps(doc, sort_keys=True), flush=True)
+        return 0
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        if server is not None:
+            server.close()
+        bus.shutdown()

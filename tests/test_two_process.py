@@ -1,0 +1,175 @@
+"""Two processes closed-loop: `boom-sim serve` (plant + emulators) and `boomctl run` (HAL + core, real time).
+
+Over python-can-remote (a `virtual` backend behind a websocket server on 127.0.0.1, as on CI) and, where
+the kernel has it, SocketCAN vcan0. The IMU goes over a real pty. The controller runs the lab reference
+for about 9 s wall, is stopped with SIGTERM (so the safe-state path runs) and the plant with SIGINT.
+
+The assertions are functional, not timing: the controller went ACTIVE and stayed out of SAFE, its measured
+tracking error is a fraction of the reference amplitude, the valve saw valid commands with no E2E errors,
+and the last command the valve received was neutral with the enable dropped. This shared 2-core box
+cannot hold the production freshness budget (10 ms stroke) through a websocket relay, so the test gives
+both sides generous timeouts (a "loose timing" calibration); the real budget is for a real bus on a
+PREEMPT_RT host, where `boomctl` reports its overruns and lateness.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from firmware.calibration import save
+from sim_target.params import load_plant, nominal_calibration
+
+PY = sys.executable
+RUN_S = 9.0
+A_DEG = 2.865  # the lab reference amplitude, 0.05 rad
+LOOSE = {  # freshness and monitor windows for a loaded box and a websocket relay (see module doc)
+    "timeout_stroke_us": 200_000.0, "timeout_pressure_us": 200_000.0, "timeout_imu_us": 250_000.0,
+    "timeout_valve_us": 300_000.0, "timeout_tip_us": 1_000_000.0, "overrun_max_cycles": 100.0,
+    "stuck_window_us": 500_000.0, "plaus_window_us": 300_000.0,
+}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, wait_s: float = 15.0) -> None:
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(sig)
+        try:
+            proc.wait(wait_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _last_json(text: str) -> dict:
+    for line in reversed(text.strip().splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            return json.loads(line)
+    raise AssertionError(f"no JSON summary in output:\n{text[-3000:]}")
+
+
+def _wait_port(port: int, proc: subprocess.Popen, limit_s: float = 30.0) -> None:
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise AssertionError(f"can_remote server exited early: rc {proc.returncode}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"can_remote server not listening on 127.0.0.1:{port}")
+
+
+def _wait_link(path: str, proc: subprocess.Popen, limit_s: float = 30.0) -> None:
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            raise AssertionError(f"boom-sim serve exited early (rc {proc.returncode}):\n{out}\n{err}")
+        if os.path.islink(path):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"boom-sim serve did not create {path}")
+
+
+@pytest.fixture
+def procs():
+    """Every child started through this fixture is stopped and reaped, whatever the test did."""
+    started: list[subprocess.Popen] = []
+
+    def start(argv, **kw) -> subprocess.Popen:
+        p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+        started.append(p)
+        return p
+
+    yield start
+    for p in reversed(started):
+        _stop(p, signal.SIGKILL if p.poll() is None else signal.SIGTERM, 5.0)
+        for f in (p.stdout, p.stderr):
+            if f is not None:
+                f.close()
+
+
+def _closed_loop(start, can_config: str, tmp_path) -> tuple[dict, dict, str]:
+    cal = nominal_calibration(load_plant("lab").nominal)
+    cal.update(LOOSE)
+    cal_path = tmp_path / "cal.toml"
+    save(cal_path, cal, comment="lab nominal set, loose timing for the two-process test")
+    link = str(tmp_path / "imu")
+    stats_path = tmp_path / "ctl.json"
+    plant = start([PY, "-m", "host_tools.sim_cli", "serve", "--can", can_config, "--scenario", "lab",
+                   "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"])
+    _wait_link(link, plant)
+    ctl = start([PY, "-m", "hal.boomctl", "run", "--can", can_config, "--serial", link, "--law", "nrcdc",
+                 "--calibration", str(cal_path), "--scenario", "lab", "--arm", "--stats-json", str(stats_path),
+                 "--spin-us", "0"])
+    try:
+        ctl.wait(RUN_S)
+    except subprocess.TimeoutExpired:
+        pass
+    assert ctl.poll() is None, f"boomctl exited early (rc {ctl.returncode}):\n{ctl.communicate()}"
+    ctl.send_signal(signal.SIGTERM)  # the operator's stop: safe state, then exit
+    c_out, c_err = ctl.communicate(timeout=30)
+    assert ctl.returncode == 0, f"boomctl rc {ctl.returncode}:\n{c_out}\n{c_err[-3000:]}"
+    time.sleep(0.5)  # longer than the valve timeout: a missing safe-state command would show as a timeout
+    plant.send_signal(signal.SIGINT)
+    p_out, p_err = plant.communicate(timeout=30)
+    assert plant.returncode == 0, f"boom-sim serve rc {plant.returncode}:\n{p_out}\n{p_err[-3000:]}"
+    assert not os.path.lexists(link), "serve left its pty symlink behind"
+    doc = json.loads(stats_path.read_text())
+    assert doc == _last_json(c_out)
+    return doc, _last_json(p_out), c_err + p_err
+
+
+def _check(ctl: dict, plant: dict, log: str) -> None:
+    info = f"\ncontroller: {json.dumps({k: ctl[k] for k in ctl if k != 'hal'})}\nplant: {json.dumps(plant)}"
+    assert ctl["stopped_by_signal"], info
+    assert ctl["went_active"] and ctl["armed"], info
+    assert ctl["modes_ms"].get("ACTIVE", 0) >= 3000, info
+    assert "SAFE" not in ctl["modes_ms"], info + "\n" + log[-3000:]
+    assert ctl["mode_at_end"] == "STANDBY", info
+    tr = ctl["tracking"]
+    assert tr["samples"] >= 1000, info
+    assert tr["rms_deg"] < 0.35 * A_DEG, info  # a boom that does not follow has ~0.7 A rms
+    assert ctl["hal"]["ionode"]["ok"] > 1000 and ctl["hal"]["sbg"]["euler"] > 200, info
+    v = plant["valve"]
+    assert v["cmd_frames"] > 1000 and v["cmd_errors"] == 0, info
+    assert v["enabled_ms"] >= 3000, info
+    # the safe state came over the wire: the valve's enable was last dropped by a command, not its timeout
+    assert not v["enable_at_end"] and v["last_disabled_by"] == "command", info
+    b = plant["beta_deg_last_5s"]
+    assert b["max"] - b["min"] > 0.5 * A_DEG, info  # the boom really moved (peak-to-peak)
+
+
+@pytest.mark.sil
+@pytest.mark.slow
+@pytest.mark.parametrize("transport", ["python-can-remote", pytest.param("vcan0", marks=pytest.mark.vcan)])
+def test_two_process_closed_loop(procs, tmp_path, transport):
+    server = None
+    if transport == "vcan0":
+        config = "interface=socketcan,channel=vcan0"
+    else:
+        port = _free_port()
+        server = procs([PY, "-m", "can_remote", "--interface", "virtual", "--channel", f"sil-{port}",
+                        "-H", "127.0.0.1", "-p", str(port)])
+        _wait_port(port, server)
+        config = f"interface=remote,channel=ws://127.0.0.1:{port}/"
+    ctl, plant, log = _closed_loop(procs, config, tmp_path)
+    _check(ctl, plant, log)
+    if server is not None:
+        _stop(server)
