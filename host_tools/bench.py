@@ -1,0 +1,126 @@
+"""`make bench`: the performance figures of the product, into bench.json (written atomically).
+
+    python -m host_tools.bench --json bench.json [--sil-seconds 20] [--strict]
+
+Keys (design.md, "Command-line contracts"):
+
+- ``tick_us``: {LAW: {median, p99, max}}: ``Core.tick`` alone (host_tools.bench_core.measure_tick);
+- ``tick_alloc_bytes``: {LAW: N}: tracemalloc peak per tick, median (measure_tick_alloc);
+- ``hal_poll_us``: the drivers' work per tick at the DBC rate plan, transport excluded (bench_hal);
+- ``plant_realtime_factor``: simulated / wall seconds for the plant alone (field set, RK4 sub-steps);
+- ``sil_realtime_factor``: the lockstep lab run with NRCDC (plant, sensor models, emulators, python-can
+  virtual bus, pty, the real drivers and the core), simulated / wall seconds including rig set-up.
+
+Plus ``targets`` and ``missed`` (the names of figures outside their target) and ``host``. The figures
+are from a shared machine: they vary with its load; ``--strict`` turns a missed target into exit 1.
+Progress goes to stderr, the summary table to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+from firmware.laws import LAW_NAMES
+from hal.logdir import write_json_atomic
+
+# (key path, bound, "<=" or ">=")
+TARGETS = {
+    "tick_us.nrcdc.median": (30.0, "<="),
+    "tick_us.nrcdc.p99": (60.0, "<="),
+    "hal_poll_us": (20.0, "<="),
+    "plant_realtime_factor": (20.0, ">="),
+    "sil_realtime_factor": (5.0, ">="),
+}
+
+
+def _log(msg: str) -> None:
+    print(f"bench: {msg}", file=sys.stderr, flush=True)
+
+
+def _get(doc: dict, path: str):
+    for part in path.split("."):
+        doc = doc[part]
+    return doc
+
+
+def measure_sil_realtime_factor(seconds: float = 20.0, scenario: str = "lab", controller: str = "nrcdc",
+                                seed: int = 1) -> float:
+    """Simulated seconds per wall second of one lockstep run (rig set-up included)."""
+    from sim_target import lockstep
+
+    t0 = time.perf_counter()
+    lockstep.run(lockstep.RunConfig(scenario, controller, seed=seed, duration_s=seconds))
+    wall = time.perf_counter() - t0
+    return seconds / wall
+
+
+def run(sil_seconds: float = 20.0, laws=LAW_NAMES) -> dict:
+    from host_tools.bench_core import measure_tick, measure_tick_alloc
+    from host_tools.bench_hal import measure_hal_poll_us
+    from sim_target.plant import measure_realtime_factor
+
+    doc: dict = {"tick_us": {}, "tick_alloc_bytes": {}}
+    for law in laws:
+        _log(f"core tick {law} ...")
+        t = measure_tick(law)
+        doc["tick_us"][law] = {k: round(v, 3) for k, v in t.items()}
+        doc["tick_alloc_bytes"][law] = measure_tick_alloc(law)
+    _log("hal poll ...")
+    doc["hal_poll_us"] = round(measure_hal_poll_us(), 3)
+    _log("plant alone (field, 60 s simulated) ...")
+    doc["plant_realtime_factor"] = round(measure_realtime_factor(), 2)
+    _log(f"lockstep SIL (lab, nrcdc, {sil_seconds:g} s simulated) ...")
+    doc["sil_realtime_factor"] = round(measure_sil_realtime_factor(sil_seconds), 2)
+    doc["targets"] = {k: f"{op} {bound:g}" for k, (bound, op) in TARGETS.items()}
+    missed = []
+    for k, (bound, op) in TARGETS.items():
+        v = _get(doc, k)
+        if not (v <= bound if op == "<=" else v >= bound):
+            missed.append(k)
+    doc["missed"] = missed
+    doc["host"] = {"python": platform.python_version(), "machine": platform.machine(),
+                   "cpus": os.cpu_count(), "loadavg_1m": round(os.getloadavg()[0], 2),
+                   "sil_seconds": sil_seconds}
+    return doc
+
+
+def summary(doc: dict) -> str:
+    lines = ["law     tick median   p99      max      alloc/tick"]
+    for law, t in doc["tick_us"].items():
+        lines.append(f"{law:7s} {t['median']:8.2f} us {t['p99']:6.2f} us {t['max']:8.1f} us "
+                     f"{doc['tick_alloc_bytes'][law]:6d} B")
+    lines.append(f"hal poll per tick     {doc['hal_poll_us']:.2f} us")
+    lines.append(f"plant realtime factor {doc['plant_realtime_factor']:.1f}x")
+    lines.append(f"SIL realtime factor   {doc['sil_realtime_factor']:.1f}x  (lockstep lab, nrcdc)")
+    miss = doc.get("missed") or []
+    lines.append("all targets met" if not miss else "MISSED: " + ", ".join(
+        f"{k} = {_get(doc, k)} (target {doc['targets'][k]})" for k in miss))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m host_tools.bench", description=__doc__.split("\n")[0])
+    p.add_argument("--json", metavar="PATH", default="bench.json")
+    p.add_argument("--sil-seconds", type=float, default=20.0, help="simulated seconds of the lockstep run")
+    p.add_argument("--laws", default=",".join(LAW_NAMES), help="comma-separated laws to time")
+    p.add_argument("--strict", action="store_true", help="exit 1 when a figure misses its target")
+    args = p.parse_args(argv)
+    laws = [w.strip() for w in args.laws.split(",") if w.strip()]
+    bad = [w for w in laws if w not in LAW_NAMES]
+    if bad or "nrcdc" not in laws:
+        p.error(f"--laws must name known laws including nrcdc; known: {','.join(LAW_NAMES)}")
+    if not args.sil_seconds > 0:
+        p.error("--sil-seconds must be positive")
+    doc = run(args.sil_seconds, laws)
+    write_json_atomic(args.json, doc)
+    print(summary(doc))
+    print(f"wrote {args.json}")
+    return 1 if (args.strict and doc["missed"]) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
