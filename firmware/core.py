@@ -14,7 +14,7 @@ import math
 
 from firmware.estimation import Estimator
 from firmware.fmath import f32, gain_check
-from firmware.laws import LAW_NAMES, VFPI, Law, m3_model, make_law
+from firmware.laws import BENCH_LAWS, LAW_NAMES, VFPI, Law, m3_model, make_law
 from firmware.observers import Observers
 from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, defaults
 from firmware.paramspec import ParamError, validate
@@ -34,8 +34,8 @@ class Core:
                  "th4", "th5", "th6", "m3_zeta", "tick_count", "prev_mode", "last_now_us")
 
     def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
-        if law not in LAW_NAMES:
-            raise ValueError(f"unknown law {law!r}; known: {', '.join(LAW_NAMES)}")
+        if law not in LAW_NAMES + BENCH_LAWS:
+            raise ValueError(f"unknown law {law!r}; known: {', '.join(LAW_NAMES + BENCH_LAWS)}")
         self.law_name = law
         self.float32 = float32
         self.inputs = Inputs()

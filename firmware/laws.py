@@ -23,6 +23,7 @@ from firmware.reference import Reference
 H_S = 1e-3
 
 LAW_NAMES = ("nrcdc", "flc", "rfc", "vfpi")
+BENCH_LAWS = ("excite",)  # bench-only laws (firmware/excitelaw.py), not controllers
 
 
 class Law:
@@ -211,6 +212,9 @@ def make_law(name: str, p: dict[str, float]) -> Law:
         return RFC(p)
     if name == "vfpi":
         return VFPI(p)
+    if name == "excite":
+        from firmware.excitelaw import Excite
+        return Excite(p)
     raise ValueError(f"unknown law {name!r}; known: {', '.join(LAW_NAMES)}")
 
 
