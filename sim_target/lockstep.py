@@ -46,6 +46,7 @@ from sim_target.valve import ValveEmulator
 
 LAWS = ("nrcdc", "flc", "rfc", "vfpi")
 REFERENCES = ("rigid", "passive")  # no controller: unsuspended boom, and the suspension with the valve blocked
+BENCH = ("excite",)  # bench law (firmware/excitelaw.py); the caller arms and configures it
 # Model parameters that --param-error perturbs. Geometry (linkage, span, stroke zero) is measured with a
 # rule and by `boom-bench zero`, not identified, so it stays exact.
 PERTURBED = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta6", "i_p_kgm2", "a1_m2", "a2_m2", "v01_m3", "v02_m3",
@@ -66,6 +67,7 @@ class RunConfig:
     calibration: dict[str, float] | None = None  # controller parameters (default: from the nominal set)
     plant_file: str | None = None  # plant parameter set (default: the scenario's)
     arm_at_s: float = 0.3
+    still: bool = False  # no platform/terrain excitation (bench identification on a still platform)
     log_dir: str | None = None  # record the run (hal.logdir.LogDir: can.log, imu.sbg, seam.bin, meta.json)
 
 
@@ -86,10 +88,12 @@ class PlantSide:
     """Plant, sensor models and device emulators on one CAN bus and one serial fd (the `serve` half)."""
 
     def __init__(self, bus, imu_fd: int, scenario: Scenario, seed: int, controller: str = "nrcdc",
-                 plant_file: str | None = None, faults: dict[str, FaultKnob] | None = None) -> None:
+                 plant_file: str | None = None, faults: dict[str, FaultKnob] | None = None,
+                 still: bool = False) -> None:
         self.ps = load_plant(plant_file or scenario.plant)
         p = self.ps.truth
-        self.excitation = make_excitation(scenario.plant, seed=seed, half_span_m=p["half_span_m"])
+        self.excitation = make_excitation("none" if still else scenario.plant, seed=seed,
+                                          half_span_m=p["half_span_m"])
         self.plant = Plant(p, self.excitation, seed=seed, rigid=(controller == "rigid"))
         self.sensors = SensorSuite(self.plant, p, seed=seed + 1000)
         self.valve = ValveEmulator(bus, self.plant)
@@ -126,8 +130,9 @@ class Rig:
     def __init__(self, cfg: RunConfig) -> None:
         if cfg.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
-        if cfg.controller not in LAWS + REFERENCES:
-            raise ValueError(f"unknown controller {cfg.controller!r}; choose one of {', '.join(LAWS + REFERENCES)}")
+        if cfg.controller not in LAWS + REFERENCES + BENCH:
+            raise ValueError(f"unknown controller {cfg.controller!r}; choose one of "
+                             f"{', '.join(LAWS + REFERENCES + BENCH)}")
         self.cfg = cfg
         self.scenario = SCENARIOS[cfg.scenario]
         channel = f"sil-{os.getpid()}-{next(_channel_ids)}"
@@ -142,8 +147,8 @@ class Rig:
             self.serial = serial.Serial(self.pty.path, baudrate=115200, timeout=0)
             self._closers.insert(0, self.serial.close)
             self.side = PlantSide(self.bus_plant, self.pty.master, self.scenario, cfg.seed, cfg.controller,
-                                  cfg.plant_file, cfg.faults)
-            law = cfg.controller if cfg.controller in LAWS else "nrcdc"
+                                  cfg.plant_file, cfg.faults, cfg.still)
+            law = cfg.controller if cfg.controller in LAWS + BENCH else "nrcdc"
             params = controller_params(self.side.ps, cfg)
             self.core = Core(params, law=law)
             sc = self.scenario
