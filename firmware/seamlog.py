@@ -10,7 +10,8 @@ File layout (all little-endian)::
     then records, each starting with a tag byte:
       'T' tick record, fixed struct TICK (below), written after the tick (App.on_tick)
       'E' event record: u16 length + JSON {"op", "args", "result"}: an operator call made between ticks
-          (arm, reset, disarm, set_reference, note_overrun); replay applies it before the next tick
+          (arm, reset, disarm, set_reference, note_overrun,
+          set_excitation); replay applies it before the next tick
 
 Header JSON: ``schema`` "openboom.seamlog", ``schema_version``, ``law``, ``float32``, ``params`` (the
 parameter dict handed to ``Core``; JSON floats round-trip exactly), ``reference`` ({"kind", "args"} set
@@ -55,7 +56,7 @@ _EVENT_HEAD = struct.Struct("<cH")
 TICK_FIELDS = (("now_us",) + tuple(f"{s}.{f}" for s in SAMPLES for f in ("value", "t_us", "status", "count"))
                + tuple(f"link.{f}" for f in LINK_FIELDS) + ("u_v", "enable", "mode", "faults", "beta_rad",
                                                                   "x1d_rad"))
-OPS = ("arm", "reset", "disarm", "set_reference", "note_overrun")
+OPS = ("arm", "reset", "disarm", "set_reference", "note_overrun", "set_excitation")
 
 
 class SeamLogError(ValueError):
@@ -158,6 +159,11 @@ class SeamWriter:
     def set_reference(self, kind: str, **args: float) -> None:
         self.core.set_reference(kind, **args)
         self._event("set_reference", {"kind": kind, "args": {k: float(v) for k, v in args.items()}}, None)
+
+    def set_excitation(self, **plan) -> None:
+        """Configure the bench law "excite" (firmware/excitelaw.py) and record the plan."""
+        self.core.law.set_plan(**plan)
+        self._event("set_excitation", {k: (list(v) if isinstance(v, tuple) else v) for k, v in plan.items()}, None)
 
     def note_overrun(self, missed_cycles: int = 1) -> None:
         self.core.note_overrun(missed_cycles)

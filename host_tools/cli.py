@@ -14,7 +14,7 @@ import json
 import re
 import sys
 
-PLUGINS = ("host_tools.bench_cli_identify", "host_tools.replay")
+PLUGINS = ("host_tools.bench_cli_identify", "host_tools.replay", "host_tools.bench_excite")
 CAN_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
 BITRATES = (250_000, 500_000, 1_000_000)
 

@@ -49,6 +49,8 @@ def apply_event(core, ev: dict):
         core.disarm()
     elif op == "set_reference":
         core.set_reference(args["kind"], **args.get("args", {}))
+    elif op == "set_excitation":
+        core.law.set_plan(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in args.items()})
     elif op == "note_overrun":
         core.note_overrun(int(args.get("missed_cycles", 1)))
     return None

@@ -1,0 +1,287 @@
+"""``boom-bench excite``: a safe identification run through the firmware core, recorded to a LogDir.
+
+The excitation is the core's bench law ``excite`` (firmware/excitelaw.py: hold loop on the joint angle plus
+PRBS or chirp, plan from host_tools/excite.py). The session (``ExciteSession``) configures it, waits for
+STANDBY, arms, and after every tick checks: the core's mode (any fault -> SAFE is an abort), the plan's
+angle and rate limits (host_tools.excite.check_limits on the core's own zeta estimate), Ctrl-C (SIGINT sets
+a flag; the handler itself touches nothing). On any stop it disarms through the seam writer (so the log
+and a replay see it) and keeps ticking ``tail`` ms so the valve receives neutral + enable off before the
+process exits. Nothing moves without ``--arm``: without it the plan is printed and the exit status is 2.
+
+Targets: ``--sil SCENARIO`` (lockstep Rig, still platform, real drivers over virtual CAN + pty) or a real
+bus ``--can CONFIG --serial PORT`` (App.run_realtime at 1 kHz). Exit 0 when the plan ran to the end,
+4 when aborted (fault, limit, Ctrl-C) - the log is complete and readable either way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import signal
+import sys
+
+from firmware.records import Mode
+from host_tools import excite
+
+DEG = math.pi / 180.0
+
+
+def plan_args(plan: excite.Plan) -> dict:
+    """The bench law's set_plan arguments for a validated host_tools.excite.Plan."""
+    return {"kind": plan.kind, "kp_v_rad": plan.kp_v_rad, "amplitude_v": plan.amplitude_v,
+            "u_limit_v": plan.u_limit_v, "hold_rad": plan.hold_rad, "steps_rad": tuple(plan.steps_rad),
+            "settle_s": plan.settle_s, "duration_s": plan.duration_s, "bit_s": plan.bit_s, "seed": plan.seed,
+            "f0_hz": plan.f0_hz, "f1_hz": plan.f1_hz}
+
+
+class ExciteSession:
+    """State machine run after every tick: wait STANDBY -> arm -> run -> (done | abort) -> safe tail."""
+
+    def __init__(self, core, ops, plan: excite.Plan, arm_timeout_ms: int = 3000, tail_ms: int = 50) -> None:
+        self.core = core
+        self.ops = ops  # the seam writer (records operator calls) or the core
+        self.plan = plan
+        self.state = "wait"
+        self.reason = ""
+        self.ticks = 0
+        self.arm_timeout_ms = arm_timeout_ms
+        self.tail_ms = tail_ms
+        self._tail = 0
+        self.interrupted = False
+        self.finished = False
+        self.completed = False
+        ops.set_excitation(**plan_args(plan))
+
+    def request_stop(self, *_args) -> None:
+        """SIGINT handler: only sets a flag (the loop acts between ticks)."""
+        self.interrupted = True
+
+    def _stop(self, reason: str, completed: bool = False) -> None:
+        self.ops.disarm()
+        self.reason = reason
+        self.completed = completed
+        self.state = "tail"
+
+    def check(self, now_us: int) -> None:
+        self.ticks += 1
+        core = self.core
+        tm = core.telemetry
+        if self.state == "tail":
+            self._tail += 1
+            if self._tail >= self.tail_ms and not core.command.enable:
+                self.finished = True
+            return
+        if self.interrupted:
+            self._stop("interrupted (Ctrl-C)")
+            return
+        if self.state == "wait":
+            if tm.mode == Mode.STANDBY and not tm.faults:
+                if self.ops.arm():
+                    self.state = "run"
+                    return
+                self._stop(core.arm_reason())
+            elif self.ticks >= self.arm_timeout_ms:
+                self._stop(f"no STANDBY within {self.arm_timeout_ms} ms (mode {Mode(tm.mode).name}, "
+                           f"faults 0x{int(tm.faults):x})")
+            return
+        # running
+        if tm.mode != Mode.ACTIVE:
+            self._stop(f"core left ACTIVE: mode {Mode(tm.mode).name}, faults 0x{int(tm.faults):x}")
+            return
+        why = excite.check_limits(self.plan, tm.zeta_rad, tm.zeta_dot_rad_s)
+        if why is not None:
+            self._stop(why)
+            return
+        if core.law.done:
+            self._stop("plan complete", completed=True)
+
+    @property
+    def progress(self) -> float:
+        if self.state == "wait":
+            return 0.0
+        return min(1.0, self.core.law.k / max(1, self.core.law.settle + self.core.law.run))
+
+
+def _install_sigint(session: ExciteSession):
+    try:
+        return signal.signal(signal.SIGINT, session.request_stop)
+    except ValueError:  # not the main thread
+        return None
+
+
+def _restore_sigint(old) -> None:
+    if old is not None:
+        signal.signal(signal.SIGINT, old)
+
+
+def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, params_path: str | None = None,
+            calibration: dict | None = None, progress=None, sigint: bool = True, faults=None) -> dict:
+    """Run the plan on the lockstep SIL (still platform, real drivers); returns a summary dict."""
+    from sim_target import lockstep as L
+    cfg = L.RunConfig(scenario, "excite", seed=seed, still=True, log_dir=log_dir, plant_file=params_path,
+                      calibration=calibration, faults=faults or {})
+    max_ticks = int((plan.total_s + 5.0) * 1000)
+    with L.Rig(cfg) as rig:
+        sess = ExciteSession(rig.core, rig.ops, plan)
+        old = _install_sigint(sess) if sigint else None
+        try:
+            while not sess.finished and rig.k < max_ticks:
+                rig.step()
+                sess.check(rig.now_us)
+                if progress is not None and rig.k % 500 == 0:
+                    progress(sess.progress)
+        finally:
+            _restore_sigint(old)
+        if not sess.finished:
+            sess._stop("tick budget exhausted")
+            for _ in range(sess.tail_ms + 1):
+                rig.step()
+        summary = {"target": f"sil:{scenario}", "seed": seed, "completed": sess.completed, "reason": sess.reason,
+                   "ticks": rig.k, "valve_enable": bool(rig.side.valve.enable), "valve_u_v": rig.side.valve.u_v,
+                   "mode": Mode(rig.core.telemetry.mode).name}
+        rig.logdir.meta.update({"excite": {**summary, "plan": dataclasses.asdict(plan)}})
+    return summary
+
+
+def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, params: dict,
+            baudrate: int = 921600, progress=None) -> dict:
+    """Run the plan on a real bus at 1 kHz (App.run_realtime); the recorder is the same LogDir."""
+    import serial
+
+    from firmware.app import App
+    from firmware.core import Core
+    from hal.bus import open_bus
+    from hal.hal import Hal
+    from hal.logdir import LogDir
+    bus = open_bus(can_config)
+    try:
+        port = serial.serial_for_url(serial_port, baudrate=baudrate, timeout=0)
+    except Exception:
+        bus.shutdown()
+        raise
+    try:
+        core = Core(params, law="excite")
+        hal = Hal(bus, port, core.inputs)
+        app = App(hal, core)
+        with LogDir(log_dir, meta={"source": "bus", "can": can_config, "serial": serial_port}) as ld:
+            seam = ld.attach(app, hal, core, law="excite", params=params)
+            sess = ExciteSession(core, seam, plan)
+            prev = app.on_tick
+
+            def on_tick(now_us: int) -> None:
+                prev(now_us)
+                sess.check(now_us)
+                if progress is not None and sess.ticks % 500 == 0:
+                    progress(sess.progress)
+
+            app.on_tick = on_tick
+            old = _install_sigint(sess)
+            try:
+                app.run_realtime(duration_s=plan.total_s + 10.0, should_stop=lambda: sess.finished)
+            finally:
+                _restore_sigint(old)
+                if core.command.enable or not sess.finished:  # belt and braces: neutral + disabled out
+                    seam.disarm()
+                    t = core.last_now_us
+                    for i in range(1, sess.tail_ms + 1):
+                        app.step(t + 1000 * i)
+            summary = {"target": can_config, "completed": sess.completed, "reason": sess.reason,
+                       "ticks": sess.ticks, "mode": Mode(core.telemetry.mode).name,
+                       "loop": app.stats.as_dict()}
+            ld.meta.update({"excite": {**summary, "plan": dataclasses.asdict(plan)}})
+    finally:
+        try:
+            port.close()
+        finally:
+            bus.shutdown()
+    return summary
+
+
+def plan_from_args(args) -> excite.Plan:
+    from host_tools import sil_ident
+    base = sil_ident.default_plan(args.sil or "lab", args.seed, duration_s=args.duration)
+    kw = {}
+    if args.kind:
+        kw["kind"] = args.kind
+    if args.amplitude is not None:
+        kw["amplitude_v"] = args.amplitude
+    if args.hold_deg is not None:
+        kw["hold_rad"] = args.hold_deg * DEG
+    if args.steps_deg is not None:
+        kw["steps_rad"] = tuple(float(s) * DEG for s in args.steps_deg.split(","))
+    if args.limit_deg is not None:
+        kw["angle_limit_rad"] = args.limit_deg * DEG
+    return dataclasses.replace(base, **kw)
+
+
+def describe(plan: excite.Plan, target: str) -> str:
+    steps = ", ".join(f"{s / DEG:+.2f}" for s in plan.steps_rad)
+    return (f"excite on {target}: {plan.kind} {plan.amplitude_v:g} V on the valve over a hold loop "
+            f"({plan.kp_v_rad:g} V/rad) at {plan.hold_rad / DEG:+.2f} deg, offsets [{steps}] deg, "
+            f"|u| <= {plan.u_limit_v:g} V, abort beyond +-{plan.angle_limit_rad / DEG:.2f} deg or "
+            f"{plan.rate_limit_rad_s:g} rad/s; {plan.settle_s:g} s settle + {plan.duration_s:g} s")
+
+
+def cmd_excite(args: argparse.Namespace) -> int:
+    from host_tools.progress import Progress
+    try:
+        plan = plan_from_args(args)
+    except excite.ExciteError as e:
+        print(f"boom-bench excite: {e}", file=sys.stderr)
+        return 2
+    if not args.sil and not (args.can and args.serial):
+        print("boom-bench excite: give --sil SCENARIO or both --can CONFIG and --serial PORT", file=sys.stderr)
+        return 2
+    target = f"SIL {args.sil}" if args.sil else f"bus {args.can}, IMU {args.serial}"
+    print(describe(plan, target))
+    if not args.arm:
+        print("not armed: nothing was sent. Add --arm to run it (the valve will move).", file=sys.stderr)
+        return 2
+    cal = None
+    if args.calibration:
+        from firmware import calibration
+        try:
+            cal = calibration.load(args.calibration)
+        except calibration.CalibrationError as e:
+            print(f"boom-bench excite: {e}", file=sys.stderr)
+            return 2
+    with Progress("excite") as bar:
+        if args.sil:
+            summary = run_sil(args.sil, plan, args.log_dir, seed=args.seed, params_path=args.params,
+                              calibration=cal, progress=bar)
+        else:
+            if cal is None:
+                print("boom-bench excite: a real bus needs --calibration FILE (geometry for the joint angle)",
+                      file=sys.stderr)
+                return 2
+            summary = run_bus(args.can, args.serial, plan, args.log_dir, cal, progress=bar)
+    print(f"{'completed' if summary['completed'] else 'ABORTED'}: {summary['reason']}; "
+          f"log in {args.log_dir}; final mode {summary['mode']}")
+    if args.json:
+        from hal.logdir import write_json_atomic
+        write_json_atomic(args.json, summary)
+    else:
+        print(json.dumps(summary))
+    return 0 if summary["completed"] else 4
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("excite", help="safe identification excitation (SIL or a real bus), recorded")
+    p.add_argument("--sil", choices=("lab", "field"), help="run against the lockstep SIL of this scenario")
+    p.add_argument("--can", metavar="CONFIG", help="python-can config string, e.g. interface=socketcan,channel=can0")
+    p.add_argument("--serial", metavar="PORT", help="IMU serial port (pyserial URL)")
+    p.add_argument("--arm", action="store_true", help="really move the valve (without it: print the plan, exit 2)")
+    p.add_argument("--log-dir", default="excite-log", metavar="DIR")
+    p.add_argument("--kind", choices=excite.KINDS)
+    p.add_argument("--duration", type=float, default=60.0, help="excitation seconds (default 60)")
+    p.add_argument("--amplitude", type=float, help="excitation amplitude, V")
+    p.add_argument("--hold-deg", type=float, help="hold joint angle, deg")
+    p.add_argument("--steps-deg", help="comma-separated hold offsets over the run, deg (<= 4)")
+    p.add_argument("--limit-deg", type=float, help="abort beyond hold +- this joint angle, deg")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--params", metavar="FILE", help="plant parameter file for --sil")
+    p.add_argument("--calibration", metavar="FILE", help="controller calibration TOML (required on a bus)")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=cmd_excite)
