@@ -104,7 +104,7 @@ class Supervisor:
         "mode", "faults", "latched", "crit", "degr", "both_tips_lost", "params_ok", "gain_ok",
         "to_stroke", "to_press", "to_imu", "to_tip", "to_valve",
         "zeta_max", "beta_max", "tip_min", "zd_max", "pl_rate_tol", "pl_tips_tol", "pl_window",
-        "stuck_window", "stuck_u", "pl_rate_since", "pl_tips_since", "slope_slow", "slope_a",
+        "stuck_window", "stuck_u", "p_max", "pl_rate_since", "pl_tips_since", "slope_slow", "slope_a",
         "st_stroke", "st_rate", "st_roll", "st_pa", "st_pb",
         "rm_send", "rm_err", "rm_crc", "rm_e2e", "rm_over", "overrun_max", "overrun_flag", "overrun_cycles",
         "u_prev", "terrain", "press_bad", "tipl_bad", "tipr_bad", "seen_all", "trip_us", "arm_reason",
@@ -144,6 +144,7 @@ class Supervisor:
         self.pl_window = int(p["plaus_window_us"])
         self.stuck_window = int(p["stuck_window_us"])
         self.stuck_u = p["stuck_u_min_v"]
+        self.p_max = 2.0 * p["ps_pa"]  # above the relief valve: a transmitter or encoding fault, not oil
         self.pl_rate_since = -1
         self.pl_tips_since = -1
         self.slope_slow = math.nan
@@ -214,6 +215,9 @@ class Supervisor:
         elif st != _ST_OK:
             f |= _status_bit(st)
             pb = True
+        elif s.value > self.p_max:
+            f |= F_RANGE
+            pb = True
         s = inp.p_b_pa
         st = s.status
         if st == _ST_NO or now_us - s.t_us > self.to_press:
@@ -221,6 +225,9 @@ class Supervisor:
             pb = True
         elif st != _ST_OK:
             f |= _status_bit(st)
+            pb = True
+        elif s.value > self.p_max:
+            f |= F_RANGE
             pb = True
         # tips (degrading)
         tl = False
@@ -244,8 +251,10 @@ class Supervisor:
         # stuck (identical fresh values while the valve is commanded)
         cmd = abs(self.u_prev) > self.stuck_u
         w = self.stuck_window
-        imu_frozen = self.st_rate.update(inp.imu_rate_rad_s, now_us, cmd) > w  # IMU: angle and rate both frozen
-        imu_frozen = self.st_roll.update(inp.imu_roll_rad, now_us, cmd) > w and imu_frozen
+        # IMU: angle and rate both frozen, whether or not the valve moves (a live EKF roll and a gyro at
+        # 2^-26 rad/s per LSB never repeat for 30 ms; a frozen IMU at rest must not go unnoticed)
+        imu_frozen = self.st_rate.update(inp.imu_rate_rad_s, now_us, True) > w
+        imu_frozen = self.st_roll.update(inp.imu_roll_rad, now_us, True) > w and imu_frozen
         if self.st_stroke.update(inp.stroke_m, now_us, cmd) > w or imu_frozen:
             f |= F_STUCK
             crit = True
