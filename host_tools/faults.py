@@ -1,0 +1,618 @@
+"""`boom-sim faults`: the closed-loop fault-injection matrix (issue 8, can_and_safety.md 5.2).
+
+Every case is one lockstep SIL run of the field scenario (12 m sprayer, terrain following, NRCDC) through
+the real drivers: the fault is injected on the real data path after the loop has settled (``T_INJ_S``),
+at the device emulator (wire faults, E2E hooks, bus error frames, IMU CRC bursts and byte loss), in the
+sensor model behind it (value faults, NaN, out-of-range encodings, a tip sensor reading the boom), at the
+controller's own transport (a bus wrapper whose ``send`` raises ``can.CanError``) or at the App's
+overrun path (``core.note_overrun``). Nothing is patched inside the HAL or the core.
+
+Per case the run checks, every millisecond:
+
+- no exception escapes the emulators, the drivers or the tick;
+- the valve command is finite and within +/-u_max, and neutral with the enable dropped outside
+  ACTIVE/DEGRADED;
+- no mode change before the injection, and the designed mode (``expect``) is reached within
+  ``BUDGET_MS`` of the fault becoming *detectable* (defined per case by ``detect``, from the design's
+  per-signal timeouts in ``DESIGN_TIMEOUT_US`` and thresholds, not from the supervisor's own state);
+  benign cases (``expect == "ACTIVE"``) must stay ACTIVE;
+- the plant's true tip heights stay above the ground;
+- SAFE latches: it is left only by an explicit ``core.reset()``; for the ``reset`` subset the reset is
+  tried while the fault is present (must be refused) and after it cleared (must be accepted), then the
+  boom is re-armed and must run ACTIVE to the end.
+
+JSON (design.md contract): ``{"cases": [{"name", "passed", "mode", "reaction_ms", "detail"}]}``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from firmware.records import Fault, Mode
+from sim_target.faults import FaultKnob
+from sim_target.lockstep import Rig, RunConfig
+from sim_target.params import load_plant, nominal_calibration
+from sim_target.scenarios import SCENARIOS
+
+SCENARIO = "field"
+CONTROLLER = "nrcdc"
+T_INJ_S = 3.0  # the loop has armed at 0.3 s and settled
+DURATION_S = 4.5
+RESET_DURATION_S = 5.0
+CLEAR_AFTER_S = 0.3  # reset subset: the fault lasts this long
+BUDGET_MS = 50.0  # design.md: detect and react within 20-50 ms
+# field deployment setting: a tip reading below the sensor's 0.23 m install minimum (field_knowledge.md)
+# is a near-contact or an echo off the boom structure; either latches SAFE (BOOM_LIMIT)
+FIELD_TIP_MIN_M = 0.25
+# the design's stale timeouts (can_and_safety.md 4.5, docs/safety.md), us: the matrix checks the
+# supervisor against these, not against its own parameters
+DESIGN_TIMEOUT_US = {"stroke_m": 10_000, "p_a_pa": 20_000, "p_b_pa": 20_000, "imu_roll_rad": 25_000,
+                     "imu_rate_rad_s": 25_000, "tip_left_m": 150_000, "tip_right_m": 150_000,
+                     "valve_spool": 30_000}
+STUCK_WINDOW_US = 30_000  # identical values this long while the valve is commanded (|u| > 1 V)
+PLAUS_WINDOW_US = 30_000  # a plausibility error must persist this long
+RATE_LIMITS = {"serial_crc_errors": 5, "error_frames": 10, "e2e_errors": 5, "send_failures": 3}
+
+
+# ---- injection helpers ----------------------------------------------------------------------------------
+
+class FailingSendBus:
+    """The controller's bus with a transport fault: ``send`` raises ``can.CanError`` while ``failing``."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self._bus = bus
+        self.failing = False
+        self.failed = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.failing:
+            self.failed += 1
+            raise can.CanOperationError("injected: transmit buffer full")
+        self._bus.send(msg, timeout)
+
+    def __getattr__(self, name: str):
+        return getattr(self._bus, name)
+
+
+class Override:
+    """A sensor model whose reading is replaced by ``value`` from ``start_s`` to ``end_s`` (the emulator
+    still encodes and sends it: NaN into the SBG float fields, values at or over the DBC limits)."""
+
+    def __init__(self, model, value: float, start_s: float, end_s: float = math.inf) -> None:
+        self.model = model
+        self.value = value
+        self.start_s, self.end_s = start_s, end_s
+
+    @property
+    def knob(self):
+        return self.model.knob
+
+    def measure(self, now_us: int) -> float:
+        v = self.model.measure(now_us)
+        return self.value if self.start_s <= now_us * 1e-6 < self.end_s else v
+
+
+@dataclass
+class Ctx:
+    rig: Rig
+    t_inj_us: int
+    t_clear_us: int
+    snap: dict = field(default_factory=dict)
+    state: dict = field(default_factory=dict)
+
+
+# ---- "detectable" definitions ---------------------------------------------------------------------------
+# Each returns a probe(ctx, now_us) -> bool, evaluated every tick from the injection on; the first tick it
+# holds is the time the fault became detectable.
+
+def stale(*samples: str) -> Callable[[Ctx, int], bool]:
+    """The last good sample of any of ``samples`` is older than the design timeout."""
+    def probe(ctx: Ctx, now_us: int) -> bool:
+        inp = ctx.rig.core.inputs
+        return any(now_us - getattr(inp, s).t_us > DESIGN_TIMEOUT_US[s] for s in samples)
+    probe.__doc__ = f"age of {'/'.join(samples)} > its timeout ({', '.join(str(DESIGN_TIMEOUT_US[s] // 1000) for s in samples)} ms)"
+    return probe
+
+
+def rejected(*samples: str) -> Callable[[Ctx, int], bool]:
+    """The HAL refused a frame of one of ``samples`` (CRC/DataID/sequence, device flag, range)."""
+    def probe(ctx: Ctx, now_us: int) -> bool:
+        inp = ctx.rig.core.inputs
+        return any(getattr(inp, s).rejects > ctx.snap[f"rej_{s}"] for s in samples)
+    probe.__doc__ = f"first refused frame of {'/'.join(samples)}"
+    return probe
+
+
+def counted(counter: str) -> Callable[[Ctx, int], bool]:
+    """A link-health counter grew by the design threshold since the injection."""
+    n = RATE_LIMITS[counter]
+    def probe(ctx: Ctx, now_us: int) -> bool:
+        return getattr(ctx.rig.core.inputs.link, counter) - ctx.snap[f"link_{counter}"] >= n
+    probe.__doc__ = f"{n} {counter.replace('_', ' ')} counted"
+    return probe
+
+
+def delivered(sample: str, pred: Callable[[float], bool], extra_us: int = 0,
+              text: str = "") -> Callable[[Ctx, int], bool]:
+    """A fresh sample satisfying ``pred`` was accepted, plus ``extra_us`` (a persistence window)."""
+    def probe(ctx: Ctx, now_us: int) -> bool:
+        key = f"seen_{sample}"
+        s = getattr(ctx.rig.core.inputs, sample)
+        if key not in ctx.state and s.count > ctx.snap[f"cnt_{sample}"] and pred(s.value):
+            ctx.state[key] = now_us
+        return key in ctx.state and now_us - ctx.state[key] >= extra_us
+    probe.__doc__ = text or f"first faulty {sample} delivered" + (f" + {extra_us // 1000} ms" if extra_us else "")
+    return probe
+
+
+def frozen_while_commanded(ctx: Ctx, now_us: int) -> bool:
+    """Frozen since the injection and the valve commanded above 1 V for the stuck window."""
+    since = ctx.state.get("cmd_since", ctx.t_inj_us)
+    if abs(ctx.rig.core.u_prev) <= 1.0:
+        since = now_us
+    ctx.state["cmd_since"] = since
+    return now_us - since > STUCK_WINDOW_US
+
+
+frozen_while_commanded.__doc__ = "frozen while |u| > 1 V for the 30 ms stuck window"
+
+
+def imu_frozen_for_window(ctx: Ctx, now_us: int) -> bool:
+    """Roll and gyro both frozen (at their last values before the injection) for the stuck window."""
+    return now_us - max(ctx.snap["t_imu_roll_rad"], ctx.snap["t_imu_rate_rad_s"]) > STUCK_WINDOW_US
+
+
+imu_frozen_for_window.__doc__ = "roll and gyro identical for the 30 ms stuck window (with or without valve motion)"
+
+
+def at_injection(ctx: Ctx, now_us: int) -> bool:
+    return True
+
+
+at_injection.__doc__ = "at the injection (the fault is visible in the same tick)"
+
+
+def any_of(*probes: Callable[[Ctx, int], bool]) -> Callable[[Ctx, int], bool]:
+    def probe(ctx: Ctx, now_us: int) -> bool:
+        hit = False
+        for p in probes:  # evaluate all: stateful probes must see every tick
+            hit = p(ctx, now_us) or hit
+        return hit
+    probe.__doc__ = " or ".join(p.__doc__ or p.__name__ for p in probes)
+    return probe
+
+
+# ---- the matrix ----------------------------------------------------------------------------------------
+
+def _knob(name: str, kind: str, magnitude: float = 0.0) -> Callable[[Ctx], None]:
+    def inject(ctx: Ctx) -> None:
+        t0 = ctx.t_inj_us * 1e-6
+        t1 = ctx.t_clear_us * 1e-6
+        for n in name.split("+"):
+            ctx.rig.side.set_fault(n, FaultKnob(kind, t0, t1, magnitude))
+    return inject
+
+
+def _e2e(emu: str, fault: str, frames: int) -> Callable[[Ctx], None]:
+    def inject(ctx: Ctx) -> None:
+        e = getattr(ctx.rig.side, emu)
+        e.e2e_fault = fault
+        e.e2e_fault_frames = frames
+    return inject
+
+
+def _override(channel: str, value: float) -> Callable[[Ctx], None]:
+    def inject(ctx: Ctx) -> None:
+        sens = ctx.rig.side.sensors
+        setattr(sens, channel, Override(getattr(sens, channel), value, ctx.t_inj_us * 1e-6,
+                                        ctx.t_clear_us * 1e-6))
+    return inject
+
+
+def _boom_echo(ctx: Ctx) -> None:
+    """The left ultrasonic sees the boom structure: a constant short distance (plus its own noise)."""
+    m = ctx.rig.side.sensors.tip_left
+    t0, t1 = ctx.t_inj_us * 1e-6, ctx.t_clear_us * 1e-6
+    truth = m.read
+    plant = ctx.rig.side.plant
+    m.read = lambda: 0.18 if t0 <= plant.t_s < t1 else truth()
+
+
+def _sbg(attr: str, value) -> Callable[[Ctx], None]:
+    def inject(ctx: Ctx) -> None:
+        setattr(ctx.rig.side.sbg, attr, value)
+    return inject
+
+
+def _error_frames(n: int) -> Callable[[Ctx], None]:
+    def inject(ctx: Ctx) -> None:
+        ctx.rig.side.ionode.inject_error_frames(n)
+    return inject
+
+
+def _bus_off(ctx: Ctx) -> None:
+    ctx.rig.side.ionode.inject_bus_off()
+
+
+def _send_fail(ctx: Ctx) -> None:
+    ctx.rig.hal.bus.failing = True
+
+
+def _send_ok(ctx: Ctx) -> None:
+    ctx.rig.hal.bus.failing = False
+
+
+def _overrun(cycles: int) -> Callable[[Ctx], None]:
+    def inject(ctx: Ctx) -> None:
+        ctx.rig.core.note_overrun(cycles)
+    return inject
+
+
+def _valve_fault(ctx: Ctx) -> None:
+    ctx.rig.side.valve.fault_bits |= 1 << 4  # device-internal fault (e.g. spool position deviation)
+
+
+def _valve_fault_clear(ctx: Ctx) -> None:
+    ctx.rig.side.valve.fault_bits &= ~(1 << 4)
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    device: str
+    fault: str  # taxonomy / class
+    expect: str  # designed mode: SAFE, DEGRADED, or ACTIVE (benign)
+    inject: Callable[[Ctx], None]
+    detect: Callable[[Ctx, int], bool] | None  # None for benign cases
+    why: str
+    clear: Callable[[Ctx], None] | None = None  # for hooks not bounded by a knob window
+    reset: bool = False  # try the operator reset while present (refused) and after clearing (accepted)
+
+
+def _cases() -> dict[str, Case]:
+    C = Case
+    cs = [
+        # --- cylinder stroke (I/O node CYL_POS, E2E, 500 Hz): critical -> SAFE
+        C("stroke_off", "ionode", "off", "SAFE", _knob("stroke", "off"), stale("stroke_m"),
+          "no CYL_POS frames", reset=True),
+        C("stroke_stuck", "ionode", "stuck", "SAFE", _knob("stroke", "stuck"), frozen_while_commanded,
+          "stroke value frozen, frames keep coming"),
+        C("stroke_garbage", "ionode", "garbage", "SAFE", _knob("stroke", "garbage"), rejected("stroke_m"),
+          "random CYL_POS payloads (fail E2E)"),
+        C("stroke_wrong", "ionode", "wrong", "SAFE", _knob("stroke", "wrong", 0.015),
+          delivered("stroke_m", lambda v: True), "+15 mm step in the stroke (zeta jump beyond the cylinder's speed)"),
+        C("stroke_slow", "ionode", "slow", "ACTIVE", _knob("stroke", "slow", 5.0), None,
+          "stroke updates at 100 Hz instead of 500 Hz: fresh frames, below the stuck window; loop stays stable"),
+        C("stroke_delayed", "ionode", "delayed", "ACTIVE", _knob("stroke", "delayed", 0.005), None,
+          "5 ms extra stroke latency: not detectable, loop stays stable"),
+        C("stroke_intermittent", "ionode", "intermittent", "SAFE", _knob("stroke", "intermittent", 0.7),
+          any_of(stale("stroke_m"), rejected("stroke_m")),
+          "70 % of CYL_POS frames lost: a gap beyond the timeout, or beyond the E2E MaxDelta (wrong sequence)"),
+        C("stroke_at_dbc_limit", "ionode", "out of range", "SAFE", _override("stroke", 1.0),
+          delivered("stroke_m", lambda v: v > 0.5), "stroke 1.000 m: at the DBC maximum, beyond the cylinder"),
+        # --- chamber pressures (PRESS): degrading -> DEGRADED (VFPI fallback)
+        C("press_a_off", "ionode", "off", "DEGRADED", _knob("p_a", "off"), rejected("p_a_pa"),
+          "p_a transmitter off: the node flags its loop fault"),
+        C("press_stuck", "ionode", "stuck", "DEGRADED", _knob("p_a+p_b", "stuck"), frozen_while_commanded,
+          "both pressures frozen"),
+        C("press_garbage", "ionode", "garbage", "SAFE", _knob("p_a", "garbage"),
+          any_of(rejected("p_a_pa"), counted("e2e_errors")),
+          "random PRESS payloads: E2E errors are a bus-integrity fault (rate monitor) -> SAFE"),
+        C("press_over_range", "ionode", "out of range", "DEGRADED", _override("p_a", 70e6),
+          delivered("p_a_pa", lambda v: v > 25e6, text="first over-range pressure delivered"),
+          "p_a 70 MPa: encoded at the DBC limit (60 MPa), above the 20 MPa transmitter"),
+        # --- ultrasonic tips (no E2E, 50 Hz): one lost -> DEGRADED, both lost while following terrain -> SAFE
+        C("tip_left_off", "ultrasonic", "off", "DEGRADED", _knob("tip_left", "off"), stale("tip_left_m"),
+          "left tip sensor silent"),
+        C("tip_right_garbage", "ultrasonic", "garbage", "DEGRADED", _knob("tip_right", "garbage"),
+          rejected("tip_right_m"), "random US_RIGHT payloads"),
+        C("tips_both_off", "ultrasonic", "off", "SAFE", _knob("tip_left+tip_right", "off"),
+          stale("tip_left_m", "tip_right_m"), "both tips silent while following the terrain", reset=True),
+        C("tip_left_intermittent", "ultrasonic", "intermittent", "ACTIVE", _knob("tip_left", "intermittent", 0.3),
+          None, "30 % of left readings lost: never 150 ms without one"),
+        C("tip_left_reads_boom", "ultrasonic", "wrong", "SAFE", _boom_echo,
+          delivered("tip_left_m", lambda v: v < FIELD_TIP_MIN_M, text="first reading below the 0.25 m minimum"),
+          "left sensor reads the boom structure (~0.18 m)"),
+        # --- IMU (SBG Ellipse, serial): critical -> SAFE
+        C("imu_off", "sbg", "off", "SAFE", _knob("imu_roll+imu_rate", "off"),
+          stale("imu_roll_rad", "imu_rate_rad_s"), "no EKF_EULER / IMU_SHORT frames", reset=True),
+        C("imu_stuck", "sbg", "stuck", "SAFE", _knob("imu_roll+imu_rate", "stuck"), imu_frozen_for_window,
+          "roll and gyro frozen, frames keep coming"),
+        C("imu_garbage", "sbg", "garbage", "SAFE", _knob("imu_roll+imu_rate", "garbage"),
+          any_of(stale("imu_roll_rad", "imu_rate_rad_s"), counted("serial_crc_errors")),
+          "IMU frames replaced by random bytes"),
+        C("imu_wrong", "sbg", "wrong", "SAFE", _knob("imu_rate", "wrong", 0.2),
+          delivered("imu_rate_rad_s", lambda v: True, PLAUS_WINDOW_US),
+          "gyro +0.2 rad/s bias step: gyro vs differentiated roll"),
+        C("imu_slow", "sbg", "slow", "ACTIVE", _knob("imu_roll+imu_rate", "slow", 2.0), None,
+          "IMU at 100 Hz instead of 200 Hz: fresh, plausible, loop stable"),
+        C("imu_delayed", "sbg", "delayed", "ACTIVE", _knob("imu_roll+imu_rate", "delayed", 0.005), None,
+          "5 ms extra IMU latency on both logs: consistent, not detectable, loop stable"),
+        C("imu_intermittent", "sbg", "intermittent", "SAFE", _knob("imu_roll+imu_rate", "intermittent", 0.8),
+          stale("imu_roll_rad", "imu_rate_rad_s"), "80 % of IMU frames lost"),
+        C("imu_crc_burst", "sbg", "CRC burst", "SAFE", _sbg("crc_error_frames", 10),
+          counted("serial_crc_errors"), "10 frames with a bad CRC-16", reset=True),
+        C("imu_crc_single", "sbg", "CRC error", "ACTIVE", _sbg("crc_error_frames", 1), None,
+          "one frame with a bad CRC-16: counted, benign"),
+        C("imu_byte_loss", "sbg", "byte loss", "SAFE", _sbg("byte_loss", 0.5),
+          any_of(stale("imu_roll_rad", "imu_rate_rad_s"), counted("serial_crc_errors")),
+          "half of the frames lose one byte"),
+        C("imu_roll_nan", "sbg", "NaN", "SAFE", _override("imu_roll", math.nan), rejected("imu_roll_rad"),
+          "NaN in the EKF_EULER roll float"),
+        C("imu_rate_over_range", "sbg", "out of range", "SAFE", _override("imu_rate", 40.0),
+          rejected("imu_rate_rad_s"), "gyro 40 rad/s: int32 saturates beyond the 1000 deg/s range"),
+        # --- valve status (VALVE_STATUS, E2E, 100 Hz): critical -> SAFE
+        C("valve_status_off", "valve", "off", "SAFE", _knob("valve", "off"), stale("valve_spool"),
+          "no VALVE_STATUS frames", reset=True),
+        C("valve_status_garbage", "valve", "garbage", "SAFE", _knob("valve", "garbage"),
+          rejected("valve_spool"), "random VALVE_STATUS payloads"),
+        C("valve_reports_fault", "valve", "device fault", "SAFE", _valve_fault, at_injection,
+          "valve status word reports an internal fault", clear=_valve_fault_clear),
+        # --- E2E on CYL_POS (the I/O node's sender misbehaves)
+        C("e2e_repeated_once", "ionode", "E2E repeated", "ACTIVE", _e2e("ionode", "repeat", 2), None,
+          "one CYL_POS frame repeated (same counter): no new data, benign"),
+        C("e2e_frozen_sender", "ionode", "E2E repeated", "SAFE", _e2e("ionode", "repeat", -1), stale("stroke_m"),
+          "the node keeps repeating its counter: REPEATED frames carry no new data", clear=_e2e("ionode", None, 0)),
+        C("e2e_lost_once", "ionode", "E2E lost", "ACTIVE", _e2e("ionode", "skip", 1), None,
+          "one counter value skipped (OKSOMELOST): benign"),
+        C("e2e_wrong_sequence", "ionode", "E2E wrong sequence", "SAFE", _e2e("ionode", "wrong_sequence", 1),
+          rejected("stroke_m"), "counter jumps by 7"),
+        C("e2e_bad_crc", "ionode", "E2E bad CRC", "SAFE", _e2e("ionode", "bad_crc", 1), rejected("stroke_m"),
+          "one CYL_POS frame with a corrupted CRC byte"),
+        C("e2e_masquerade", "ionode", "E2E masquerade", "SAFE", _e2e("ionode", "masquerade", 1),
+          rejected("stroke_m"), "CYL_POS protected with another message's DataID"),
+        # --- bus and transport
+        C("can_bus_off", "bus", "bus-off", "SAFE", _bus_off, at_injection, "bus-off error frame (no auto recovery)"),
+        C("can_error_frames", "bus", "error frames", "SAFE", _error_frames(20), counted("error_frames"),
+          "20 error frames in one burst"),
+        C("can_error_frame_single", "bus", "error frame", "ACTIVE", _error_frames(1), None,
+          "one error frame: counted, benign"),
+        C("can_send_fail", "bus", "send failure", "SAFE", _send_fail, counted("send_failures"),
+          "controller's bus.send raises CanError (TX buffer full)", clear=_send_ok, reset=True),
+        # --- the loop itself
+        C("loop_overrun", "app", "overrun", "SAFE", _overrun(3), at_injection, "a tick 3 periods late"),
+        C("loop_late_once", "app", "overrun", "ACTIVE", _overrun(1), None, "one tick one period late: benign"),
+    ]
+    return {c.name: c for c in cs}
+
+
+CASES = _cases()
+
+
+# ---- running one case ------------------------------------------------------------------------------------
+
+def _calibration() -> dict[str, float]:
+    cal = nominal_calibration(load_plant(SCENARIOS[SCENARIO].plant).nominal)
+    cal["tip_min_m"] = FIELD_TIP_MIN_M
+    return cal
+
+
+def run_case(name: str, seed: int = 1) -> dict:
+    """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs)."""
+    case = CASES[name]
+    dur = RESET_DURATION_S if case.reset else DURATION_S
+    n = int(round(dur * 1000))
+    k_inj = int(round(T_INJ_S * 1000))
+    k_clear = int(round((T_INJ_S + CLEAR_AFTER_S) * 1000)) if (case.reset or case.clear) else 10**9
+    errors: list[str] = []
+    notes: list[str] = []
+    t_det = t_reached = None
+    worst = Mode.ACTIVE
+    min_tip = math.inf
+    reset_refused = reset_accepted = None
+    cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur, calibration=_calibration())
+    with Rig(cfg) as rig:
+        rig.hal.bus = FailingSendBus(rig.hal.bus)
+        ctx = Ctx(rig, k_inj * 1000, (k_clear if k_clear < 10**9 else 10**9) * 1000)
+        core, plant = rig.core, rig.side.plant
+        u_max = core.u_max
+        prev_mode = core.mode
+        resets = 0
+        k_try1 = k_try2 = None
+        for k in range(1, n + 1):
+            now = k * 1000
+            if k == k_inj:
+                inp = core.inputs
+                for s in DESIGN_TIMEOUT_US:
+                    smp = getattr(inp, s)
+                    ctx.snap[f"rej_{s}"] = smp.rejects
+                    ctx.snap[f"cnt_{s}"] = smp.count
+                    ctx.snap[f"t_{s}"] = smp.t_us
+                for c in RATE_LIMITS:
+                    ctx.snap[f"link_{c}"] = getattr(inp.link, c)
+                if core.mode != Mode.ACTIVE:
+                    errors.append(f"not ACTIVE at the injection ({core.mode.name})")
+                case.inject(ctx)
+            if k == k_clear and case.clear is not None:
+                case.clear(ctx)
+            try:
+                rig.step()
+            except Exception as e:  # the point of the matrix: nothing may escape
+                errors.append(f"exception escaped at t={now / 1e6:.3f} s: {type(e).__name__}: {e}")
+                break
+            cmd = core.command
+            mode = core.mode
+            if not (math.isfinite(cmd.u_v) and abs(cmd.u_v) <= u_max):
+                errors.append(f"valve command {cmd.u_v!r} not finite or beyond +/-{u_max} at t={now / 1e6:.3f} s")
+                break
+            if mode not in (Mode.ACTIVE, Mode.DEGRADED) and (cmd.u_v != 0.0 or cmd.enable):
+                errors.append(f"{mode.name} but command u={cmd.u_v} enable={cmd.enable}")
+                break
+            tl, tr = plant.tip_left_height_m, plant.tip_right_height_m
+            min_tip = min(min_tip, tl, tr)
+            if k >= 1000 and (tl <= 0.0 or tr <= 0.0):
+                errors.append(f"boom tip touched the ground at t={now / 1e6:.3f} s ({tl:.3f}, {tr:.3f} m)")
+                break
+            if prev_mode == Mode.SAFE and mode != Mode.SAFE and resets == 0:
+                errors.append(f"SAFE left without a reset (-> {mode.name}) at t={now / 1e6:.3f} s")
+                break
+            if k < k_inj:
+                if k > 1000 and mode != Mode.ACTIVE:
+                    errors.append(f"{mode.name} before the injection at t={now / 1e6:.3f} s "
+                                  f"(faults {Fault(core.sup.faults)!r})")
+                    break
+                prev_mode = mode
+                continue
+            if t_det is None and case.detect is not None and case.detect(ctx, now):
+                t_det = now
+            if resets == 0 and mode > worst:
+                worst = mode
+            if t_reached is None and mode.name == case.expect and case.expect != "ACTIVE":
+                t_reached = now
+                if case.reset:
+                    k_try1 = k + 10
+                    k_try2 = k_clear + 300
+            if case.expect == "ACTIVE" and mode != Mode.ACTIVE:
+                errors.append(f"benign fault left ACTIVE: {mode.name} at t={now / 1e6:.3f} s "
+                              f"(faults {Fault(core.sup.faults)!r})")
+                break
+            if case.expect == "DEGRADED" and mode == Mode.SAFE:
+                errors.append(f"SAFE where DEGRADED was designed (faults {Fault(core.sup.faults)!r})")
+                break
+            if k == k_try1:
+                still = core.sup.faults
+                ok = core.reset()
+                reset_refused = (not ok) and core.mode == Mode.SAFE
+                if not reset_refused:
+                    errors.append(f"reset accepted while the fault is present (faults {Fault(still)!r})")
+                    break
+            if k == k_try2:
+                ok = core.reset()
+                resets += 1
+                reset_accepted = ok and core.mode == Mode.STANDBY
+                if not reset_accepted:
+                    errors.append(f"reset refused after the fault cleared: {core.arm_reason()}")
+                    break
+                if not core.arm():
+                    errors.append(f"re-arm refused after reset: {core.arm_reason()}")
+                    break
+            if resets and k > k_try2 and mode != Mode.ACTIVE:
+                errors.append(f"not ACTIVE after reset and re-arm: {mode.name} at t={now / 1e6:.3f} s "
+                              f"(faults {Fault(core.sup.faults)!r})")
+                break
+            prev_mode = mode
+        latched = core.sup.latched
+        counters = rig.hal.counters()
+        valve_timeouts = rig.side.valve.timeouts
+    reaction = None
+    if not errors and case.expect != "ACTIVE":
+        if t_reached is None:
+            errors.append(f"designed mode {case.expect} never reached (worst {worst.name})")
+        elif t_det is None:
+            errors.append(f"{case.expect} reached at t={t_reached / 1e6:.3f} s but the fault never became "
+                          f"detectable by its definition ({case.detect.__doc__})")
+        else:
+            reaction = (t_reached - t_det) / 1000.0
+            if reaction < 0:
+                errors.append(f"{case.expect} {-reaction:.0f} ms before the fault was detectable "
+                              f"({case.detect.__doc__})")
+            elif reaction > BUDGET_MS:
+                errors.append(f"reaction {reaction:.0f} ms > {BUDGET_MS:.0f} ms")
+    if case.reset and not errors and not (reset_refused and reset_accepted):
+        errors.append("reset sequence not completed")
+    if name == "can_send_fail" and valve_timeouts < 1 and not errors:
+        errors.append("the valve's own command timeout did not fire")
+    mode_name = case.expect if (t_reached is not None or (case.expect == "ACTIVE" and not errors)) else worst.name
+    if case.detect is not None:
+        notes.append(f"detectable: {case.detect.__doc__}")
+    if latched:
+        notes.append(f"latched {Fault(latched)!r}".replace("<Fault.", "").replace(">", ""))
+    if case.reset and reset_refused and reset_accepted:
+        notes.append("reset refused while present, accepted after clearing, re-armed ACTIVE")
+    if name == "can_send_fail":
+        notes.append(f"valve-side timeouts {valve_timeouts}")
+    notes.append(f"min tip {min_tip:.3f} m")
+    if errors and latched:
+        errors.append(f"latched {Fault(latched)!r}")
+    detail = "; ".join(errors) if errors else case.why + "; " + "; ".join(notes)
+    return {"name": name, "passed": not errors, "mode": mode_name, "reaction_ms": reaction, "detail": detail,
+            "device": case.device, "fault": case.fault, "expect": case.expect, "min_tip_m": min_tip,
+            "counters": counters}
+
+
+# ---- the matrix CLI --------------------------------------------------------------------------------------
+
+def _worker(name: str) -> dict:
+    try:
+        return run_case(name)
+    except Exception as e:  # harness failure: report the case as failed, keep going
+        return {"name": name, "passed": False, "mode": "-", "reaction_ms": None,
+                "detail": f"harness error: {type(e).__name__}: {e}"}
+
+
+def run_matrix(names: list[str], jobs: int | None = None, progress: Callable[[int, int, dict], None] | None = None
+               ) -> list[dict]:
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(names)))
+    out: dict[str, dict] = {}
+    if jobs == 1:
+        for i, n in enumerate(names, 1):
+            out[n] = _worker(n)
+            if progress:
+                progress(i, len(names), out[n])
+    else:
+        ctx = mp.get_context("spawn")
+        pool = ctx.Pool(jobs)
+        try:
+            for i, r in enumerate(pool.imap_unordered(_worker, names), 1):
+                out[r["name"]] = r
+                if progress:
+                    progress(i, len(names), r)
+            pool.close()
+        except BaseException:
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
+    return [out[n] for n in names]
+
+
+def table(cases: list[dict]) -> str:
+    lines = [f"{'case':<24} {'expect':<9} {'mode':<9} {'reaction/ms':>11}  result", "-" * 64]
+    for c in cases:
+        r = "-" if c["reaction_ms"] is None else f"{c['reaction_ms']:.0f}"
+        lines.append(f"{c['name']:<24} {c.get('expect', ''):<9} {c['mode']:<9} {r:>11}  "
+                     f"{'pass' if c['passed'] else 'FAIL'}")
+    n_ok = sum(c["passed"] for c in cases)
+    lines.append(f"{n_ok}/{len(cases)} cases passed")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    names = list(CASES)
+    if getattr(args, "only", None):
+        names = [n.strip() for n in args.only.split(",") if n.strip()]
+        bad = [n for n in names if n not in CASES]
+        if bad:
+            print(f"boom-sim faults: unknown case(s) {', '.join(bad)}; known: {', '.join(CASES)}", file=sys.stderr)
+            return 2
+    t0 = time.monotonic()
+
+    def progress(i: int, total: int, r: dict) -> None:
+        print(f"[{i:>2}/{total}] {r['name']:<24} {'pass' if r['passed'] else 'FAIL'} "
+              f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    cases = run_matrix(names, getattr(args, "jobs", None), progress)
+    print(table(cases))
+    for c in cases:
+        if not c["passed"]:
+            print(f"FAIL {c['name']}: {c['detail']}")
+    if getattr(args, "json", None):
+        doc = {"cases": [{k: c[k] for k in ("name", "passed", "mode", "reaction_ms", "detail")} for c in cases]}
+        d = os.path.dirname(os.path.abspath(args.json))
+        os.makedirs(d, exist_ok=True)
+        tmp = args.json + ".tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(doc, fh, indent=2)
+            fh.write("\n")
+        os.replace(tmp, args.json)
+        print(f"wrote {args.json}")
+    return 0 if all(c["passed"] for c in cases) else 1

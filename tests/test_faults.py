@@ -1,0 +1,86 @@
+"""The fault-injection matrix (host_tools.faults), one test per case, plus the harness's own checks.
+
+Each case is a closed-loop lockstep SIL run (field scenario, NRCDC) through the real drivers with the fault
+injected on the real data path after settling; ``run_case`` asserts no escaped exception, a finite and
+bounded valve command, the designed mode within 50 ms of the fault becoming detectable, tips clear of the
+ground and SAFE left only by an explicit reset (refused while the fault is present, for the reset subset).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from host_tools import faults as F
+
+pytestmark = pytest.mark.sil
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _resource_tracker():
+    """multiprocessing's resource tracker lives as long as this process: start it before the leak check."""
+    from multiprocessing import resource_tracker
+    resource_tracker.ensure_running()
+
+
+@pytest.mark.parametrize("name", list(F.CASES))
+def test_fault_case(name):
+    r = F.run_case(name)
+    assert r["passed"], r["detail"]
+    case = F.CASES[name]
+    assert r["mode"] == case.expect
+    assert r["min_tip_m"] > 0.0
+    if case.expect == "ACTIVE":
+        assert r["reaction_ms"] is None
+    else:
+        assert 0.0 <= r["reaction_ms"] <= F.BUDGET_MS
+
+
+def test_matrix_covers_the_issue():
+    cases = F.CASES.values()
+    assert len(F.CASES) >= 24
+    for dev in ("ionode", "ultrasonic", "sbg", "valve", "bus", "app"):
+        assert any(c.device == dev for c in cases), dev
+    kinds = {c.fault for c in cases}
+    for k in ("off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent", "E2E repeated",
+              "E2E lost", "E2E wrong sequence", "E2E bad CRC", "E2E masquerade", "bus-off", "error frames",
+              "send failure", "CRC burst", "byte loss", "NaN", "out of range", "overrun"):
+        assert k in kinds, k
+    assert {"DEGRADED", "SAFE", "ACTIVE"} <= {c.expect for c in cases}
+    assert sum(c.reset for c in cases) >= 4
+
+
+def test_a_wrong_expectation_fails():
+    """The harness can fail: a benign fault declared SAFE, and a SAFE fault declared benign."""
+    orig = F.CASES
+    try:
+        F.CASES = dict(orig)
+        F.CASES["x_benign_as_safe"] = F.Case("x_benign_as_safe", "app", "overrun", "SAFE", F._overrun(1),
+                                             F.at_injection, "one late tick declared critical")
+        F.CASES["x_safe_as_benign"] = F.Case("x_safe_as_benign", "ionode", "off", "ACTIVE",
+                                             F._knob("stroke", "off"), None, "stroke off declared benign")
+        a = F.run_case("x_benign_as_safe")
+        b = F.run_case("x_safe_as_benign")
+    finally:
+        F.CASES = orig
+    assert not a["passed"] and "never reached" in a["detail"]
+    assert not b["passed"] and "left ACTIVE" in b["detail"]
+
+
+def test_cli_json_contract(tmp_path, capsys):
+    path = tmp_path / "faults.json"
+    rc = F.main(argparse.Namespace(json=str(path), only="loop_overrun,e2e_lost_once", jobs=2))
+    assert rc == 0
+    doc = json.loads(path.read_text())
+    assert [c["name"] for c in doc["cases"]] == ["loop_overrun", "e2e_lost_once"]
+    for c in doc["cases"]:
+        assert set(c) == {"name", "passed", "mode", "reaction_ms", "detail"}
+    assert doc["cases"][0]["mode"] == "SAFE" and doc["cases"][1]["reaction_ms"] is None
+    assert "loop_overrun" in capsys.readouterr().out
+
+
+def test_cli_rejects_unknown_case(capsys):
+    assert F.main(argparse.Namespace(json=None, only="no_such_case", jobs=1)) == 2
+    assert "no_such_case" in capsys.readouterr().err
