@@ -3,9 +3,14 @@
 ``register(subparsers)`` adds the subcommand to the boom-bench argparse tree (host_tools/cli.py);
 ``python -m host_tools.bench_cli_identify identify ...`` runs it standalone.
 
-``--log DIR`` reads ``DIR/signals.npz`` (uniform-time arrays t_s, stroke_m, p_a_pa, p_b_pa, imu_roll_rad,
-imu_rate_rad_s, u_v and optionally spool, as written by ``--save-signals``); decoding the raw CAN/SBG
-logs of ``boom-bench excite`` into that form is not implemented yet.
+``--log DIR`` reads the recording of ``boom-bench excite``: ``DIR/seam.bin`` (preferred: the core-seam
+log already holds every input exactly as the firmware decoded it from can.log and imu.sbg through the
+hal drivers, on the controller's 1 ms grid, plus the applied valve command), restricted to the span in
+which the valve was enabled; the controller parameters in its header are the starting calibration
+(geometry). A directory with only ``signals.npz`` (uniform-time arrays t_s, stroke_m, p_a_pa, p_b_pa,
+imu_roll_rad, imu_rate_rad_s, u_v and optionally spool, ``--save-signals``) is read as well.
+``--sil`` runs ``boom-bench excite`` on the lockstep SIL (real drivers, virtual CAN + pty, the plant's
+own sensor models) into ``--log-dir`` and then identifies from that log alone.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 
 import numpy as np
 
@@ -56,12 +62,47 @@ def calibration_from(base: dict[str, float], res: ident.Identification, levant_s
     return out, report
 
 
+def recording_from_seam(path: str) -> tuple[ident.Recording, dict]:
+    """The excitation span (valve enabled) of a seam log as a Recording; plus the header's params."""
+    from firmware import seamlog
+    try:
+        log = seamlog.read(path)
+    except seamlog.SeamLogError as e:
+        raise ident.IdentificationError(str(e)) from e
+    a = log.arrays()
+    if a["now_us"].size == 0:
+        raise ident.IdentificationError(f"{path}: no tick records")
+    on = np.flatnonzero(a["enable"] != 0)
+    if on.size < 1000:
+        raise ident.IdentificationError(f"{path}: the valve was enabled for only {on.size} ms; nothing to identify")
+    sl = slice(int(on[0]), int(on[-1]) + 1)
+    t_us = a["now_us"]
+    t = t_us[sl] * 1e-6
+
+    def channel(name: str) -> np.ndarray:
+        # each new sample (count changed) at its own accept time t_us, linearly interpolated onto the 1 ms
+        # grid: undoes the zero-order hold of the slower channels (pressures/stroke 2 ms, IMU 5 ms, spool 10 ms)
+        cnt = a[f"{name}.count"]
+        new = np.flatnonzero(np.diff(cnt, prepend=cnt[0] - 1) != 0)
+        ts = a[f"{name}.t_us"][new].astype(float)
+        vs = np.asarray(a[f"{name}.value"][new], dtype=float)
+        keep = np.concatenate(([True], np.diff(ts) > 0))
+        if keep.sum() < 2:
+            raise ident.IdentificationError(f"{path}: channel {name} has fewer than two samples")
+        return np.interp(t_us[sl].astype(float), ts[keep], vs[keep])
+
+    ch = {k: channel(k) for k in ident.CHANNELS if k != "u_v"}
+    rec = ident.Recording(t_s=t, u_v=np.asarray(a["u_v"][sl], dtype=float), spool=channel("valve_spool"),
+                          source=path, **ch)
+    return rec, dict(log.header["params"])
+
+
 def _load_signals(d: str) -> ident.Recording:
     path = os.path.join(d, "signals.npz")
     if not os.path.isdir(d):
         raise ident.IdentificationError(f"--log {d}: not a directory")
     if not os.path.exists(path):
-        raise ident.IdentificationError(f"--log {d}: no signals.npz in it (CAN/SBG log decoding is not implemented)")
+        raise ident.IdentificationError(f"--log {d}: neither seam.bin nor signals.npz in it")
     try:
         z = np.load(path)
     except Exception as e:  # noqa: BLE001 - any unreadable file is reported the same way
@@ -73,21 +114,37 @@ def _load_signals(d: str) -> ident.Recording:
     return ident.Recording(spool=z["spool"] if "spool" in z.files else None, source=path, **kw)
 
 
+def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None = None,
+               duration_s: float = 60.0, progress: bool = True) -> dict:
+    """``boom-bench excite --sil`` with the identification plan (still platform, real drivers)."""
+    from host_tools import bench_excite, sil_ident
+    from host_tools.progress import Progress
+    plan = sil_ident.default_plan(scenario, seed, duration_s=duration_s)
+    with Progress("sil excite", enabled=None if progress else False) as bar:
+        return bench_excite.run_sil(scenario, plan, log_dir, seed=seed, params_path=params_path, progress=bar)
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     from firmware import calibration
     from host_tools import sil_ident
     truth = None
+    from firmware.params import defaults
     if args.sil:
-        rec, truth = sil_ident.simulate_direct(args.scenario, args.seed, params_path=args.params, progress=True)
-        base = sil_ident.nominal_params(args.scenario, args.params)
-        from firmware.params import defaults
+        from sim_target.params import load_plant
+        log_dir = args.log_dir or tempfile.mkdtemp(prefix="boom-identify-")
+        summary = sil_excite(args.scenario, args.seed, log_dir, args.params, args.duration)
+        if not summary["completed"]:
+            raise ident.IdentificationError(f"SIL excitation aborted: {summary['reason']} (log in {log_dir})")
+        rec, base = recording_from_seam(os.path.join(log_dir, "seam.bin"))
+        truth = sil_ident.true_params(load_plant(args.params or args.scenario).truth)
+    elif os.path.exists(os.path.join(args.log, "seam.bin")):
+        rec, base = recording_from_seam(os.path.join(args.log, "seam.bin"))
         base = {**defaults(), **base}
     else:
         rec = _load_signals(args.log)
-        base = calibration.load(args.calibration) if args.calibration else None
-        if base is None:
-            from firmware.params import defaults
-            base = defaults()
+        base = defaults()
+    if not args.sil and args.calibration:
+        base = calibration.load(args.calibration)
     if args.save_signals:
         os.makedirs(args.save_signals, exist_ok=True)
         np.savez(os.path.join(args.save_signals, "signals.npz"),
@@ -122,6 +179,8 @@ def register(subparsers) -> None:
     p.add_argument("--scenario", choices=("lab", "field"), default="lab")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--calibration", metavar="FILE", help="starting calibration (geometry) for --log")
+    p.add_argument("--log-dir", metavar="DIR", help="with --sil: keep the excitation log here (default: a temp dir)")
+    p.add_argument("--duration", type=float, default=60.0, help="with --sil: excitation seconds (default 60)")
     p.add_argument("--fc", type=float, default=None, help="equation filter cut-off, Hz (default: automatic)")
     p.add_argument("--out", metavar="FILE", help="write the identified calibration TOML here")
     p.add_argument("--save-signals", metavar="DIR", help="also write the recording as DIR/signals.npz")
