@@ -14,7 +14,8 @@ import json
 import re
 import sys
 
-PLUGINS = ("host_tools.bench_cli_identify", "host_tools.replay", "host_tools.bench_excite")
+PLUGINS = ("host_tools.bench_cli_identify", "host_tools.replay", "host_tools.bench_excite",
+           "host_tools.bench_report")
 CAN_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
 BITRATES = (250_000, 500_000, 1_000_000)
 

@@ -108,3 +108,13 @@ def test_header_errors_name_the_problem(tmp_path):
     with pytest.raises(seamlog.SeamLogError, match="header truncated"):
         seamlog.parse(seamlog.MAGIC + b"\xff\x00\x00\x00{")
     shutil.rmtree(tmp_path)
+
+
+def test_report_from_log(lab_log, tmp_path, capsys):
+    from host_tools.cli import main
+    out = tmp_path / "rep"
+    assert main(["report", lab_log, "--out", str(out)]) == 0
+    import json
+    doc = json.load(open(out / "report.json"))
+    assert 0 < doc["roll"]["Me_deg"] < 5 and 0 <= doc["tips"]["left"]["f10"] <= 1
+    assert (out / "roll_error.png").stat().st_size > 1000
