@@ -76,6 +76,7 @@ class SbgEmulator:
         }
         self._enabled = {k: True for k in self._sched}
         self._rx = S.SbgParser(self._on_command)
+        self._batch: list[bytes] = []  # the frames of one step, written with one syscall at its end
 
     def inject_garbage(self, n: int) -> None:
         self._garbage += n
@@ -148,7 +149,7 @@ class SbgEmulator:
             frame = bytes(self.rng.getrandbits(8) for _ in range(self._garbage)) + frame
             self._garbage = 0
         self.frames += 1
-        self._write(frame)
+        self._batch.append(frame)
 
     def step(self, now_us: int) -> None:
         self._read_commands()
@@ -172,6 +173,10 @@ class SbgEmulator:
             p = S.encode_status(ts, GENERAL_OK, 0, 0x3F, 0, None if self.legacy else up,
                                 None if self.legacy else 5)
             self._emit(S.build_frame(S.LOG_STATUS, S.CLASS_LOG_ECOM_0, p), None, now_us)
+        batch = self._batch
+        if batch:  # one write per step: same bytes in the same millisecond, half the pty wake-ups
+            self._write(batch[0] if len(batch) == 1 else b"".join(batch))
+            batch.clear()
 
 
 def wait_delivered(emu: SbgEmulator, driver, timeout_s: float = 0.05) -> bool:
