@@ -113,7 +113,9 @@ class CanEmulator:
         if action == GARBAGE:
             data = bytearray(self.rng.getrandbits(8) for _ in range(codec.length))
             self.garbled += 1
-        self._raw_send(can.Message(arbitration_id=codec.frame_id, is_extended_id=False, data=data))
+        msg = can.Message(arbitration_id=codec.frame_id, is_extended_id=False, data=data)
+        msg.data = bytes(data)  # immutable payload: the virtual bus's per-receiver deepcopy skips copying it
+        self._raw_send(msg)
 
 
 def _other_data_id(data_id: int) -> int:
