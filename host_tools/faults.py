@@ -163,7 +163,7 @@ def frozen_while_commanded(ctx: Ctx, now_us: int) -> bool:
     return now_us - since > STUCK_WINDOW_US
 
 
-frozen_while_commanded.__doc__ = "frozen while |u| > 1 V for the 30 ms stuck window"
+frozen_while_commanded.__doc__ = "frozen while the valve is commanded (abs u > 1 V) for the 30 ms stuck window"
 
 
 def imu_frozen_for_window(ctx: Ctx, now_us: int) -> bool:
