@@ -65,6 +65,7 @@ class App:
         self.hal = hal
         self.core = core
         self.on_tick = on_tick  # off-tick hook (logging ring drain), called after the outputs went out
+        self.ops = core  # where operator-level calls go (note_overrun): the core, or a seam-log writer
         self.stats = LoopStats()
 
     def step(self, now_us: int) -> None:
@@ -100,8 +101,8 @@ class App:
             late_us = (start - t_next) // 1000
             if late_us > self.PERIOD_US:
                 self.stats.overruns += 1
-                if late_us > 2 * self.PERIOD_US and hasattr(self.core, "note_overrun"):
-                    self.core.note_overrun()
+                if late_us > 2 * self.PERIOD_US and hasattr(self.ops, "note_overrun"):
+                    self.ops.note_overrun()
                 t_next += ((start - t_next) // period_ns) * period_ns  # skip the missed slots
             self.step((start - t0) // 1000)
             self.stats.note(late_us, (clock_ns() - start) // 1000)
