@@ -16,20 +16,18 @@ dropped for 10 ms (five commands through the normal E2E path), then the process 
 command timeout is the independent layer if this process dies without that.
 
 The end of the run prints a one-line JSON summary (loop figures, modes, HAL counters, the measured
-tracking error) on stdout; ``--stats-json PATH`` also writes it atomically to PATH.
+tracking error) on stdout; ``--stats-json PATH`` also writes it atomically to PATH. ``--log DIR`` records
+the run with ``hal.logdir.LogDir`` (CAN log, raw IMU bytes, the core-seam log; ``boom-bench replay DIR``).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import gc
 import json
 import math
-import os
 import signal
 import sys
-import tempfile
 import time
 
 from firmware.app import App
@@ -39,6 +37,7 @@ from firmware.laws import LAW_NAMES
 from firmware.records import Mode, ValveCommand
 from hal.bus import BusConfigError, open_bus
 from hal.hal import Hal
+from hal.logdir import LogDir, write_json_atomic
 
 REFERENCES = {  # the SIL scenarios' references (sim_target.scenarios), so a bench run matches `serve`
     "lab": ("sine", {"amplitude_rad": 0.05, "freq_rad_s": 1.0}),
@@ -53,12 +52,13 @@ SAFE_TICKS = 5
 class Monitor:
     """The off-tick hook: arming, mode counts, measured tracking error and a status line (no growth)."""
 
-    __slots__ = ("core", "want_arm", "armed", "arm_requests", "arm_refusals", "mode_ms", "active_since_us",
+    __slots__ = ("core", "ops", "want_arm", "armed", "arm_requests", "arm_refusals", "mode_ms", "active_since_us",
                  "n_err", "sum_e2", "max_e", "status", "status_every_us", "next_status_us", "app",
                  "last_reason")
 
     def __init__(self, core: Core, want_arm: bool, status=None, status_every_s: float = 1.0) -> None:
         self.core = core
+        self.ops = core  # operator calls go here: the core, or the seam writer when recording (--log)
         self.app = None
         self.want_arm = want_arm
         self.armed = False
@@ -92,7 +92,7 @@ class Monitor:
         if (self.want_arm and not self.armed and now_us >= ARM_FROM_US and now_us % ARM_EVERY_US < 1000
                 and mode == Mode.STANDBY):
             self.arm_requests += 1
-            self.armed = core.arm()
+            self.armed = self.ops.arm()
             if not self.armed:
                 self.arm_refusals += 1
                 self.last_reason = core.arm_reason()
@@ -127,27 +127,10 @@ class Monitor:
         return d
 
 
-def write_json_atomic(path: str, doc: dict) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(doc, fh, indent=2, sort_keys=True)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def safe_state(app: App, clock_ns=time.monotonic_ns, sleep=time.sleep) -> None:
+def safe_state(app: App, ops=None, sleep=time.sleep) -> None:
     """Disarm, then send the valve neutral with its enable dropped for SAFE_TICKS commands (2 ms apart)."""
     core, hal = app.core, app.hal
-    core.disarm()
+    (ops or core).disarm()
     now_us = core.last_now_us
     for _ in range(SAFE_TICKS):
         now_us += 2000
@@ -170,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reference: lab = 0.05 sin(t) rad bench trajectory, field = terrain following")
     r.add_argument("--duration", type=float, default=None, help="seconds (default: until SIGINT/SIGTERM)")
     r.add_argument("--arm", action="store_true", help="request ACTIVE once the inputs are fresh")
+    r.add_argument("--log", metavar="DIR", help="record the run: can.log, imu.sbg, seam.bin, meta.json "
+                   "(hal.logdir; `boom-bench replay DIR` re-runs the core over it)")
     r.add_argument("--stats-json", metavar="PATH", help="also write the end-of-run summary here")
     r.add_argument("--spin-us", type=int, default=200,
                    help="busy-wait this long before each deadline (0: sleep only, less CPU, more jitter)")
@@ -196,6 +181,7 @@ def run(args) -> int:
         print(f"boomctl: {exc}", file=sys.stderr)
         return 2
     port = None
+    logdir = None
     old = {}
     try:
         try:
@@ -212,6 +198,19 @@ def run(args) -> int:
         mon = Monitor(core, args.arm, None if args.quiet else sys.stderr)
         app = App(hal, core, on_tick=mon)
         mon.app = app
+        if args.log:
+            logdir = LogDir(args.log, meta={"source": "boomctl", "can": args.can, "serial": args.serial})
+            app.on_tick = None
+            mon.ops = logdir.attach(app, hal, core, law=args.law, params=params,
+                                    reference={"kind": kind, "args": dict(ref_args)})
+            app.ops = mon.ops  # overrun notes are recorded too, so a replay sees them between the same ticks
+            record = app.on_tick
+
+            def on_tick(now_us: int, record=record, mon=mon) -> None:
+                record(now_us)  # the tick's record first, then the operator calls it led to (arm)
+                mon(now_us)
+
+            app.on_tick = on_tick
         stop = [False]
 
         def on_signal(signum, _frame) -> None:
@@ -224,7 +223,7 @@ def run(args) -> int:
         gc.collect()
         gc.freeze()  # start-up objects out of future collections; the tick allocates nothing retained
         stats = app.run_realtime(args.duration, should_stop=lambda: stop[0], spin_us=max(0, args.spin_us))
-        safe_state(app)
+        safe_state(app, mon.ops)
         gc.unfreeze()
         doc = {"law": args.law, "reference": kind, "stopped_by_signal": stop[0],
                "mode_at_end": core.mode.name, "faults_at_end": int(core.telemetry.faults),
@@ -232,8 +231,13 @@ def run(args) -> int:
         print(json.dumps(doc, sort_keys=True), flush=True)
         if args.stats_json:
             write_json_atomic(args.stats_json, doc)
+        if logdir is not None:
+            logdir.close(loop=stats.as_dict(), stopped_by_signal=stop[0])
+            print(f"wrote {args.log}", flush=True)
         return 0
     finally:
+        if logdir is not None:
+            logdir.close()
         for sig, h in old.items():
             signal.signal(sig, h)
         if port is not None:

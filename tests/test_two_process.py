@@ -117,7 +117,7 @@ def _closed_loop(start, can_config: str, tmp_path) -> tuple[dict, dict, str]:
     _wait_link(link, plant)
     ctl = start([PY, "-m", "hal.boomctl", "run", "--can", can_config, "--serial", link, "--law", "nrcdc",
                  "--calibration", str(cal_path), "--scenario", "lab", "--arm", "--stats-json", str(stats_path),
-                 "--spin-us", "0"])
+                 "--spin-us", "0", "--log", str(tmp_path / "log")])
     try:
         ctl.wait(RUN_S)
     except subprocess.TimeoutExpired:
@@ -133,6 +133,13 @@ def _closed_loop(start, can_config: str, tmp_path) -> tuple[dict, dict, str]:
     assert not os.path.lexists(link), "serve left its pty symlink behind"
     doc = json.loads(stats_path.read_text())
     assert doc == _last_json(c_out)
+    meta = json.loads((tmp_path / "log" / "meta.json").read_text())
+    assert meta["complete"] and meta["ticks"] > 1000 and meta["frames"] > 1000, meta
+    # the real-time run is reproducible offline: a fresh core over the seam log gives every command again
+    rp = subprocess.run([PY, "-m", "host_tools.cli", "replay", str(tmp_path / "log"), "--json",
+                         str(tmp_path / "replay.json")], capture_output=True, text=True, timeout=300)
+    assert rp.returncode == 0, rp.stdout[-2000:] + rp.stderr[-2000:]
+    assert json.loads((tmp_path / "replay.json").read_text())["exact"]
     return doc, _last_json(p_out), c_err + p_err
 
 
