@@ -132,6 +132,9 @@ class Core:
             self.fallback.reset()
             e = self.est
             self.ref.reset_to(e.beta, e.ground_slope)
+            if self.obs.enabled:
+                self.obs.prime(e.beta_dot, e.x3, _m2_idle(e, self),
+                               m3_model(e, self.th4, self.th5, self.th6, 0.0, self.m3_zeta))
         return ok
 
     def arm_reason(self) -> str:

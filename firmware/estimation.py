@@ -50,7 +50,7 @@ class Estimator:
         "lpq", "lpr", "l20", "s20", "a_pp", "two_a", "zeta0", "a1", "a2", "v01", "v02", "ps", "pr",
         "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "inv_span",
         # filters
-        "svf_l2", "svf_roll", "lpf_gyro", "lpf_a",
+        "svf_l2", "svf_roll", "svf_gyro",
         # outputs
         "l2", "x_l", "zeta", "zeta_dot", "g1", "dg1", "vartheta", "vartheta_dot", "beta", "beta_dot",
         "p1", "p2", "x3", "f31_pos", "f31_neg", "c32", "f33",
@@ -61,7 +61,7 @@ class Estimator:
     def __init__(self, p: dict[str, float]) -> None:
         self.svf_l2 = SVF2(p["svf_rad_s"])
         self.svf_roll = SVF2(20.0)  # roll derivative for the gyro plausibility check
-        self.lpf_gyro = 0.0
+        self.svf_gyro = SVF2(20.0)  # the same 2nd-order low-pass on the gyro: equal phase lag
         self.primed = False
         self.l2 = self.x_l = self.zeta = self.zeta_dot = 0.0
         self.g1 = 0.5
@@ -97,7 +97,6 @@ class Estimator:
         self.gyro_off = p["imu_rate_offset_rad_s"]
         self.inv_span = 0.5 / p["half_span_m"]
         self.svf_l2 = SVF2(p["svf_rad_s"])
-        self.lpf_a = 1.0 - math.exp(-20.0 * H_S)
         self.primed = False
 
     def kinematics(self, stroke: float) -> None:
@@ -120,7 +119,7 @@ class Estimator:
         if not self.primed:
             self.svf_l2.reset(self.l20 + (stroke - self.s20))
             self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)
-            self.lpf_gyro = inp.imu_rate_rad_s.value - self.gyro_off
+            self.svf_gyro.reset(inp.imu_rate_rad_s.value - self.gyro_off)
             self.primed = True
         self.kinematics(stroke)
         svf = self.svf_l2
@@ -135,11 +134,14 @@ class Estimator:
         self.vartheta_dot = thd
         self.beta = self.zeta + th  # eq. 3
         self.beta_dot = zd + thd
-        # gyro vs differentiated roll (plausibility), both low-passed to ~20 rad/s
+        # gyro vs differentiated roll (plausibility), both through the same 2nd-order filter so a real
+        # roll rate cancels exactly (a 1st-order gyro filter against the 2nd-order derivative left
+        # half the rate as a phase error at the 1 Hz pendulum mode and tripped the check)
         sr = self.svf_roll
         sr.step(th)
-        self.lpf_gyro += self.lpf_a * (thd - self.lpf_gyro)
-        self.roll_rate_diff = self.lpf_gyro - sr.yd
+        sg = self.svf_gyro
+        sg.step(thd)
+        self.roll_rate_diff = sg.y - sr.yd
         # pressures, x3 = (A1 P1 - A2 P2)/I_P (eq. 12, I_P per model_notes #6b)
         p1 = inp.p_a_pa.value
         p2 = inp.p_b_pa.value
@@ -188,4 +190,4 @@ class Estimator:
         """float32 fidelity: round the filter states."""
         self.svf_l2.round32()
         self.svf_roll.round32()
-        self.lpf_gyro = f32(self.lpf_gyro)
+        self.svf_gyro.round32()

@@ -64,6 +64,21 @@ class Observers:
         self.m2 = self.m3 = 0.0
         self.d1 = self.d1dot = self.d2 = 0.0
 
+    def prime(self, y2: float, y3: float, m2: float, m3: float) -> None:
+        """Bumpless start (not in the paper): seed the estimates with the quasi-static disturbances.
+
+        At arm the boom is held (valve blocked), so x2' ~ 0 and x3' ~ 0, and eq. 16 gives D1 = -m2,
+        D2 = -m3. Starting from zero instead, the slew-limited FTDO (|D1'| <= a3) needs seconds to find the
+        gravity/mount offset, and the law pushes the valve to saturation meanwhile.
+        """
+        self.z0 = y2
+        self.z3 = y3
+        self.z1 = self.d1 = max(-self.d1_max, min(self.d1_max, -m2))
+        self.z4 = self.d2 = max(-self.d2_max, min(self.d2_max, -m3))
+        self.z2 = self.d1dot = 0.0
+        self.m2 = m2
+        self.m3 = m3
+
     def correct(self, y2: float, y3: float) -> None:
         """Advance the observers from k-1 to k with y(k) and the stored m(k-1)."""
         if not self.enabled:

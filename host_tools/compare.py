@@ -86,14 +86,17 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
             results[cfg.controller] = res.summary()
             bar.update(cfg.controller, 1.0, force=True)
     else:
-        ctx = mp.get_context("spawn")
-        with ctx.Manager() as mgr:
-            queue = mgr.Queue()
+        # fork, not spawn: spawn starts a resource-tracker process that outlives the pool. Workers open
+        # their own buses and pty after the fork, so nothing is shared.
+        ctx = mp.get_context("fork")
+        mgr = ctx.Manager() if progress else None
+        try:
+            queue = mgr.Queue() if mgr is not None else None
             with ctx.Pool(jobs) as pool:
                 pending = pool.imap_unordered(_worker, [(c, queue) for c in cfgs])
                 remaining = len(cfgs)
                 while remaining:
-                    while not queue.empty():
+                    while queue is not None and not queue.empty():
                         name, frac = queue.get_nowait()
                         bar.update(name, frac)
                     try:
@@ -103,6 +106,9 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
                     results[name] = summary
                     bar.update(name, 1.0, force=True)
                     remaining -= 1
+        finally:
+            if mgr is not None:
+                mgr.shutdown()
     bar.close()
     return assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers])
 

@@ -86,3 +86,11 @@ def test_field_table3_table4_claims():
     assert n <= 0.25 * c["rigid"]["Me_deg"]
     for k, v in doc["spray"]["nrcdc"]["cv_pct"].items():
         assert v < doc["spray"]["rigid"]["cv_pct"][k], k
+
+
+def test_compare_pool_matches_serial_and_leaves_nothing_behind():
+    # the leak fixture fails this test if the process pool leaves a process behind
+    a = cmp.compare("lab", ("nrcdc", "passive"), duration_s=1.5, seed=2, jobs=1, progress=False)
+    b = cmp.compare("lab", ("nrcdc", "passive"), duration_s=1.5, seed=2, jobs=2, progress=False)
+    assert json.dumps(a) == json.dumps(b)
+    assert list(b["controllers"]) == ["nrcdc", "passive"]
