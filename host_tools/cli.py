@@ -15,7 +15,7 @@ import re
 import sys
 
 PLUGINS = ("host_tools.bench_cli_identify", "host_tools.replay", "host_tools.bench_excite",
-           "host_tools.bench_report")
+           "host_tools.bench_report", "host_tools.bench_zero", "host_tools.bench_monitor")
 CAN_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
 BITRATES = (250_000, 500_000, 1_000_000)
 

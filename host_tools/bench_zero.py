@@ -1,0 +1,273 @@
+"""``boom-bench zero LOG``: sensor zeroing from a recording of the boom held level at rest.
+
+The log is a core-seam log (``seam.bin``, or the LogDir that holds it; ``firmware.seamlog``). The
+procedure assumes what the operator does at the bench: the platform still and level, the boom pinned (or
+otherwise held) level, the pendulum hanging plumb, nothing moving. Then
+
+* cylinder zero: the boom is level and the pendulum plumb, so zeta = beta - vartheta = 0 and the mean
+  stroke reading *is* the reading at l2 = l20: ``stroke_at_l20_m`` (the core derives its zeta0 from the
+  linkage; the stroke zero is the only calibrated quantity in eq. 1);
+* IMU mounting offset: the pendulum is plumb, so the mean IMU roll is the mounting offset
+  (``imu_offset_rad``) and the mean gyro rate the gyro bias (``imu_rate_offset_rad_s``);
+* ultrasonic offsets: with ``--known-height M`` (one value for both tips, or ``L,R``) measured with a tape
+  from each sensor face to the floor or target plate, ``tip_*_offset_m = mean reading - known height``.
+  The offset absorbs the speed-of-sound scale error at that height (about 2.5 % of it over 5-35 C air);
+  it is exact at the zeroing height only. Without a known height the tip offsets are "not measured";
+* valve null and deadband: only from a slow valve ramp (valve enabled, command sweeping slowly through
+  zero); a log without one reports them "not measured" and leaves the calibration unchanged.
+
+Each figure comes with its standard error (sample std / sqrt(number of independent samples)), the number
+of samples it used and its status. The log is refused (exit 2, the message says why) if the boom was not at
+rest: stroke peak-to-peak above ``--max-stroke-pp`` (0.2 mm) or IMU roll peak-to-peak above 0.5 deg.
+
+Calibration: ``--calibration FILE`` is the starting set (default: the parameters in the log's header);
+the measured values replace their keys and the result is written atomically (``firmware.calibration.save``)
+to ``--out FILE`` (default: the ``--calibration`` file itself; with neither, nothing is written).
+
+``--sil SCENARIO`` first records such a log on the lockstep SIL into LOG (a directory): still platform,
+boom pinned level (the ``rigid`` reference: beta = vartheta = 0, stroke at its zero), all sensor models on
+with their noise, offsets injected with ``--inject CHANNEL=VALUE`` (a FaultKnob ``wrong`` of that
+magnitude, SI units: stroke, imu_roll, imu_rate, tip_left, tip_right).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+import numpy as np
+
+from firmware import seamlog
+from firmware.records import SampleStatus
+
+DEG = 180.0 / math.pi
+SETTLE_S = 0.5  # discarded at the start (drivers and filters start up)
+MAX_ROLL_PP_RAD = 0.5 / DEG
+
+
+class ZeroError(ValueError):
+    """The log cannot be used for zeroing; the message names the problem."""
+
+
+def _seam_path(path: str) -> str:
+    if os.path.isdir(path):
+        p = os.path.join(path, "seam.bin")
+        if not os.path.exists(p):
+            raise ZeroError(f"{path}: directory has no seam.bin")
+        return p
+    return path
+
+
+def _samples(a: dict, name: str, keep: np.ndarray) -> np.ndarray:
+    """The distinct fresh OK samples of a channel (one per device update) inside ``keep``."""
+    cnt = a[f"{name}.count"]
+    new = np.diff(cnt, prepend=cnt[0] - 1) != 0
+    ok = a[f"{name}.status"] == int(SampleStatus.OK)
+    return np.asarray(a[f"{name}.value"][new & ok & keep], dtype=float)
+
+
+def _mean(v: np.ndarray, name: str, unit: str, key: str) -> dict:
+    if v.size < 10:
+        raise ZeroError(f"channel {name}: only {v.size} valid samples at rest (need >= 10)")
+    n = int(v.size)
+    sd = float(np.std(v, ddof=1))
+    # independent samples: lag-1 autocorrelation of the detrended series (sensor ZOH / filtering)
+    x = v - v.mean()
+    r1 = float(x[:-1] @ x[1:] / max(x @ x, 1e-300)) if n > 2 else 0.0
+    r1 = min(max(r1, 0.0), 0.99)
+    n_eff = n * (1.0 - r1) / (1.0 + r1)
+    return {"param": key, "value": float(v.mean()), "std_error": sd / math.sqrt(max(n_eff, 1.0)),
+            "spread": sd, "n": n, "unit": unit, "status": "measured"}
+
+
+def _valve_ramp(a: dict, keep: np.ndarray) -> dict:
+    """Valve null/deadband from a slow ramp, if the log has one (else 'not measured' with the reason)."""
+    en = (a["enable"] != 0) & keep
+    span_s = float(en.sum()) * 1e-3
+    if span_s < 5.0:
+        return {"status": "not measured",
+                "reason": f"no slow valve ramp in the log (valve enabled for {span_s:.1f} s; needs a ramp of "
+                          ">= 5 s through zero with the boom free to move)"}
+    u = np.asarray(a["u_v"], dtype=float)[en]
+    if not (u.min() < 0.0 < u.max()):
+        return {"status": "not measured", "reason": "the valve command never crossed zero"}
+    du = np.diff(u)
+    if np.mean(np.abs(du)) * 1000.0 > 0.5:  # V/s
+        return {"status": "not measured", "reason": "the valve command was not a slow ramp (> 0.5 V/s on average)"}
+    stroke = np.asarray(a["stroke_m.value"], dtype=float)[en]
+    # stroke speed over 200 ms windows; the deadband is where |speed| < 0.2 mm/s
+    w = 200
+    if stroke.size < 3 * w:
+        return {"status": "not measured", "reason": "ramp too short"}
+    speed = (stroke[w:] - stroke[:-w]) / (w * 1e-3)
+    um = 0.5 * (u[w:] + u[:-w])
+    moving = np.abs(speed) > 2e-4
+    if not moving.any() or moving.all():
+        return {"status": "not measured", "reason": "the cylinder did not both rest and move during the ramp"}
+    pos = um[moving & (speed > 0)]
+    neg = um[moving & (speed < 0)]
+    if pos.size == 0 or neg.size == 0:
+        return {"status": "not measured", "reason": "the cylinder moved in one direction only"}
+    lo, hi = float(neg.max()), float(pos.min())
+    return {"status": "measured", "null_v": 0.5 * (lo + hi), "deadband_v": max(0.0, hi - lo), "unit": "V",
+            "note": "reported only: the calibration schema has no valve null/deadband parameter"}
+
+
+def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None,
+         max_stroke_pp_m: float = 2e-4) -> dict:
+    """The zeroing figures from a seam log of the boom held level at rest (see the module doc)."""
+    a = log.arrays()
+    if a["now_us"].size == 0:
+        raise ZeroError(f"{log.source}: no tick records")
+    t = a["now_us"] * 1e-6
+    keep = t >= t[0] + SETTLE_S
+    if keep.sum() < 2000:
+        raise ZeroError(f"{log.source}: only {keep.sum() / 1000:.1f} s after the {SETTLE_S} s settling time; "
+                        "record at least 2 s at rest")
+    out: dict = {"source": log.source, "span_s": float(keep.sum()) * 1e-3, "items": {}}
+    st = _samples(a, "stroke_m", keep)
+    roll = _samples(a, "imu_roll_rad", keep)
+    if st.size and float(np.ptp(st)) > max_stroke_pp_m:
+        raise ZeroError(f"{log.source}: the boom was not at rest: stroke moved {np.ptp(st) * 1e3:.3f} mm peak to peak "
+                        f"(limit {max_stroke_pp_m * 1e3:.3f} mm); hold it level and record again")
+    if roll.size and float(np.ptp(roll)) > MAX_ROLL_PP_RAD:
+        raise ZeroError(f"{log.source}: the pendulum was not at rest: IMU roll moved {np.ptp(roll) * DEG:.3f} deg "
+                        f"peak to peak (limit {MAX_ROLL_PP_RAD * DEG:.2f} deg)")
+    items = out["items"]
+    items["cylinder_zero"] = _mean(st, "stroke_m", "m", "stroke_at_l20_m")
+    items["imu_roll_offset"] = _mean(roll, "imu_roll_rad", "rad", "imu_offset_rad")
+    items["gyro_bias"] = _mean(_samples(a, "imu_rate_rad_s", keep), "imu_rate_rad_s", "rad/s", "imu_rate_offset_rad_s")
+    for side, key in (("left", "tip_left_offset_m"), ("right", "tip_right_offset_m")):
+        name = f"tip_{side}_m"
+        if known_height_m is None:
+            items[f"tip_{side}_offset"] = {"param": key, "status": "not measured",
+                                           "reason": "no --known-height given (tape-measured sensor-to-floor height)"}
+            continue
+        m = _mean(_samples(a, name, keep), name, "m", key)
+        h = known_height_m[0 if side == "left" else 1]
+        m["reading_m"] = m["value"]
+        m["known_height_m"] = h
+        m["value"] = m["value"] - h
+        items[f"tip_{side}_offset"] = m
+    items["valve_null"] = _valve_ramp(a, keep)
+    return out
+
+
+def apply(base: dict[str, float], result: dict) -> dict[str, float]:
+    """``base`` with every measured calibration parameter replaced."""
+    cal = dict(base)
+    for it in result["items"].values():
+        if it.get("status") == "measured" and "param" in it:
+            cal[it["param"]] = it["value"]
+    return cal
+
+
+def record_hold_sil(log_dir: str, scenario: str = "lab", seed: int = 1, duration_s: float = 3.0,
+                    inject: dict[str, float] | None = None) -> dict:
+    """Record a 'boom pinned level at rest' log on the lockstep SIL; returns the plant's truth at the end."""
+    from sim_target import lockstep as L
+    from sim_target.faults import FaultKnob
+    faults = {ch: FaultKnob("wrong", 0.0, math.inf, float(v)) for ch, v in (inject or {}).items()}
+    cfg = L.RunConfig(scenario, "rigid", seed=seed, still=True, log_dir=log_dir, faults=faults)
+    with L.Rig(cfg) as rig:
+        for _ in range(int(round(duration_s * 1000))):
+            rig.step()
+        pl, sn = rig.side.plant, rig.side.sensors
+        return {"stroke_at_l20_m": rig.side.ps.truth["stroke_at_l20_m"], "stroke_m": pl.stroke_m,
+                "vartheta_rad": pl.vartheta_rad, "beta_rad": pl.beta_rad,
+                "tip_left_height_m": pl.tip_left_height_m, "tip_right_height_m": pl.tip_right_height_m,
+                "tip_scale": sn.tip_left.scale, "inject": dict(inject or {})}
+
+
+def _fmt(it: dict) -> str:
+    if it.get("status") != "measured":
+        return f"not measured ({it.get('reason', '')})"
+    if "null_v" in it:
+        return f"null {it['null_v']:+.3f} V, deadband {it['deadband_v']:.3f} V"
+    u = it["unit"]
+    if u == "rad":
+        return f"{it['value'] * DEG:+.4f} deg (+- {it['std_error'] * DEG:.4f}, n {it['n']})"
+    if u == "rad/s":
+        return f"{it['value'] * DEG:+.4f} deg/s (+- {it['std_error'] * DEG:.4f}, n {it['n']})"
+    return f"{it['value'] * 1e3:+.4f} mm (+- {it['std_error'] * 1e3:.4f}, n {it['n']})"
+
+
+def _heights(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    parts = [p for p in text.split(",") if p.strip()]
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise ZeroError(f"--known-height {text!r}: expected M or L,R in metres") from None
+    if len(vals) not in (1, 2) or not all(0.05 <= v <= 10.0 for v in vals):
+        raise ZeroError(f"--known-height {text!r}: expected one or two heights in 0.05..10 m")
+    return (vals[0], vals[-1])
+
+
+def _inject(items: list[str] | None) -> dict[str, float]:
+    out = {}
+    for s in items or []:
+        k, sep, v = s.partition("=")
+        try:
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise ZeroError(f"--inject {s!r}: expected CHANNEL=VALUE (SI)") from None
+        if not sep:
+            raise ZeroError(f"--inject {s!r}: expected CHANNEL=VALUE (SI)")
+    return out
+
+
+def cmd_zero(args: argparse.Namespace) -> int:
+    from firmware import calibration
+    from firmware.params import check
+    from host_tools.cli import write_json
+    try:
+        heights = _heights(args.known_height)
+        if args.sil:
+            truth = record_hold_sil(args.log, args.sil, args.seed, args.hold_s, _inject(args.inject))
+            print(f"boom-bench zero: recorded {args.hold_s:.1f} s of the boom pinned level on sil:{args.sil} "
+                  f"into {args.log}", file=sys.stderr)
+            if heights is None and args.known_height_from_truth:
+                heights = (truth["tip_left_height_m"], truth["tip_right_height_m"])
+        log = seamlog.read(_seam_path(args.log))
+        res = zero(log, heights, args.max_stroke_pp)
+        if args.calibration:
+            base = calibration.load(args.calibration)
+        else:
+            base = check(log.header["params"], source=f"{log.source} header")
+    except (ZeroError, seamlog.SeamLogError, calibration.CalibrationError, OSError) as e:
+        print(f"boom-bench zero: {e}", file=sys.stderr)
+        return 2
+    cal = apply(base, res)
+    out = args.out or args.calibration
+    res["calibration_file"] = out
+    for name, it in res["items"].items():
+        print(f"{name:<17} {it.get('param', ''):<22} {_fmt(it)}")
+    if out:
+        calibration.save(out, cal, comment=f"boom-bench zero from {log.source}")
+        print(f"boom-bench zero: wrote {out}", file=sys.stderr)
+    if args.json:
+        write_json(res, args.json)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("zero", help="cylinder zero, IMU offset, tip offsets from a log of the boom held level")
+    p.add_argument("log", metavar="LOG", help="seam.bin or the log directory holding it")
+    p.add_argument("--known-height", metavar="M", help="tape-measured tip sensor height(s), m: M or L,R")
+    p.add_argument("--calibration", metavar="FILE", help="starting calibration (default: the log header's params)")
+    p.add_argument("--out", metavar="FILE", help="write the calibration here (default: --calibration FILE)")
+    p.add_argument("--json", metavar="PATH", help="figures as JSON ('-' for stdout)")
+    p.add_argument("--max-stroke-pp", type=float, default=2e-4, metavar="M",
+                   help="refuse the log if the stroke moved more than this peak to peak (default 0.2 mm)")
+    p.add_argument("--sil", choices=("lab", "field"), help="first record a hold-level log on the SIL into LOG")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--hold-s", type=float, default=3.0, help="seconds to record with --sil (default 3)")
+    p.add_argument("--inject", action="append", metavar="CHANNEL=VALUE",
+                   help="with --sil: a sensor offset (FaultKnob wrong), e.g. stroke=0.0005, imu_roll=0.01")
+    p.add_argument("--known-height-from-truth", action="store_true",
+                   help="with --sil: use the plant's true tip heights as the known heights")
+    p.set_defaults(func=cmd_zero)
