@@ -282,6 +282,9 @@ class Options:
     p_min_pa: float = 0.3e6        # samples with a chamber below this (cavitation) are not used
     sf_slope: float = SF_SLOPE
     imu_delay_s: float | None = None        # None: chosen by profile least squares
+    # a known correction to both chamber volumes (fittings measured at the machine). Not profiled: the x3
+    # residual is too flat in it (SIL: the minimum lands anywhere within +-3e-5 m^3, i.e. +-10 % on theta5)
+    dead_volume_add_m3: float = 0.0
     coulomb_eps_rad_s: float | None = None  # None: chosen by profile least squares; 0: arctan shape
     progress: bool = False
 
@@ -307,7 +310,12 @@ def _auto_fc(rec: Recording, fs: float) -> float:
     return float(min(max(2.5 * f99, 3.0), 15.0, 0.4 * fs))
 
 
-IMU_DELAY_GRID_S = (0.0, 0.001, 0.002, 0.003, 0.004, 0.006)
+# IMU latency against the CAN channels: sensor latency plus the phase of its 200 Hz hold against the
+# emulator's/driver's send schedule (5 ms in the lockstep SIL: 2 ms latency + the 5 ms hold's phase). The
+# field boom's x2 equation is very sensitive to it (1 ms off moved I_P, hence theta4/5, by 15 %), so the
+# grid is every 1 ms to 10 ms, then refined by half a millisecond either side (fractional shift).
+IMU_DELAY_GRID_S = tuple(i * 1e-3 for i in range(11))
+IMU_DELAY_REFINE_S = (-0.5e-3, 0.5e-3)
 COULOMB_EPS_GRID_RAD_S = (0.0, 0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3)
 
 
@@ -315,7 +323,7 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
     """Identify theta1..theta6 (and I_P, the pendulum coupling and offsets) from one recording.
 
     Two nuisance quantities are chosen by profile least squares (smallest x2-equation residual): the IMU's
-    latency against the CAN signals (a 200 Hz zero-order hold alone delays it by about 2 ms) and the
+    latency against the CAN signals (0..10 ms every 1 ms, refined by +-0.5 ms; 5 ms in the SIL) and the
     width of the Coulomb friction shape v/(|v| + eps) (eps = 0 means the controller's arctan shape).
     """
     import dataclasses
@@ -324,7 +332,7 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
     delays = IMU_DELAY_GRID_S if opts.imu_delay_s is None else (opts.imu_delay_s,)
     epss = COULOMB_EPS_GRID_RAD_S if opts.coulomb_eps_rad_s is None else (opts.coulomb_eps_rad_s,)
     best = None
-    n_total = len(delays) + len(epss)
+    n_total = len(delays) + len(epss) + (len(IMU_DELAY_REFINE_S) if opts.imu_delay_s is None else 0)
     i = 0
     eps0 = epss[0] if len(epss) == 1 else 2e-3
     for dly in delays:
@@ -334,6 +342,14 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
         if best is None or r.mech.residual_rms < best.mech.residual_rms:
             best = r
     dly = best.options["imu_delay_s"]
+    if opts.imu_delay_s is None:
+        for off in IMU_DELAY_REFINE_S:
+            if dly + off < 0:
+                continue
+            r = _identify_once(rec, calib, dataclasses.replace(quiet, imu_delay_s=dly + off, coulomb_eps_rad_s=eps0))
+            if r.mech.residual_rms < best.mech.residual_rms:
+                best = r
+        dly = best.options["imu_delay_s"]
     for eps in epss:
         i += 1
         _progress(opts, 0.9 * i / n_total, f"friction eps {eps * 1e3:.1f} mrad/s")
@@ -365,11 +381,11 @@ def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) ->
     stroke = lp(rec.stroke_m, fs, fpre)
     pa = lp(rec.p_a_pa, fs, fpre)
     pb = lp(rec.p_b_pa, fs, fpre)
-    shift = int(round(opts.imu_delay_s / dt))
     th_raw, thd_raw = rec.imu_roll_rad, rec.imu_rate_rad_s
-    if shift > 0:  # advance the IMU channels by their latency
-        th_raw = np.concatenate([th_raw[shift:], np.repeat(th_raw[-1:], shift)])
-        thd_raw = np.concatenate([thd_raw[shift:], np.repeat(thd_raw[-1:], shift)])
+    if opts.imu_delay_s > 0:  # advance the IMU channels by their latency (fractional: linear interpolation)
+        tt = rec.t_s + opts.imu_delay_s
+        th_raw = np.interp(tt, rec.t_s, th_raw)
+        thd_raw = np.interp(tt, rec.t_s, thd_raw)
     th = lp(th_raw, fs, fpre)
     thd = lp(thd_raw, fs, fpre)
     zeta, g1, xl = stroke_to_joint(stroke, g)
@@ -378,8 +394,9 @@ def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) ->
     bd = zd + thd
     thdd = d(thd, dt)
     force = g["a1_m2"] * pa - g["a2_m2"] * pb
-    v1 = g["v01_m3"] + g["a1_m2"] * xl
-    v2 = g["v02_m3"] - g["a2_m2"] * xl
+    dv = opts.dead_volume_add_m3 or 0.0
+    v1 = g["v01_m3"] + dv + g["a1_m2"] * xl
+    v2 = g["v02_m3"] + dv - g["a2_m2"] * xl
     if np.any(v1 <= 0) or np.any(v2 <= 0):
         raise IdentificationError("chamber volume went non-positive: stroke_at_l20_m / v01_m3 / v02_m3 do not "
                                   "match the recorded stroke")
