@@ -60,8 +60,8 @@ class Estimator:
 
     def __init__(self, p: dict[str, float]) -> None:
         self.svf_l2 = SVF2(p["svf_rad_s"])
-        self.svf_roll = SVF2(20.0)  # roll derivative for the gyro plausibility check
-        self.svf_gyro = SVF2(20.0)  # the same 2nd-order low-pass on the gyro: equal phase lag
+        self.svf_roll = SVF2(40.0)  # roll derivative for the gyro plausibility check
+        self.svf_gyro = SVF2(40.0)  # the same 2nd-order low-pass on the gyro: equal phase lag
         self.primed = False
         self.l2 = self.x_l = self.zeta = self.zeta_dot = 0.0
         self.g1 = 0.5

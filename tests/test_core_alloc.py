@@ -104,7 +104,7 @@ def test_no_container_created_in_tick(law):
         for k in range(600, 800):
             for j in range(8):
                 samples[j].update(r[j] + 1e-7 * (k % 5), k * 1000)
-            gc.collect()
+            gc.collect(0)  # the youngest generation only: fast, and leaves its count at 0
             keep = [k]  # gen-0 count is now 1 (this list)
             gc.set_threshold(1)
             starts.clear()
