@@ -1,7 +1,11 @@
 """Chassis / platform roll excitation and the ground under the boom tips.
 
 Both scenarios are sampled on a 1 ms grid (numpy, in chunks, extended lazily) into plain Python lists, so
-the plant's per-step lookup ``exc.at_index(k)`` is a few list reads. World frame: x to the right, y up,
+the plant's per-step lookup ``exc.at_index(k)`` is a few list reads. Only a window of ``_KEEP`` chunks is
+retained: the plant reads forward, so a chunk it has passed is discarded when a new one is computed (an
+unbounded ``boom-sim serve`` would otherwise grow by ~220 B per simulated ms). A read behind the window
+recomputes it (chunk-aligned, so the values are bit-identical); ``prefetch(k)`` computes up to k ahead of
+time and keeps everything (bounded runs that want no computation inside a timed loop). World frame: x to the right, y up,
 origin on the mean ground below the chassis roll axis; positive roll raises the right side. The chassis
 roll axis sits at height ``heave`` (lab: 0); the pendulum pivot O is ``pivot_height_m`` above it.
 """
@@ -14,6 +18,7 @@ import numpy as np
 
 DT_S = 1e-3
 _CHUNK = 10_000        # samples per lazily computed chunk (10 s)
+_KEEP = 3              # chunks retained (the current one and the two before it) unless prefetched
 
 
 class Excitation:
@@ -23,7 +28,9 @@ class Excitation:
 
     def __init__(self) -> None:
         self.dt_s = DT_S
+        self._base = 0          # grid index of the first retained sample (lists hold [_base, _n))
         self._n = 0
+        self.keep_all = False   # set by prefetch(): nothing is discarded
         self.phi: list[float] = []
         self.phid: list[float] = []
         self.phidd: list[float] = []
@@ -36,27 +43,66 @@ class Excitation:
         z = np.zeros_like(t)
         return z, z, z, z, z, z, z
 
+    def _lists(self) -> tuple[list[float], ...]:
+        return (self.phi, self.phid, self.phidd, self.heave, self.heavedd, self.ground_l, self.ground_r)
+
+    def _rewind(self, k: int) -> None:
+        """A read behind the retained window: restart the window at the chunk holding k."""
+        for lst in self._lists():
+            lst.clear()
+        self._base = self._n = (k // _CHUNK) * _CHUNK
+
     def _extend(self, k: int) -> None:
+        if k < self._base:
+            self._rewind(k)
         while self._n <= k:
             t = (self._n + np.arange(_CHUNK)) * DT_S
             cols = self._compute(t)
-            for lst, arr in zip((self.phi, self.phid, self.phidd, self.heave, self.heavedd, self.ground_l,
-                                 self.ground_r), cols):
+            lists = self._lists()
+            for lst, arr in zip(lists, cols):
                 lst.extend(arr.tolist())
             self._n += _CHUNK
+            if not self.keep_all and self._n - self._base > _KEEP * _CHUNK:
+                for lst in lists:
+                    del lst[:_CHUNK]
+                self._base += _CHUNK
+
+    def prefetch(self, k: int) -> None:
+        """Compute the profile up to index k now and keep all of it (a bounded run's set-up)."""
+        self.keep_all = True
+        self._extend(k)
+
+    @property
+    def retained(self) -> int:
+        """Samples held per channel (bounded by ``_KEEP`` chunks unless prefetched)."""
+        return self._n - self._base
 
     def at_index(self, k: int) -> tuple[float, float, float, float]:
-        if k >= self._n:
+        if k >= self._n or k < self._base:
             self._extend(k)
-        return self.phi[k], self.phid[k], self.phidd[k], self.heavedd[k]
+        i = k - self._base
+        return self.phi[i], self.phid[i], self.phidd[i], self.heavedd[i]
+
+    def roll_at_index(self, k: int) -> float:
+        if k >= self._n or k < self._base:
+            self._extend(k)
+        return self.phi[k - self._base]
+
+    def heave_at_index(self, k: int) -> float:
+        if k >= self._n or k < self._base:
+            self._extend(k)
+        return self.heave[k - self._base]
 
     def _lerp(self, lst: list[float], t_s: float) -> float:
         x = t_s / DT_S
         k = int(x)
+        if k < self._base:
+            self._rewind(k)
         if k + 1 >= self._n:
             self._extend(k + 1)
         f = x - k
-        return lst[k] + f * (lst[k + 1] - lst[k])
+        i = k - self._base
+        return lst[i] + f * (lst[i + 1] - lst[i])
 
     def roll_rad(self, t_s: float) -> float:
         return self._lerp(self.phi, t_s)
@@ -72,9 +118,14 @@ class Excitation:
         return self._lerp(self.ground_r, t_s)
 
     def roll_max_rad(self, duration_s: float) -> float:
+        """Peak abs(roll) over [0, duration]: computed chunk by chunk, the retained window untouched."""
         k = int(round(duration_s / DT_S))
-        self._extend(k)
-        return float(np.max(np.abs(self.phi[: k + 1])))
+        peak = 0.0
+        for start in range(0, k + 1, _CHUNK):
+            t = (start + np.arange(_CHUNK)) * DT_S
+            phi = self._compute(t)[0][: k + 1 - start]
+            peak = max(peak, float(np.max(np.abs(phi))))
+        return peak
 
 
 class NoExcitation(Excitation):

@@ -263,7 +263,7 @@ class Plant:
 
     @property
     def phi_rad(self) -> float:
-        return self.exc.phi[self.k]
+        return self.exc.roll_at_index(self.k)
 
     @property
     def vartheta_rad(self) -> float:
@@ -323,10 +323,10 @@ class Plant:
 
     def _p_pos(self) -> tuple[float, float]:
         """Joint P in the world frame."""
-        phi = self.exc.phi[self.k]
+        phi = self.exc.roll_at_index(self.k)
         h, l1 = self.p["pivot_height_m"], self.p["pendulum_length_m"]
         ox = -h * math.sin(phi)
-        oy = self.exc.heave[self.k] + h * math.cos(phi)
+        oy = self.exc.heave_at_index(self.k) + h * math.cos(phi)
         return ox + l1 * math.sin(self.th), oy - l1 * math.cos(self.th)
 
     def _tip_heights(self) -> tuple[float, float]:
@@ -390,7 +390,7 @@ def measure_realtime_factor(scenario: str = "field", duration_s: float = 60.0,
     """
     plant = Plant.from_scenario(scenario, substeps=substeps)
     n = int(round(duration_s / DT_S))
-    plant.exc.at_index(n + 1)
+    plant.exc.prefetch(n + 1)
     u = 0.0
     t0 = time.perf_counter()
     for k in range(n):

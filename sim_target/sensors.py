@@ -4,7 +4,8 @@ One model per channel; ``measure(now_us)`` returns the measured value: truth del
 latency, held at its sample rate (ZOH), with offset, scale error, noise and quantisation, and the value
 faults of ``FaultKnob`` (stuck, wrong, slow, delayed). Wire faults (off, garbage, intermittent) are the
 emulators' job. Noise figures follow model_notes §2 "Sensors" and the paper's §4.1 data sheets.
-Cheap per call: a deque append, a few float ops and one random draw.
+Cheap per call: a deque append (and pop), a few float ops and one random draw. The truth history
+is a ring bounded by ``HISTORY_S`` and ``HISTORY_MAX``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from collections.abc import Callable
 from .faults import FaultKnob
 
 SOUND_M_S_20C = 343.2
+HISTORY_S = 4.096  # truth history per model: far beyond any latency (20 ms) plus a delayed fault (5 ms)
+HISTORY_MAX = 4096  # and at most this many entries (a clock that does not advance)
 
 
 class SensorModel:
@@ -41,7 +44,7 @@ class SensorModel:
         self.lo, self.hi = lo, hi
         self.knob = FaultKnob()
         self._rng = rng
-        self._hist: deque[tuple[float, float]] = deque(maxlen=4096)
+        self._hist: deque[tuple[float, float]] = deque(maxlen=HISTORY_MAX)
         self._held = math.nan
         self._t_next = -math.inf
         self._stuck: float | None = None
@@ -57,7 +60,13 @@ class SensorModel:
 
     def measure(self, now_us: int) -> float:
         t = now_us * 1e-6
-        self._hist.append((t, self.read()))
+        h = self._hist
+        h.append((t, self.read()))
+        # bounded by time as well as by count: drop entries no latency lookup can reach (keep the newest
+        # one at or before the horizon), so a 50 Hz model holds 4 s, not 82 s, of history
+        edge = t - HISTORY_S
+        while len(h) > 1 and h[1][0] <= edge:
+            h.popleft()
         knob = self.knob
         fault = knob.kind if knob.active(t) else "ok"
         if fault == "stuck":

@@ -85,7 +85,7 @@ class Server:
         plant = side.plant
         n_max = None if duration_s is None else int(round(duration_s * 1000))
         if n_max is not None:
-            plant.exc.at_index(n_max + 2)  # precompute the excitation outside the paced loop
+            plant.exc.prefetch(n_max + 2)  # precompute the excitation outside the paced loop
         ring = self._beta_ring
         nr = len(ring)
         stats = self.stats
