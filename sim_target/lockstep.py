@@ -47,9 +47,11 @@ from sim_target.valve import ValveEmulator
 LAWS = ("nrcdc", "flc", "rfc", "vfpi")
 REFERENCES = ("rigid", "passive")  # no controller: unsuspended boom, and the suspension with the valve blocked
 BENCH = ("excite",)  # bench law (firmware/excitelaw.py); the caller arms and configures it
-# Model parameters that --param-error perturbs. Geometry (linkage, span, stroke zero) is measured with a
-# rule and by `boom-bench zero`, not identified, so it stays exact.
-PERTURBED = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta6", "i_p_kgm2", "a1_m2", "a2_m2", "v01_m3", "v02_m3",
+# Model parameters that --param-error perturbs: the paper's "unknown parameters" theta1..theta6 (its
+# nominal vector), the inertia they are scaled by, the chamber volumes and the supply/return pressures.
+# Geometry (linkage, bore and rod areas, span, stroke zero) is read off drawings and catalogues or measured
+# by `boom-bench zero`, not identified, so it stays exact.
+PERTURBED = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta6", "i_p_kgm2", "v01_m3", "v02_m3",
              "ps_pa", "pr_pa")
 _channel_ids = itertools.count()
 
