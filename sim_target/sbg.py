@@ -66,7 +66,9 @@ class SbgEmulator:
         self._garbage = 0
         self.frames = 0
         self.bytes_written = 0
-        self.overflow_bytes = 0  # nobody reading: the UART drops them
+        self.overflow_bytes = 0  # TX FIFO full (nobody reading): whole frames dropped
+        self.fifo_bytes = 4096  # the emulated UART TX FIFO (bytes the pty has not taken yet)
+        self._pending = bytearray()
         self.commands = 0
         self._start_us: int | None = None
         self._sched = {
@@ -117,19 +119,43 @@ class SbgEmulator:
 
     # -- output --
     def _write(self, data: bytes) -> None:
+        """Send bytes like the device's UART: what the pty does not take now stays in a bounded FIFO and
+        goes first next time; when the FIFO is full, new frames are dropped whole (``overflow_bytes``).
+
+        A pty takes less than offered when its kernel buffers are full (the reader, or the kernel's
+        flush to the reader's side, is behind). Dropping the untaken tail of a frame, as this did before,
+        cut frames in half: the driver then saw ETX/CRC errors (a serial-error fault) on top of the gap.
+        """
         out = self.out
-        try:
-            if isinstance(out, int):
-                n = os.write(out, data)
-                self.overflow_bytes += len(data) - n
-            else:
+        if not isinstance(out, int):
+            try:
                 out.write(data)
-                n = len(data)
-            self.bytes_written += n
+                self.bytes_written += len(data)
+            except OSError:
+                self.overflow_bytes += len(data)
+            return
+        pend = self._pending
+        if pend:
+            if len(pend) + len(data) > self.fifo_bytes:
+                self.overflow_bytes += len(data)  # FIFO full: these frames are lost whole
+            else:
+                pend += data
+            data = bytes(pend)
+            pend.clear()
+        try:
+            n = os.write(out, data)
         except (BlockingIOError, InterruptedError):
-            self.overflow_bytes += len(data)
-        except OSError:
-            self.overflow_bytes += len(data)
+            n = 0
+        except OSError:  # EIO: no reader side open; keep the FIFO bounded, as above
+            n = 0
+        self.bytes_written += n
+        if n < len(data):
+            pend += data[n:]
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes in the emulated TX FIFO that the pty has not taken yet."""
+        return len(self._pending)
 
     def _emit(self, frame: bytes, knob, now_us: int) -> None:
         action = wire_action(knob, now_us * 1e-6, self.rng)
