@@ -491,12 +491,21 @@ def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) ->
     est = {k: est[k] for k in (*THETA_NAMES, "i_p_kgm2", "kappa")}
 
     # disturbance bounds from the residuals (Levant: L1 >= |D1''|, L2 >= |D2'| with D2 in x3 units)
+    # The residuals are mostly sensor noise above the boom-roll band; differentiating them raw bounds the
+    # noise, not the disturbance (lab: L1 = 400 instead of about 0.5, and the observer then amplifies the
+    # noise, Me x3). So: low-pass to the band the observer is meant to track (D1: roll modes, below 2 Hz;
+    # D2: below 10 Hz, the oil column) before differentiating, and take the 99.5th percentile, not the max.
     d1 = mech.residual
     d2 = hyd.residual * b
-    dd1 = dsp.derivative(dsp.derivative(d1, 1 / fs_reg), 1 / fs_reg)
-    dd2 = dsp.derivative(d2, 1 / fs_reg)
+    d1f = dsp.zero_phase_lowpass(d1, fs_reg, min(2.0, 0.2 * fs_reg))
+    d2f = dsp.zero_phase_lowpass(d2, fs_reg, min(10.0, 0.2 * fs_reg))
+    dd1 = dsp.derivative(dsp.derivative(d1f, 1 / fs_reg), 1 / fs_reg)
+    dd2 = dsp.derivative(d2f, 1 / fs_reg)
     k = max(1, int(0.5 * fs_reg))
-    dist = {"d1_max_rad_s2": float(np.max(np.abs(d1[k:-k]))), "d1_ddot_max_rad_s4": float(np.max(np.abs(dd1[k:-k]))),
-            "d2_max_per_m_s3": float(np.max(np.abs(d2[k:-k]))), "d2_dot_max_per_m_s4": float(np.max(np.abs(dd2[k:-k])))}
+
+    def p995(x: np.ndarray) -> float:
+        return float(np.percentile(np.abs(x[k:-k]), 99.5))
+    dist = {"d1_max_rad_s2": p995(d1), "d1_ddot_max_rad_s4": p995(dd1),
+            "d2_max_per_m_s3": p995(d2), "d2_dot_max_per_m_s4": p995(dd2)}
     return Identification(est, mech, hyd, fc, rec.duration_s, dist, rec.source,
                           {"imu_delay_s": opts.imu_delay_s, "coulomb_eps_rad_s": opts.coulomb_eps_rad_s})
