@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup test sim bench lint vcan soak clean
+.PHONY: setup test sim bench lint vcan soak robust faults clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,12 @@ vcan:
 	@ip link show vcan0 >/dev/null 2>&1 || ip link add dev vcan0 type vcan
 	ip link set up vcan0
 	@echo "vcan0 is up: use --can 'interface=socketcan,channel=vcan0'"
+
+robust: setup
+	$(VPY) -m host_tools.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+
+faults: setup
+	$(VENV)/bin/boom-sim faults --json out/faults.json
 
 soak: setup
 	$(VPY) -m host_tools.soak --minutes $${MINUTES:-30} --json out/soak.json

@@ -94,3 +94,12 @@ def test_compare_pool_matches_serial_and_leaves_nothing_behind():
     b = cmp.compare("lab", ("nrcdc", "passive"), duration_s=1.5, seed=2, jobs=2, progress=False)
     assert json.dumps(a) == json.dumps(b)
     assert list(b["controllers"]) == ["nrcdc", "passive"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["lab", "field"])
+def test_nrcdc_still_best_with_30_percent_parameter_error(scenario):
+    # one seed here; `make robust` sweeps five per scenario (figures in the issue notes)
+    doc = cmp.compare(scenario, ("nrcdc", "flc", "rfc", "vfpi"), seed=2, param_error=0.3, progress=False)
+    me = {n: m["Me_deg"] for n, m in doc["controllers"].items()}
+    assert min(me, key=me.get) == "nrcdc", me
