@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Any
 
 
 class LoopStats:
@@ -65,7 +66,7 @@ class App:
         self.hal = hal
         self.core = core
         self.on_tick = on_tick  # off-tick hook (logging ring drain), called after the outputs went out
-        self.ops = core  # where operator-level calls go (note_overrun): the core, or a seam-log writer
+        self.ops: Any = core  # where operator-level calls go (note_overrun): the core, or a seam-log writer
         self.stats = LoopStats()
 
     def step(self, now_us: int) -> None:

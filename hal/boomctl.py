@@ -29,6 +29,7 @@ import math
 import signal
 import sys
 import time
+from typing import Any
 
 from firmware.app import App
 from firmware.calibration import CalibrationError, load
@@ -58,8 +59,8 @@ class Monitor:
 
     def __init__(self, core: Core, want_arm: bool, status=None, status_every_s: float = 1.0) -> None:
         self.core = core
-        self.ops = core  # operator calls go here: the core, or the seam writer when recording (--log)
-        self.app = None
+        self.ops: Any = core  # operator calls go here: the core, or the seam writer when recording (--log)
+        self.app: Any = None
         self.want_arm = want_arm
         self.armed = False
         self.arm_requests = 0
