@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import tomllib
 from collections.abc import Mapping
 
+from firmware.files import atomic_write_text
 from firmware.params import CONTROLLER_PARAMS
 from firmware.paramspec import ParamError, validate
 
@@ -72,28 +72,5 @@ def dumps(params: Mapping[str, float], comment: str = "") -> str:
 
 
 def save(path: str | os.PathLike[str], params: Mapping[str, float], comment: str = "") -> None:
-    """Write atomically: temp file + fsync + os.replace (+ directory fsync)."""
-    p = os.fspath(path)
-    text = dumps(params, comment)
-    d = os.path.dirname(os.path.abspath(p))
-    fd, tmp = tempfile.mkstemp(prefix=".cal-", suffix=".tmp", dir=d)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    try:
-        dfd = os.open(d, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+    """Validate, serialise and write atomically (``firmware.files``)."""
+    atomic_write_text(path, dumps(params, comment))

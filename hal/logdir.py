@@ -21,13 +21,12 @@ By hand::
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 import time
 
 import can
 
+from firmware.files import atomic_write_json
 from firmware.seamlog import SeamWriter
 
 CAN_DEFAULT = "can.log"
@@ -38,22 +37,8 @@ TEXT_CAN = (".log", ".asc")
 
 
 def write_json_atomic(path: str, obj) -> None:
-    """Temp file in the same directory, fsync, os.replace."""
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=d)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=2, sort_keys=True)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """meta.json and friends: ``firmware.files.atomic_write_json`` (indent 2, sorted keys)."""
+    atomic_write_json(path, obj, indent=2, sort_keys=True)
 
 
 class LogDir:

@@ -14,6 +14,8 @@ import json
 import re
 import sys
 
+from firmware.files import atomic_write_text
+
 PLUGINS = ("host_tools.bench_cli_identify", "host_tools.replay", "host_tools.bench_excite",
            "host_tools.bench_report", "host_tools.bench_zero", "host_tools.bench_monitor")
 CAN_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
@@ -136,8 +138,7 @@ def write_json(obj, path: str) -> None:
     if path == "-":
         sys.stdout.write(text + "\n")
     else:
-        with open(path, "w") as fh:
-            fh.write(text + "\n")
+        atomic_write_text(path, text + "\n")
 
 
 def cmd_decode(args) -> int:

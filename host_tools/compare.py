@@ -7,13 +7,13 @@ seed gives byte-identical JSON whatever the pool size (results are sorted by the
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
 import sys
 import time
 from collections.abc import Sequence
 
+from firmware.files import atomic_write_json
 from sim_target import lockstep
 from sim_target.scenarios import SCENARIOS
 
@@ -151,13 +151,5 @@ def table(doc: dict) -> str:
 
 
 def write_json(doc: dict, path: str) -> None:
-    """Atomic write: temp file in the same folder, fsync, rename."""
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as fh:
-        json.dump(doc, fh, indent=1, sort_keys=False)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    """Atomic (``firmware.files``): a reader never sees half a result."""
+    atomic_write_json(path, doc, indent=1)

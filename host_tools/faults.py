@@ -26,7 +26,6 @@ JSON (design.md contract): ``{"cases": [{"name", "passed", "mode", "reaction_ms"
 
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing as mp
 import os
@@ -37,6 +36,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from firmware.files import atomic_write_json
 from firmware.records import Fault, Mode
 from sim_target.faults import FaultKnob
 from sim_target.lockstep import Rig, RunConfig
@@ -607,12 +607,6 @@ def main(args) -> int:
             print(f"FAIL {c['name']}: {c['detail']}")
     if getattr(args, "json", None):
         doc = {"cases": [{k: c[k] for k in ("name", "passed", "mode", "reaction_ms", "detail")} for c in cases]}
-        d = os.path.dirname(os.path.abspath(args.json))
-        os.makedirs(d, exist_ok=True)
-        tmp = args.json + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, args.json)
+        atomic_write_json(args.json, doc)
         print(f"wrote {args.json}")
     return 0 if all(c["passed"] for c in cases) else 1

@@ -7,6 +7,8 @@ import os
 
 import matplotlib
 
+from firmware.files import atomic_write_text
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
@@ -117,8 +119,5 @@ def write_compare_report(doc: dict, series: dict, out_dir: str) -> str:
     for title, fname in figs:
         lines += [f"## {title}", "", f"![{title}]({fname})", ""]
     path = os.path.join(out_dir, "report.md")
-    tmp = path + ".tmp"
-    with open(tmp, "w") as fh:
-        fh.write("\n".join(lines))
-    os.replace(tmp, path)
+    atomic_write_text(path, "\n".join(lines) + "\n")
     return path

@@ -123,7 +123,7 @@ def test_calibration_round_trip_carries_schema_version(tmp_path):
     text = path.read_text()
     assert 'schema = "openboom.calibration"' in text and "schema_version = 1" in text
     assert cal_mod.load(path) == defaults()
-    assert [p for p in os.listdir(tmp_path) if p.startswith(".cal-")] == []  # no temp file left
+    assert [p for p in os.listdir(tmp_path) if p.startswith(".tmp-")] == []  # no temp file left
 
 
 def test_calibration_save_is_atomic(tmp_path, monkeypatch):
@@ -139,7 +139,7 @@ def test_calibration_save_is_atomic(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         cal_mod.save(path, p2)
     assert path.read_bytes() == before
-    assert [p for p in os.listdir(tmp_path) if p.startswith(".cal-")] == []
+    assert [p for p in os.listdir(tmp_path) if p.startswith(".tmp-")] == []
     monkeypatch.undo()
     cal_mod.save(path, p2)
     assert cal_mod.load(path)["k1"] == 77.0
