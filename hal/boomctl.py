@@ -146,7 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run the controller in real time on a CAN bus and the IMU serial port")
     r.add_argument("--can", required=True, help="python-can config string, e.g. interface=socketcan,channel=can0")
-    r.add_argument("--serial", required=True, metavar="PORT", help="the SBG Ellipse port, e.g. /dev/ttyUSB0")
+    r.add_argument("--serial", required=True, metavar="PORT", help="the SBG Ellipse port, e.g. /dev/ttyUSB0, or any pyserial URL "
+                   "(socket://127.0.0.1:PORT: `boom-sim serve --imu-tcp PORT`)")
     r.add_argument("--baud", type=int, default=115200)
     r.add_argument("--law", choices=LAW_NAMES, default="nrcdc")
     r.add_argument("--calibration", metavar="FILE", help="calibration TOML (default: the built-in defaults)")
@@ -186,7 +187,7 @@ def run(args) -> int:
     old = {}
     try:
         try:
-            port = serial.Serial(args.serial, baudrate=args.baud, timeout=0)
+            port = serial.serial_for_url(args.serial, baudrate=args.baud, timeout=0)
         except (serial.SerialException, OSError, ValueError) as exc:
             print(f"boomctl: cannot open serial port {args.serial!r}: {exc}", file=sys.stderr)
             return 2

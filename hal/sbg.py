@@ -30,6 +30,7 @@ from firmware.records import Inputs, SampleStatus
 SYNC = b"\xff\x5a"
 ETX = 0x33
 MAX_PAYLOAD = 4086
+READ_MIN = 512  # bytes asked of the port per poll at least (a read returns what is there, never waits)
 
 CLASS_LOG_ECOM_0 = 0x00
 CLASS_CMD_0 = 0x10
@@ -439,7 +440,8 @@ class SbgDriver:
             return 0
         try:
             n = port.in_waiting
-            data = port.read(n) if n else b""
+            # at least a frame's worth: pyserial's socket:// reports 1 for "readable", not a byte count
+            data = port.read(n if n >= READ_MIN else READ_MIN) if n else b""
         except (OSError, ValueError, TypeError):  # SerialException is an OSError; closed port: ValueError
             self.stats.read_errors += 1
             return 0

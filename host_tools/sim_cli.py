@@ -66,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=1)
     s.add_argument("--duration", type=_positive, default=None)
     s.add_argument("--pty-link", default=None, help="also make this path a symlink to the IMU pty")
+    s.add_argument("--imu-tcp", type=int, default=None, metavar="PORT",
+                   help="also serve the IMU byte stream on TCP 127.0.0.1:PORT (0: any free port); the "
+                        "controller opens socket://127.0.0.1:PORT. Unlike a pty, loopback TCP is delivered in "
+                        "the writer's own system call, so a loaded host cannot hold the IMU back in the kernel")
     s.add_argument("--valve-timeout-ms", type=_positive, default=10.0,
                    help="the valve's own command timeout (default 10 ms, the safety concept's valve-side layer)")
     s.add_argument("--spin-us", type=int, default=150,

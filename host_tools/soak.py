@@ -14,6 +14,11 @@ sample after warm-up, last, max, growth and a least-squares slope in kB/min; ``c
 driver counters and the valve emulator's; ``modes_ms``, ``exit``: return codes and whether a traceback
 appeared on either stderr (an escaped exception).
 
+The IMU goes over loopback TCP by default (``serve --imu-tcp``, ``boomctl --serial socket://...``):
+a pty's bytes reach the reader through a kernel worker thread that a loaded host starves for hundreds of
+ms (the 12-minute soak went SAFE on IMU_STALE that way while both processes kept their deadlines);
+``--imu pty`` runs the pty path instead.
+
 This shared 2-core box cannot hold the production freshness budget through a websocket relay, so the
 controller runs the "loose timing" calibration of tests/test_two_process.py; the soak is about leaks,
 escaped exceptions and counters over time, and the lateness figures say what the box did.
@@ -126,8 +131,19 @@ def _percentiles(hist: dict[str, int]) -> dict[str, int]:
     return out
 
 
+def _serve_line(path: str, prefix: str) -> str | None:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.startswith(prefix):
+                    return line[len(prefix):].strip()
+    except OSError:
+        return None
+    return None
+
+
 def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: str = "lab",
-         progress=None) -> dict:
+         progress=None, imu: str = "tcp") -> dict:
     from firmware.calibration import save
     from sim_target.params import load_plant, nominal_calibration
 
@@ -154,10 +170,18 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
         server = start("can_remote", [PY, "-m", "can_remote", "--interface", "virtual", "--channel",
                                       f"soak-{port}", "-H", "127.0.0.1", "-p", str(port)])
         _wait(lambda: _port_open(port), server, "can_remote server")
-        plant = start("serve", [PY, "-m", "host_tools.sim_cli", "serve", "--can", can_cfg, "--scenario", scenario,
-                                "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"])
+        argv = [PY, "-m", "host_tools.sim_cli", "serve", "--can", can_cfg, "--scenario", scenario,
+                "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"]
+        if imu == "tcp":
+            argv += ["--imu-tcp", "0"]
+        plant = start("serve", argv)
         _wait(lambda: os.path.islink(link), plant, "boom-sim serve")
-        ctl = start("boomctl", [PY, "-m", "hal.boomctl", "run", "--can", can_cfg, "--serial", link,
+        serial_url = link
+        if imu == "tcp":
+            serve_out = os.path.join(workdir, "serve.out")
+            _wait(lambda: _serve_line(serve_out, "imu tcp:") is not None, plant, "boom-sim serve IMU TCP")
+            serial_url = _serve_line(serve_out, "imu tcp:")
+        ctl = start("boomctl", [PY, "-m", "hal.boomctl", "run", "--can", can_cfg, "--serial", serial_url,
                                 "--calibration", cal_path, "--scenario", scenario, "--arm", "--quiet",
                                 "--spin-us", "0", "--stats-json", stats_path])
         t0 = time.monotonic()
@@ -198,6 +222,7 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
     return {
         "duration_s": seconds,
         "scenario": scenario,
+        "imu_link": imu,
         "exit": {"boomctl_rc": ctl.returncode, "serve_rc": plant.returncode,
                  "traceback": {n: ("Traceback" in e) for n, e in errs.items()}},
         "loop": {"ticks": loop.get("ticks"), "deadline_misses": loop.get("overruns"),
@@ -214,7 +239,7 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
 
 def summary(doc: dict) -> str:
     lp = doc["loop"]
-    lines = [f"soak {doc['duration_s']:.0f} s ({doc['scenario']}): boomctl rc {doc['exit']['boomctl_rc']}, "
+    lines = [f"soak {doc['duration_s']:.0f} s ({doc['scenario']}, IMU over {doc.get('imu_link', 'pty')}): boomctl rc {doc['exit']['boomctl_rc']}, "
              f"serve rc {doc['exit']['serve_rc']}, tracebacks {doc['exit']['traceback']}",
              f"loop: {lp['ticks']} ticks, {lp['deadline_misses']} deadline misses, late p50<={lp.get('p50_le_us')} "
              f"p99<={lp.get('p99_le_us')} p99.9<={lp.get('p99.9_le_us')} max {lp['max_late_us']} us, "
@@ -234,6 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--workdir", default=None, help="keep the processes' output here (default: a temp dir)")
     p.add_argument("--scenario", choices=("lab", "field"), default="lab")
+    p.add_argument("--imu", choices=("tcp", "pty"), default="tcp", help="IMU link (default: loopback TCP)")
     a = p.parse_args(argv)
     seconds = a.seconds if a.seconds is not None else 60.0 * a.minutes
     if not seconds > 0:
@@ -244,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
     def progress(t: float, total: float) -> None:
         print(f"\rsoak {t:6.0f}/{total:.0f} s", end="", file=sys.stderr, flush=True)
 
-    doc = soak(seconds, work, sample_every_s=5.0 if seconds > 60 else 1.0, scenario=a.scenario, progress=progress)
+    doc = soak(seconds, work, sample_every_s=5.0 if seconds > 60 else 1.0, scenario=a.scenario, progress=progress,
+                imu=a.imu)
     print(file=sys.stderr)
     print(summary(doc))
     if a.json:

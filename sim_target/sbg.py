@@ -152,6 +152,12 @@ class SbgEmulator:
         if n < len(data):
             pend += data[n:]
 
+    def retarget(self, out) -> None:
+        """Write to ``out`` from now on; the FIFO's bytes belonged to the old link and are dropped."""
+        self.out = out
+        self.overflow_bytes += len(self._pending)
+        self._pending.clear()
+
     @property
     def pending_bytes(self) -> int:
         """Bytes in the emulated TX FIFO that the pty has not taken yet."""

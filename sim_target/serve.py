@@ -11,6 +11,13 @@ clock; sleep, then spin the last 150 us). A step that starts more than a period 
 plant does not catch up (simulated time follows wall time), so a stalled host shows as overruns, not as
 a burst of frames. SIGINT/SIGTERM stop the loop; the last line on stdout is a one-line JSON summary.
 A status line goes to stderr every second.
+
+``--imu-tcp PORT`` also offers the IMU stream on 127.0.0.1:PORT (printed as ``imu tcp: socket://...``;
+the controller's ``--serial socket://127.0.0.1:PORT``). Soak finding: a pty hands the written bytes to
+the reader's side from a kernel worker thread, and on a CPU-starved host that worker fell hundreds of
+ms to seconds behind (IMU_STALE with a 250 ms timeout, then the pty's buffers full and frames dropped)
+while both processes kept their deadlines. Loopback TCP is delivered inside the writer's ``send``. The
+newest client gets the stream (checked every 100 ms); until one connects the bytes go to the pty.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import json
 import math
 import os
 import signal
+import socket
 import sys
 import time
 
@@ -33,6 +41,7 @@ from sim_target.scenarios import SCENARIOS
 PERIOD_NS = 1_000_000
 SPIN_NS = 150_000
 STATUS_EVERY_MS = 1000
+ACCEPT_EVERY_MS = 100
 WINDOW_MS = 5000  # the summary's beta range covers the last WINDOW_MS of the run
 
 
@@ -40,8 +49,13 @@ class Server:
     """The plant process proper; ``run`` returns the summary dict."""
 
     def __init__(self, bus, scenario: str, seed: int, pty_link: str | None = None, status=sys.stderr,
-                 valve_timeout_ms: float = 10.0, spin_us: int = SPIN_NS // 1000) -> None:
+                 valve_timeout_ms: float = 10.0, spin_us: int = SPIN_NS // 1000,
+                 imu_tcp: int | None = None) -> None:
         self.bus = bus
+        self.listener: socket.socket | None = None
+        self.conn: socket.socket | None = None
+        self.imu_url: str | None = None
+        self.imu_clients = 0
         self.scenario = SCENARIOS[scenario]
         self.seed = seed
         self.pty = Pty()
@@ -54,6 +68,14 @@ class Server:
                 os.symlink(self.pty.path, pty_link)
             self.side = PlantSide(bus, self.pty.master, self.scenario, seed, "nrcdc")
             self.side.valve.timeout_us = int(valve_timeout_ms * 1000)
+            if imu_tcp is not None:
+                ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self.listener = ls
+                ls.bind(("127.0.0.1", int(imu_tcp)))
+                ls.listen(1)
+                ls.setblocking(False)
+                self.imu_url = f"socket://127.0.0.1:{ls.getsockname()[1]}"
         except BaseException:
             self.close()
             raise
@@ -65,6 +87,27 @@ class Server:
         self._enabled_ms = 0
         self._last_drop = ""
         self._drops = [0, 0]  # enable True -> False: [by a command, by the valve's command timeout]
+
+    def accept_imu(self) -> bool:
+        """Take a new IMU client if one is waiting (the newest wins); True if the stream moved."""
+        if self.listener is None:
+            return False
+        try:
+            conn, _addr = self.listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:
+            return False
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # one small frame batch per ms
+        old = self.conn
+        self.conn = conn
+        self.side.sbg.retarget(conn.fileno())
+        self.imu_clients += 1
+        if old is not None:
+            with contextlib.suppress(OSError):
+                old.close()
+        return True
 
     def request_stop(self, *_args) -> None:
         self.stop_requested = True
@@ -127,6 +170,8 @@ class Server:
             t_next += PERIOD_NS
             if k % STATUS_EVERY_MS == 0:
                 self._status_line(k)
+            if k % ACCEPT_EVERY_MS == 0 and self.listener is not None:
+                self.accept_imu()
         wall_s = (clock_ns() - t0) / 1e9
         gc.unfreeze()
         return self.summary(k, wall_s)
@@ -139,7 +184,7 @@ class Server:
         beta = {"min": math.degrees(min(last)), "max": math.degrees(max(last))} if last else {}
         return {
             "scenario": self.scenario.name, "seed": self.seed, "sim_s": k / 1000, "wall_s": round(wall_s, 3),
-            "pty": self.pty.path,
+            "pty": self.pty.path, "imu_tcp": self.imu_url, "imu_tcp_clients": self.imu_clients,
             "loop": self.stats.as_dict(),
             "valve": {"cmd_frames": v.cmd_frames, "cmd_errors": v.cmd_errors, "cmd_repeated": v.cmd_repeated,
                       "timeouts": v.timeouts, "timeout_ms": v.timeout_us / 1000, "enabled_ms": self._enabled_ms, "enable_at_end": v.enable,
@@ -148,12 +193,18 @@ class Server:
             "frames_sent": {e: getattr(side, e).sent for e in ("valve", "ionode", "ultrasonic")},
             "send_failures": sum(getattr(side, e).send_failures for e in ("valve", "ionode", "ultrasonic")),
             "sbg": {"frames": side.sbg.frames, "bytes_written": side.sbg.bytes_written,
-                    "overflow_bytes": side.sbg.overflow_bytes, "commands": side.sbg.commands},
+                    "overflow_bytes": side.sbg.overflow_bytes, "pending_bytes": side.sbg.pending_bytes,
+                    "commands": side.sbg.commands},
             f"beta_deg_last_{WINDOW_MS // 1000}s": beta,
             "roll_deg_at_end": math.degrees(side.plant.phi_rad),
         }
 
     def close(self) -> None:
+        for sk in (self.conn, self.listener):
+            if sk is not None:
+                with contextlib.suppress(OSError):
+                    sk.close()
+        self.conn = self.listener = None
         if self.pty_link:
             with contextlib.suppress(OSError):
                 if os.path.islink(self.pty_link) and os.readlink(self.pty_link) == self.pty.path:
@@ -172,12 +223,15 @@ def main(args) -> int:
     try:
         server = Server(bus, args.scenario, args.seed, args.pty_link,
                         valve_timeout_ms=getattr(args, "valve_timeout_ms", 10.0),
-                        spin_us=getattr(args, "spin_us", SPIN_NS // 1000))
+                        spin_us=getattr(args, "spin_us", SPIN_NS // 1000),
+                        imu_tcp=getattr(args, "imu_tcp", None))
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, server.request_stop)
         print(f"imu pty: {server.pty.path}", flush=True)
         if args.pty_link:
             print(f"imu link: {args.pty_link} -> {server.pty.path}", flush=True)
+        if server.imu_url:
+            print(f"imu tcp: {server.imu_url}", flush=True)
         print(f"plant: scenario {args.scenario}, seed {args.seed}, CAN {args.can!r}; "
               f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
         doc = server.run(args.duration)

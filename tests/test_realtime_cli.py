@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 
 import pytest
 
@@ -62,3 +63,44 @@ def test_bench_writes_the_design_keys(tmp_path, capsys):
         assert doc[k] > 0, k
     assert set(doc["missed"]) <= set(bench.TARGETS)
     assert "SIL realtime factor" in capsys.readouterr().out
+
+
+def test_serve_imu_over_tcp_reaches_the_driver_frame_aligned():
+    """`serve --imu-tcp`: the IMU stream on loopback TCP (no kernel worker between writer and reader, unlike
+    a pty), read by the real driver through pyserial's socket:// URL, as `boomctl --serial` opens it."""
+    import serial
+
+    from firmware.records import Inputs
+    from hal.bus import open_bus
+    from hal.sbg import SbgDriver
+    from sim_target.serve import Server
+
+    bus = open_bus("interface=virtual,channel=serve-tcp-t")
+    server = Server(bus, "lab", 1, imu_tcp=0, status=None, spin_us=0)
+    try:
+        assert server.imu_url.startswith("socket://127.0.0.1:")
+        for k in range(1, 201):  # bytes before any client go to the pty (nobody reads it)
+            server.side.step(k * 1000)
+        port = serial.serial_for_url(server.imu_url, baudrate=115200, timeout=0)
+        try:
+            for _ in range(200):
+                if server.accept_imu():
+                    break
+                time.sleep(0.005)
+            assert server.imu_clients == 1 and server.side.sbg.pending_bytes == 0
+            inp = Inputs()
+            drv = SbgDriver(port, inp)
+            for k in range(201, 1201):
+                server.side.step(k * 1000)
+                drv.poll(k * 1000)
+            time.sleep(0.05)
+            drv.poll(1201 * 1000)
+            p = drv.parser
+            assert (p.crc_errors, p.etx_errors, p.bad_headers, p.bytes_dropped) == (0, 0, 0, 0)
+            assert drv.stats.euler >= 195 and drv.stats.imu >= 195 and drv.stats.old_ts == 0
+            assert inp.imu_roll_rad.count == drv.stats.euler
+        finally:
+            port.close()
+    finally:
+        server.close()
+        bus.shutdown()
