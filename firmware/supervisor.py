@@ -173,81 +173,29 @@ class Supervisor:
         crit = False
         degr = False
         # critical signals: stroke, IMU (angle + rate), valve status
-        s = inp.stroke_m
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_stroke:
-            f |= F_STROKE
+        c = (_sample_bits(inp.stroke_m, now_us, self.to_stroke, F_STROKE)
+             | _sample_bits(inp.imu_roll_rad, now_us, self.to_imu, F_IMU)
+             | _sample_bits(inp.imu_rate_rad_s, now_us, self.to_imu, F_IMU)
+             | _sample_bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST))
+        if c:
+            f |= c
             crit = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            crit = True
-        s = inp.imu_roll_rad
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_imu:
-            f |= F_IMU
-            crit = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            crit = True
-        s = inp.imu_rate_rad_s
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_imu:
-            f |= F_IMU
-            crit = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            crit = True
-        s = inp.valve_spool
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_valve:
-            f |= F_VALVE_ST
-            crit = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            crit = True
-        # pressures (degrading)
-        pb = False
-        s = inp.p_a_pa
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_press:
-            f |= F_PRESS
-            pb = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            pb = True
-        elif s.value > self.p_max:
-            f |= F_RANGE
-            pb = True
-        s = inp.p_b_pa
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_press:
-            f |= F_PRESS
-            pb = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            pb = True
-        elif s.value > self.p_max:
-            f |= F_RANGE
-            pb = True
+        # pressures (degrading); a reading above p_max is out of range even inside the DBC's span
+        pa = _sample_bits(inp.p_a_pa, now_us, self.to_press, F_PRESS)
+        if not pa and inp.p_a_pa.value > self.p_max:
+            pa = F_RANGE
+        pbb = _sample_bits(inp.p_b_pa, now_us, self.to_press, F_PRESS)
+        if not pbb and inp.p_b_pa.value > self.p_max:
+            pbb = F_RANGE
+        f |= pa | pbb
+        pb = (pa | pbb) != 0
         # tips (degrading)
-        tl = False
-        s = inp.tip_left_m
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_tip:
-            f |= F_TIPL
-            tl = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            tl = True
-        tr = False
-        s = inp.tip_right_m
-        st = s.status
-        if st == _ST_NO or now_us - s.t_us > self.to_tip:
-            f |= F_TIPR
-            tr = True
-        elif st != _ST_OK:
-            f |= _status_bit(st)
-            tr = True
+        b = _sample_bits(inp.tip_left_m, now_us, self.to_tip, F_TIPL)
+        tl = b != 0
+        f |= b
+        b = _sample_bits(inp.tip_right_m, now_us, self.to_tip, F_TIPR)
+        tr = b != 0
+        f |= b
         # stuck (identical fresh values while the valve is commanded)
         cmd = abs(self.u_prev) > self.stuck_u
         w = self.stuck_window
@@ -412,6 +360,17 @@ class Supervisor:
     def disarm(self) -> None:
         if self.mode == M_ACTIVE or self.mode == M_DEGRADED:
             self.mode = M_STANDBY
+
+
+def _sample_bits(s: Sample, now_us: int, timeout_us: int, stale_bit: int) -> int:
+    """Fault bits of one sample: ``stale_bit`` if never received or older than its timeout, else the bit
+    of a bad status (range, E2E, device), else 0."""
+    st = s.status
+    if st == _ST_NO or now_us - s.t_us > timeout_us:
+        return stale_bit
+    if st != _ST_OK:
+        return _status_bit(st)
+    return 0
 
 
 def _status_bit(st: int) -> int:
