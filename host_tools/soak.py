@@ -56,7 +56,8 @@ def rss_kb(pid: int) -> int | None:
     return None
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1 (the only address these tools bind)."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -78,7 +79,8 @@ def _port_open(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def _stop(proc: subprocess.Popen, sig: int, wait_s: float = 20.0) -> None:
+def stop_process(proc: subprocess.Popen, sig: int, wait_s: float = 20.0) -> None:
+    """Signal, wait, then kill: a child never outlives its caller."""
     if proc.poll() is None:
         with contextlib.suppress(ProcessLookupError):
             proc.send_signal(sig)
@@ -152,7 +154,7 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
     cal.update(LOOSE)
     cal_path = os.path.join(workdir, "cal.toml")
     save(cal_path, cal, comment="soak: nominal set, loose timing (shared box, websocket relay)")
-    port = _free_port()
+    port = free_port()
     can_cfg = f"interface=remote,channel=ws://127.0.0.1:{port}/"
     link = os.path.join(workdir, "imu")
     stats_path = os.path.join(workdir, "ctl.json")
@@ -202,13 +204,13 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
                 if progress is not None:
                     progress(t, seconds)
             time.sleep(min(0.2, max(0.01, seconds - t)))
-        _stop(ctl, signal.SIGTERM, 30.0)
+        stop_process(ctl, signal.SIGTERM, 30.0)
         time.sleep(0.5)
-        _stop(plant, signal.SIGINT, 30.0)
-        _stop(server, signal.SIGTERM, 10.0)
+        stop_process(plant, signal.SIGINT, 30.0)
+        stop_process(server, signal.SIGTERM, 10.0)
     finally:
         for p, out, err in procs:
-            _stop(p, signal.SIGKILL, 5.0)
+            stop_process(p, signal.SIGKILL, 5.0)
             out.close()
             err.close()
     errs = {}

@@ -14,7 +14,6 @@ PREEMPT_RT host, where `boomctl` reports its overruns and lateness.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
@@ -26,6 +25,7 @@ import time
 import pytest
 
 from firmware.calibration import save
+from host_tools.soak import free_port, stop_process
 from sim_target.params import load_plant, nominal_calibration
 
 PY = sys.executable
@@ -38,21 +38,11 @@ LOOSE = {  # freshness and monitor windows for a loaded box and a websocket rela
 }
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, wait_s: float = 15.0) -> None:
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            proc.send_signal(sig)
-        try:
-            proc.wait(wait_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    stop_process(proc, sig, wait_s)
+
+
+_free_port = free_port
 
 
 def _last_json(text: str) -> dict:
