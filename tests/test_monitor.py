@@ -68,7 +68,9 @@ def test_monitor_once_on_a_live_rig(tmp_path, capsys):
     assert snap["tips"]["right"]["distance_m"] in dist[P.US_RIGHT.frame_id]
     assert snap["tips"]["left"]["n"] > 10 and snap["tips"]["right"]["n"] > 10
     assert 0.0 <= snap["tips"]["left"]["f10"] <= 1.0 and snap["tips"]["left"]["rms_m"] >= 0.0
-    assert snap["stroke_m"] == pytest.approx(rig.side.ps.truth["stroke_at_l20_m"], abs=0.03)
+    # the rig keeps running while the monitor listens, so the stroke is somewhere on the 0.05 sin t
+    # trajectory: |zeta| <= 0.05 rad + platform and pendulum roll (< 0.04 rad), times g1 <= 0.56 m/rad
+    assert snap["stroke_m"] == pytest.approx(rig.side.ps.truth["stroke_at_l20_m"], abs=0.06)
     assert "not on the bus" in snap["roll"]
 
 
