@@ -6,8 +6,10 @@ records what the rig's sensors would deliver: the models below follow shared/doc
 "Sensors" (stroke +-2.5 um uniform noise and 1 um quantisation; pressures with a fixed offset U(+-0.2 MPa)
 per sensor and seed plus 0.02 MPa white noise and the 1 kPa CAN resolution; IMU roll at 200 Hz zero-order
 hold with 0.025 deg noise, gyro 0.03 deg/s; the valve's spool feedback at the CAN resolution 1e-4). It is
-the math-level path (no drivers); ``boom-bench identify --sil`` uses it until the lockstep runner with
-the real drivers is available.
+the math-level path (no drivers) for the identifier's unit tests (tests/test_identify.py);
+``boom-bench identify --sil`` runs the excitation through the lockstep runner and the real drivers
+instead (tests/test_identify_sil.py). Its noise models repeat sim_target.sensors in simplified form; moving
+them onto SensorSuite is open.
 """
 
 from __future__ import annotations
