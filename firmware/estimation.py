@@ -48,7 +48,7 @@ class Estimator:
     __slots__ = (
         # parameters (derived once in configure)
         "lpq", "lpr", "l20", "s20", "a_pp", "two_a", "zeta0", "a1", "a2", "v01", "v02", "ps", "pr",
-        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "inv_span",
+        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span",
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
         # outputs
@@ -95,6 +95,8 @@ class Estimator:
         self.tip_off_r = p["tip_right_offset_m"]
         self.imu_off = p["imu_offset_rad"]
         self.gyro_off = p["imu_rate_offset_rad_s"]
+        self.p_off_a = p["p_a_offset_pa"]
+        self.p_off_b = p["p_b_offset_pa"]
         self.inv_span = 0.5 / p["half_span_m"]
         self.svf_l2 = SVF2(p["svf_rad_s"])
         self.primed = False
@@ -143,8 +145,10 @@ class Estimator:
         sg.step(thd)
         self.roll_rate_diff = sg.y - sr.yd
         # pressures, x3 = (A1 P1 - A2 P2)/I_P (eq. 12, I_P per model_notes #6b)
-        p1 = inp.p_a_pa.value
-        p2 = inp.p_b_pa.value
+        # transducer offsets (zeroed with the pump off) removed here, so x3, f31 and f33 see the corrected
+        # pressures; the supervisor's over-pressure check stays on the raw reading (what the transmitter sent)
+        p1 = inp.p_a_pa.value - self.p_off_a
+        p2 = inp.p_b_pa.value - self.p_off_b
         self.p1 = p1
         self.p2 = p2
         a1 = self.a1

@@ -53,6 +53,10 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("tip_right_offset_m", "m", 0.0, -2.0, 2.0, "subtracted from the right ultrasonic reading"),
     _P("imu_offset_rad", "rad", 0.0, -0.2, 0.2, "IMU mounting roll offset, subtracted from imu_roll"),
     _P("imu_rate_offset_rad_s", "rad/s", 0.0, -0.1, 0.1, "gyro bias, subtracted from imu_rate"),
+    _P("p_a_offset_pa", "Pa", 0.0, -1e6, 1e6, "subtracted from the chamber A (piston side) pressure reading; "
+       "measured by `boom-bench zero --pump-off`"),
+    _P("p_b_offset_pa", "Pa", 0.0, -1e6, 1e6, "subtracted from the chamber B (rod side) pressure reading; "
+       "measured by `boom-bench zero --pump-off`"),
     _P("svf_rad_s", "rad/s", 200.0, 10.0, 2000.0, "state-variable filter bandwidth for zeta_dot from the stroke"),
     # --- gains, eq. 21-27 (must pass eq. 29) -----------------------------------------------------
     _P("k1", "1/s", 50.0, 0.01, 1e4, "position error gain (eq. 21)"),

@@ -181,6 +181,7 @@ class Supervisor:
             f |= c
             crit = True
         # pressures (degrading); a reading above p_max is out of range even inside the DBC's span
+        # (on the raw reading, not offset-corrected: p_max = 2 Ps is far beyond any transducer offset)
         pa = _sample_bits(inp.p_a_pa, now_us, self.to_press, F_PRESS)
         if not pa and inp.p_a_pa.value > self.p_max:
             pa = F_RANGE

@@ -13,6 +13,10 @@ otherwise held) level, the pendulum hanging plumb, nothing moving. Then
   from each sensor face to the floor or target plate, ``tip_*_offset_m = mean reading - known height``.
   The offset absorbs the speed-of-sound scale error at that height (about 2.5 % of it over 5-35 C air);
   it is exact at the zeroing height only. Without a known height the tip offsets are "not measured";
+* pressure-transducer offsets: with ``--pump-off`` (the pump off and both chambers vented to tank, so the
+  true gauge pressure is 0 Pa) the mean PressureA/B reading is the offset (``p_a_offset_pa``,
+  ``p_b_offset_pa``; the core subtracts them). A reading beyond +-0.5 MPa refuses the log: the system is
+  not vented (or the transmitter is broken). Without ``--pump-off`` they are "not measured";
 * valve null and deadband: only from a slow valve ramp (valve enabled, command sweeping slowly through
   zero); a log without one reports them "not measured" and leaves the calibration unchanged.
 
@@ -27,7 +31,9 @@ to ``--out FILE`` (default: the ``--calibration`` file itself; with neither, not
 ``--sil SCENARIO`` first records such a log on the lockstep SIL into LOG (a directory): still platform,
 boom pinned level (the ``rigid`` reference: beta = vartheta = 0, stroke at its zero), all sensor models on
 with their noise, offsets injected with ``--inject CHANNEL=VALUE`` (a FaultKnob ``wrong`` of that
-magnitude, SI units: stroke, imu_roll, imu_rate, tip_left, tip_right).
+magnitude, SI units: stroke, imu_roll, imu_rate, tip_left, tip_right). With ``--pump-off`` the SIL plant is
+depressurised (supply and both chambers 0 Pa), so the pressure readings are the sensor models' own offsets
+(U(+-0.2 MPa) per seed).
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ from firmware.records import SampleStatus
 DEG = 180.0 / math.pi
 SETTLE_S = 0.5  # discarded at the start (drivers and filters start up)
 MAX_ROLL_PP_RAD = 0.5 / DEG
+P_VENT_MAX_PA = 0.5e6  # with --pump-off every pressure reading must lie within +-0.5 MPa (vented)
 
 
 class ZeroError(ValueError):
@@ -115,8 +122,28 @@ def _valve_ramp(a: dict, keep: np.ndarray) -> dict:
             "note": "reported only: the calibration schema has no valve null/deadband parameter"}
 
 
+def _pressure_offsets(a: dict, keep: np.ndarray, pump_off: bool, source: str) -> dict:
+    """p_a/p_b transducer offsets: mean reading - 0 Pa with the pump off and both chambers vented."""
+    out = {}
+    for ch, key in (("a", "p_a_offset_pa"), ("b", "p_b_offset_pa")):
+        name = f"p_{ch}_pa"
+        if not pump_off:
+            out[f"p_{ch}_offset"] = {"param": key, "status": "not measured",
+                                     "reason": "no --pump-off given (pump off, both chambers vented to tank)"}
+            continue
+        v = _samples(a, name, keep)
+        if v.size:
+            worst = float(v[np.argmax(np.abs(v))])
+            if abs(worst) > P_VENT_MAX_PA:
+                raise ZeroError(f"{source}: {name} read {worst / 1e6:+.3f} MPa with --pump-off (limit "
+                                f"+-{P_VENT_MAX_PA / 1e6:.1f} MPa): the system is not vented; switch the pump off, "
+                                "open both chambers to tank and record again")
+        out[f"p_{ch}_offset"] = _mean(v, name, "Pa", key)  # true pressure 0 Pa gauge: offset = mean - 0
+    return out
+
+
 def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None,
-         max_stroke_pp_m: float = 2e-4) -> dict:
+         max_stroke_pp_m: float = 2e-4, pump_off: bool = False) -> dict:
     """The zeroing figures from a seam log of the boom held level at rest (see the module doc)."""
     a = log.arrays()
     if a["now_us"].size == 0:
@@ -151,6 +178,7 @@ def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None
         m["known_height_m"] = h
         m["value"] = m["value"] - h
         items[f"tip_{side}_offset"] = m
+    items.update(_pressure_offsets(a, keep, pump_off, log.source))
     items["valve_null"] = _valve_ramp(a, keep)
     return out
 
@@ -165,12 +193,16 @@ def apply(base: dict[str, float], result: dict) -> dict[str, float]:
 
 
 def record_hold_sil(log_dir: str, scenario: str = "lab", seed: int = 1, duration_s: float = 3.0,
-                    inject: dict[str, float] | None = None) -> dict:
-    """Record a 'boom pinned level at rest' log on the lockstep SIL; returns the plant's truth at the end."""
+                    inject: dict[str, float] | None = None, pump_off: bool = False) -> dict:
+    """Record a 'boom pinned level at rest' log on the lockstep SIL; returns the plant's truth at the end.
+
+    ``pump_off``: supply and chambers at 0 Pa (``Plant.depressurise``), the state for zeroing the pressure
+    transducers; the truth then holds the sensor models' own offsets (``p_a_offset_pa``, ``p_b_offset_pa``).
+    """
     from sim_target import lockstep as L
     from sim_target.faults import FaultKnob
     faults = {ch: FaultKnob("wrong", 0.0, math.inf, float(v)) for ch, v in (inject or {}).items()}
-    cfg = L.RunConfig(scenario, "rigid", seed=seed, still=True, log_dir=log_dir, faults=faults)
+    cfg = L.RunConfig(scenario, "rigid", seed=seed, still=True, log_dir=log_dir, faults=faults, pump_off=pump_off)
     with L.Rig(cfg) as rig:
         for _ in range(int(round(duration_s * 1000))):
             rig.step()
@@ -178,7 +210,9 @@ def record_hold_sil(log_dir: str, scenario: str = "lab", seed: int = 1, duration
         return {"stroke_at_l20_m": rig.side.ps.truth["stroke_at_l20_m"], "stroke_m": pl.stroke_m,
                 "vartheta_rad": pl.vartheta_rad, "beta_rad": pl.beta_rad,
                 "tip_left_height_m": pl.tip_left_height_m, "tip_right_height_m": pl.tip_right_height_m,
-                "tip_scale": sn.tip_left.scale, "inject": dict(inject or {})}
+                "tip_scale": sn.tip_left.scale, "inject": dict(inject or {}),
+                "p_a_pa": pl.p_a_pa, "p_b_pa": pl.p_b_pa,
+                "p_a_offset_pa": sn.p_a.offset, "p_b_offset_pa": sn.p_b.offset}
 
 
 def _fmt(it: dict) -> str:
@@ -187,6 +221,8 @@ def _fmt(it: dict) -> str:
     if "null_v" in it:
         return f"null {it['null_v']:+.3f} V, deadband {it['deadband_v']:.3f} V"
     u = it["unit"]
+    if u == "Pa":
+        return f"{it['value'] * 1e-3:+.2f} kPa (+- {it['std_error'] * 1e-3:.2f}, n {it['n']})"
     if u == "rad":
         return f"{it['value'] * DEG:+.4f} deg (+- {it['std_error'] * DEG:.4f}, n {it['n']})"
     if u == "rad/s":
@@ -227,13 +263,14 @@ def cmd_zero(args: argparse.Namespace) -> int:
     try:
         heights = _heights(args.known_height)
         if args.sil:
-            truth = record_hold_sil(args.log, args.sil, args.seed, args.hold_s, _inject(args.inject))
+            truth = record_hold_sil(args.log, args.sil, args.seed, args.hold_s, _inject(args.inject),
+                                    pump_off=args.pump_off)
             print(f"boom-bench zero: recorded {args.hold_s:.1f} s of the boom pinned level on sil:{args.sil} "
-                  f"into {args.log}", file=sys.stderr)
+                  f"{'(pump off) ' if args.pump_off else ''}into {args.log}", file=sys.stderr)
             if heights is None and args.known_height_from_truth:
                 heights = (truth["tip_left_height_m"], truth["tip_right_height_m"])
         log = seamlog.read(_seam_path(args.log))
-        res = zero(log, heights, args.max_stroke_pp)
+        res = zero(log, heights, args.max_stroke_pp, pump_off=args.pump_off)
         if args.calibration:
             base = calibration.load(args.calibration)
         else:
@@ -255,7 +292,8 @@ def cmd_zero(args: argparse.Namespace) -> int:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("zero", help="cylinder zero, IMU offset, tip offsets from a log of the boom held level")
+    p = subparsers.add_parser("zero", help="cylinder zero, IMU offset, tip and pressure offsets from a log of the boom "
+                                           "held level")
     p.add_argument("log", metavar="LOG", help="seam.bin or the log directory holding it")
     p.add_argument("--known-height", metavar="M", help="tape-measured tip sensor height(s), m: M or L,R")
     p.add_argument("--calibration", metavar="FILE", help="starting calibration (default: the log header's params)")
@@ -263,6 +301,8 @@ def register(subparsers) -> None:
     p.add_argument("--json", metavar="PATH", help="figures as JSON ('-' for stdout)")
     p.add_argument("--max-stroke-pp", type=float, default=2e-4, metavar="M",
                    help="refuse the log if the stroke moved more than this peak to peak (default 0.2 mm)")
+    p.add_argument("--pump-off", action="store_true",
+                   help="the pump is off and both chambers vented: the pressure readings are the sensor offsets")
     p.add_argument("--sil", choices=("lab", "field"), help="first record a hold-level log on the SIL into LOG")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--hold-s", type=float, default=3.0, help="seconds to record with --sil (default 3)")

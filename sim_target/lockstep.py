@@ -71,6 +71,7 @@ class RunConfig:
     arm_at_s: float = 0.3
     still: bool = False  # no platform/terrain excitation (bench identification on a still platform)
     log_dir: str | None = None  # record the run (hal.logdir.LogDir: can.log, imu.sbg, seam.bin, meta.json)
+    pump_off: bool = False  # pump off, chambers vented (Plant.depressurise): zeroing the pressure transducers
 
 
 def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
@@ -91,12 +92,14 @@ class PlantSide:
 
     def __init__(self, bus, imu_fd: int, scenario: Scenario, seed: int, controller: str = "nrcdc",
                  plant_file: str | None = None, faults: dict[str, FaultKnob] | None = None,
-                 still: bool = False) -> None:
+                 still: bool = False, pump_off: bool = False) -> None:
         self.ps = load_plant(plant_file or scenario.plant)
         p = self.ps.truth
         self.excitation = make_excitation("none" if still else scenario.plant, seed=seed,
                                           half_span_m=p["half_span_m"])
         self.plant = Plant(p, self.excitation, seed=seed, rigid=(controller == "rigid"))
+        if pump_off:
+            self.plant.depressurise()
         self.sensors = SensorSuite(self.plant, p, seed=seed + 1000)
         self.valve = ValveEmulator(bus, self.plant)
         self.ionode = IoNodeEmulator(bus, self.sensors)
@@ -149,7 +152,7 @@ class Rig:
             self.serial = serial.Serial(self.pty.path, baudrate=115200, timeout=0)
             self._closers.insert(0, self.serial.close)
             self.side = PlantSide(self.bus_plant, self.pty.master, self.scenario, cfg.seed, cfg.controller,
-                                  cfg.plant_file, cfg.faults, cfg.still)
+                                  cfg.plant_file, cfg.faults, cfg.still, cfg.pump_off)
             law = cfg.controller if cfg.controller in LAWS + BENCH else "nrcdc"
             params = controller_params(self.side.ps, cfg)
             self.core = Core(params, law=law)

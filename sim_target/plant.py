@@ -79,6 +79,19 @@ class Plant:
             self.th = self.be = phi            # start at rest relative to the chassis
             self.thd = self.bed = phid
 
+    def depressurise(self) -> None:
+        """Pump off, both chambers vented: supply, return and chamber pressures 0 Pa (gauge).
+
+        The bench state for zeroing the pressure transducers (``boom-bench zero --pump-off``), with the boom
+        pinned (``rigid``: the step does not integrate the hydraulics, so the chambers stay at 0 Pa). A free
+        boom would press its weight into a chamber and the step's cavitation floor (``cavitation_pa``) would
+        lift a vented chamber off 0: the procedure pins the boom for that reason. ``_make_deriv`` captures
+        ps/pr in its closure, so it is rebuilt here.
+        """
+        self.ps = self.pr = 0.0
+        self.p1 = self.p2 = 0.0
+        self._deriv = self._make_deriv()
+
     # -- construction helpers ------------------------------------------------------------------------
     @classmethod
     def from_scenario(cls, scenario: str = "field", which: str = "truth", seed: int = 1, **kw) -> Plant:

@@ -103,12 +103,13 @@ class SensorSuite:
         # magnetostrictive RHM0200MD60: +/-2.5 um (uniform), 1 um resolution, 1 kHz (notes §2)
         self.stroke = SensorModel("stroke", lambda: plant.stroke_m, rng, rate_hz=1000.0, noise=2.5e-6,
                                   uniform=True, quantum=1e-6, lo=0.0, hi=slen)
-        # US5300-200BG: fixed offset U(+/-0.2 MPa) per seed, sigma 0.02 MPa, 16 bit over 20 MPa, 1 kHz
+        # US5300-200BG: fixed offset U(+/-0.2 MPa) per seed, sigma 0.02 MPa, 16 bit over 20 MPa, 1 kHz; reads
+        # down to -1 MPa (the wire's floor) so a negative offset shows with the chambers vented
         q = 20e6 / 65536
         self.p_a = SensorModel("p_a", lambda: plant.p_a_pa, rng, rate_hz=1000.0, noise=2e4, quantum=q,
-                               offset=rng.uniform(-2e5, 2e5), lo=0.0, hi=20e6)
+                               offset=rng.uniform(-2e5, 2e5), lo=-1e6, hi=20e6)
         self.p_b = SensorModel("p_b", lambda: plant.p_b_pa, rng, rate_hz=1000.0, noise=2e4, quantum=q,
-                               offset=rng.uniform(-2e5, 2e5), lo=0.0, hi=20e6)
+                               offset=rng.uniform(-2e5, 2e5), lo=-1e6, hi=20e6)
         # ultrasonic tips (Bonner class, +/-1 mm): 50 Hz, 20 ms latency, sigma 1 mm, 1 mm steps; the
         # speed of sound at the real air temperature (U(5..35) C per seed) vs the 20 C the device assumes
         # gives a scale error sqrt(T/293 K) of about +/-2.5 %

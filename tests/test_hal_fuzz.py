@@ -18,8 +18,8 @@ from hal.hal import Hal
 
 RANGES = {
     "stroke_m": (0.0, 1.0),
-    "p_a_pa": (0.0, 60e6),
-    "p_b_pa": (0.0, 60e6),
+    "p_a_pa": (-1e6, 60e6),
+    "p_b_pa": (-1e6, 60e6),
     "tip_left_m": (0.0, 10.0),
     "tip_right_m": (0.0, 10.0),
     "imu_roll_rad": (-math.pi, math.pi),

@@ -90,3 +90,110 @@ def test_zero_bad_inputs(tmp_path, capsys):
     (tmp_path / "seam.bin").write_bytes(b"junk")
     assert main(["zero", str(tmp_path), "--known-height", "x"]) == 2
     assert "--known-height" in capsys.readouterr().err
+
+
+# --- pressure-transducer offsets with the pump off (issue 7) ---------------------------------------------
+
+@pytest.mark.parametrize("scenario,seed", [("lab", 1), ("lab", 2), ("field", 1), ("field", 2)])
+def test_pump_off_zero_recovers_pressure_offsets(scenario, seed, tmp_path):
+    d = str(tmp_path / "vented")
+    out = tmp_path / "cal.toml"
+    # boom-bench zero --sil SCENARIO --pump-off: records the vented, pinned boom, then zeroes
+    rc = main(["zero", d, "--sil", scenario, "--seed", str(seed), "--pump-off", "--hold-s", "3",
+               "--out", str(out), "--json", str(tmp_path / "z.json")])
+    assert rc == 0
+    # the truth: the sensor models' offsets of the same seed (a 1 ms rig build gives the same suite)
+    truth = Z.record_hold_sil(str(tmp_path / "t"), scenario, seed=seed, duration_s=0.001, pump_off=True)
+    assert abs(truth["p_a_offset_pa"]) > 5e3 or abs(truth["p_b_offset_pa"]) > 5e3  # something to find
+    cal = calibration.load(out)
+    assert cal["p_a_offset_pa"] == pytest.approx(truth["p_a_offset_pa"], abs=5e3)
+    assert cal["p_b_offset_pa"] == pytest.approx(truth["p_b_offset_pa"], abs=5e3)
+
+
+def test_pump_off_truth_from_record_hold_sil(tmp_path):
+    d = str(tmp_path / "vented")
+    truth = Z.record_hold_sil(d, "lab", seed=1, duration_s=2.6, pump_off=True)
+    assert truth["p_a_pa"] == 0.0 and truth["p_b_pa"] == 0.0
+    res = Z.zero(Z.seamlog.read(Z._seam_path(d)), pump_off=True)
+    for ch in "ab":
+        it = res["items"][f"p_{ch}_offset"]
+        assert it["status"] == "measured" and it["param"] == f"p_{ch}_offset_pa" and it["unit"] == "Pa"
+        assert it["value"] == pytest.approx(truth[f"p_{ch}_offset_pa"], abs=5e3)
+        assert 0.0 < it["std_error"] < 2e3
+    cal = Z.apply({"p_a_offset_pa": 0.0, "p_b_offset_pa": 0.0}, res)
+    assert cal["p_a_offset_pa"] == res["items"]["p_a_offset"]["value"]
+    assert cal["p_b_offset_pa"] == res["items"]["p_b_offset"]["value"]
+
+
+def test_pump_on_log_refused_with_pump_off(pinned, tmp_path, capsys):
+    d, _ = pinned  # recorded with the pump running: the chambers hold several MPa
+    assert main(["zero", d, "--pump-off", "--out", str(tmp_path / "x.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "not vented" in err and "p_a_pa read" in err and "MPa" in err
+    assert not (tmp_path / "x.toml").exists()
+
+
+def test_pressure_offsets_not_measured_without_pump_off(pinned, tmp_path, capsys):
+    d, _ = pinned
+    start = tmp_path / "c.toml"
+    from firmware.params import defaults
+    calibration.save(start, {**defaults(), "p_a_offset_pa": 1234.0})
+    assert main(["zero", d, "--calibration", str(start), "--json", str(tmp_path / "z.json")]) == 0
+    import json
+    doc = json.loads((tmp_path / "z.json").read_text())
+    for ch in "ab":
+        it = doc["items"][f"p_{ch}_offset"]
+        assert it["status"] == "not measured" and "--pump-off" in it["reason"]
+    assert "not measured (no --pump-off" in capsys.readouterr().out
+    cal = calibration.load(start)
+    assert cal["p_a_offset_pa"] == 1234.0 and cal["p_b_offset_pa"] == 0.0  # both keys exist, untouched
+
+
+def test_calibration_keys_for_identify():
+    from firmware.params import defaults
+    d = defaults()
+    assert d["p_a_offset_pa"] == 0.0 and d["p_b_offset_pa"] == 0.0
+
+
+def test_estimation_subtracts_pressure_offsets():
+    from firmware.estimation import Estimator
+    from firmware.params import defaults
+    from firmware.records import Inputs
+
+    def x3(p):
+        inp = Inputs()
+        for s, v in ((inp.stroke_m, 0.09), (inp.p_a_pa, 3.6e6), (inp.p_b_pa, 5.1e6), (inp.tip_left_m, 0.8),
+                     (inp.tip_right_m, 0.8), (inp.imu_roll_rad, 0.0), (inp.imu_rate_rad_s, 0.0)):
+            s.update(v, 1000)
+        e = Estimator(p)
+        e.update(inp)
+        return e
+
+    p0 = defaults()
+    off_a, off_b = 1.5e5, -1.2e5
+    e0 = x3(p0)
+    e1 = x3({**p0, "p_a_offset_pa": off_a, "p_b_offset_pa": off_b})
+    assert e1.p1 == pytest.approx(3.6e6 - off_a) and e1.p2 == pytest.approx(5.1e6 - off_b)
+    expect = -(p0["a1_m2"] * off_a - p0["a2_m2"] * off_b) / p0["i_p_kgm2"]
+    assert e1.x3 - e0.x3 == pytest.approx(expect, rel=1e-9)
+    assert abs(expect) > 1e-3  # a change the check can see
+    assert e1.f33 != e0.f33 and e1.f31_pos != e0.f31_pos  # the hydraulic terms use the corrected pressures
+
+
+def test_negative_pressure_round_trips_the_wire():
+    from firmware.records import Inputs, SampleStatus
+    from hal import protocol as P
+    from hal.e2e import E2ESender
+    from hal.ionode import IoNodeDriver
+    buf = bytearray(8)
+    P.PRESS.encode_into(buf, (0, 0, 0, -0.15e6, 3.5e6, 0))
+    assert P.PRESS.decode(buf)[P.PRESS.index("PressureA")] == -0.15e6
+    assert P.PRESS.decode(buf)[P.PRESS.index("PressureB")] == 3.5e6  # positive values unchanged
+    # the real driver behind the real E2E check accepts it as a valid (in range) reading
+    sender = E2ESender(P.PRESS.data_id)
+    inp = Inputs()
+    drv = IoNodeDriver(inp)
+    sender.protect(buf)
+    drv.press.handle(buf, 1000)
+    assert inp.p_a_pa.status == SampleStatus.OK and inp.p_a_pa.value == -0.15e6
+    assert inp.p_b_pa.value == 3.5e6 and drv.stats.range_errors == 0
