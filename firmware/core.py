@@ -2,7 +2,8 @@
 
 1 supervisor.check_inputs  2 estimation  3 supervisor.check_estimates (NaN/limits/plausibility, mode)
 4 reference  5 observers.correct (y(k), stored m(k-1))  6 law  7 saturation + rate limit + mode override
-8 observers.store (m(k) with the applied u)  9 command + telemetry  10 float32 rounding (fidelity mode).
+8 observers.store (m(k) with the applied u)  9 command (valve null and deadband compensation) + telemetry
+10 float32 rounding (fidelity mode).
 Reads no clock, does no I/O and creates no list/dict/bytes in the tick. Derived constants are recomputed
 only in set_params(). Observers run in every mode (warm start at arming; the applied u, 0 when not
 active, feeds them).
@@ -23,6 +24,7 @@ from firmware.reference import REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
 
 H_S = 1e-3
+VALVE_LIN_V = 0.01  # deadband compensation is linear inside |u| < this (no chatter around 0)
 
 _ACTIVE = Mode.ACTIVE
 _DEGRADED = Mode.DEGRADED
@@ -31,7 +33,8 @@ _DEGRADED = Mode.DEGRADED
 class Core:
     __slots__ = ("p", "law_name", "law", "fallback", "est", "ref", "obs", "sup", "inputs", "command",
                  "telemetry", "u_prev", "du_max", "u_max", "float32", "param_error", "gain_min_eig",
-                 "th4", "th5", "th6", "m3_zeta", "tick_count", "prev_mode", "last_now_us")
+                 "th4", "th5", "th6", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null", "v_db2",
+                 "v_comp")
 
     def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
         if law not in LAW_NAMES + BENCH_LAWS:
@@ -81,6 +84,9 @@ class Core:
         self.obs.enabled = bool(getattr(self.law, "uses_observers", False))
         self.u_max = p["u_max_v"]
         self.du_max = p["u_rate_v_s"] * H_S
+        self.v_null = p["valve_null_v"]
+        self.v_db2 = 0.5 * p["valve_deadband_v"]
+        self.v_comp = self.v_null != 0.0 or self.v_db2 != 0.0
         self.th4 = p["theta4"]
         self.th5 = p["theta5"]
         self.th6 = p["theta6"]
@@ -204,8 +210,26 @@ class Core:
         if obs.enabled:
             obs.store(law.m2 if active else _m2_idle(est, self), m3_model(est, self.th4, self.th5, self.th6, u, self.m3_zeta))
         self.u_prev = u
+        # valve null and deadband (overlap) compensation: the one place the command handed out is formed.
+        # After saturation and rate limit, which (like the law, the observers and the telemetry) work on u,
+        # the command the hydraulics should see; then clipped again to the valve's +-u_max input range.
+        # Off (defaults 0) the command is u itself, bit for bit; not active: neutral, no null added.
+        uo = u
+        if active and self.v_comp:
+            db2 = self.v_db2
+            if u > VALVE_LIN_V:
+                uo = u + db2
+            elif u < -VALVE_LIN_V:
+                uo = u - db2
+            else:
+                uo = u * (1.0 + db2 / VALVE_LIN_V)
+            uo += self.v_null
+            if uo > um:
+                uo = um
+            elif uo < -um:
+                uo = -um
         cmd = self.command
-        cmd.u_v = u
+        cmd.u_v = uo
         cmd.enable = active
         cmd.t_us = now_us
         tm = self.telemetry
@@ -238,7 +262,7 @@ class Core:
         self.law.round32()
         self.fallback.round32()
         self.u_prev = f32(self.u_prev)
-        self.command.u_v = self.u_prev
+        self.command.u_v = f32(self.command.u_v)
 
 
 def _m2_idle(est: Estimator, core: Core) -> float:

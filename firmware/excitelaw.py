@@ -4,7 +4,9 @@
 
 ``zeta_ref`` is the hold position plus a staircase of up to four offsets (equal shares of the run), so
 the chamber volumes vary over the run; ``u_exc`` is a PRBS (maximum-length LFSR, order 9, taps 9/5,
-``bit_ticks`` per bit, cosine-free linear taper in/out) or a logarithmic chirp f0 -> f1. Time is the
+``bit_ticks`` per bit, cosine-free linear taper in/out), a logarithmic chirp f0 -> f1, or a slow linear
+``ramp`` from -amplitude to +amplitude over the run (no taper; with ``kp_v_rad = 0`` an open-loop valve
+ramp for ``boom-bench zero --valve-ramp``: valve null and deadband). Time is the
 law's own tick counter since arming (the core is ticked every 1 ms), so a replay reproduces it exactly.
 The plan is set between ticks with ``set_plan`` (the seam log records it as an operator event). After
 ``settle_ticks + run_ticks`` the excitation stops, the hold stays and ``done`` is True.
@@ -23,6 +25,8 @@ H_S = 1e-3
 _TWO_PI = 2.0 * math.pi
 PRBS = 0
 CHIRP = 1
+RAMP = 2
+_KINDS = {"prbs": PRBS, "chirp": CHIRP, "ramp": RAMP}
 
 
 class Excite(Law):
@@ -42,12 +46,12 @@ class Excite(Law):
                  settle_s: float = 2.0, duration_s: float = 60.0, bit_s: float = 0.3, seed: int = 1,
                  f0_hz: float = 0.05, f1_hz: float = 3.0, taper_s: float = 0.5) -> None:
         """Configure (between ticks, not while ticking). Units SI; angles rad; ``steps_rad`` <= 4 offsets."""
-        if kind not in ("prbs", "chirp"):
-            raise ValueError(f"excite kind must be prbs or chirp, got {kind!r}")
+        if kind not in _KINDS:
+            raise ValueError(f"excite kind must be prbs, chirp or ramp, got {kind!r}")
         steps = tuple(float(s) for s in steps_rad)
         if not 1 <= len(steps) <= 4:
             raise ValueError(f"steps_rad needs 1..4 offsets, got {len(steps)}")
-        self.kind = PRBS if kind == "prbs" else CHIRP
+        self.kind = _KINDS[kind]
         self.kp = float(kp_v_rad)
         self.amp = float(amplitude_v)
         self.u_lim = float(u_limit_v)
@@ -93,14 +97,16 @@ class Excite(Law):
                         self.lfsr = s
                         self.bit = 1.0 if s & 1 else -1.0
                     exc = self.amp * self.bit
-                else:
+                elif self.kind == CHIRP:
                     self.phase += _TWO_PI * self.f * H_S
                     if self.phase > _TWO_PI:
                         self.phase -= _TWO_PI
                     self.f *= self.f_mul
                     exc = self.amp * math.sin(self.phase)
+                else:  # RAMP: -amp .. +amp over the run
+                    exc = self.amp * (2.0 * j / (self.run - 1) - 1.0) if self.run > 1 else 0.0
                 w = min(j, self.run - 1 - j)
-                if w < self.taper:
+                if w < self.taper and self.kind != RAMP:
                     exc *= w / self.taper
             else:
                 off = self.s0 if self.n_steps == 1 else (self.s1 if self.n_steps == 2 else

@@ -47,6 +47,10 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("pr_pa", "Pa", 0.08e6, 0.0, 5e6, "return pressure"),
     _P("u_max_v", "V", 10.0, 0.1, 24.0, "valve command saturation"),
     _P("u_rate_v_s", "V/s", 5000.0, 1.0, 1e6, "valve command rate limit"),
+    _P("valve_null_v", "V", 0.0, -2.0, 2.0, "valve null: the command at which the spool is hydraulically centred; "
+       "added to every command sent (measured by `boom-bench zero --valve-ramp`)"),
+    _P("valve_deadband_v", "V", 0.0, 0.0, 2.0, "overlap compensation: sign(u) * deadband/2 added to a nonzero "
+       "command, linear inside |u| < 0.01 V so it never chatters around 0 (`boom-bench zero --valve-ramp`)"),
     # --- boom and sensors -------------------------------------------------------------------------
     _P("half_span_m", "m", 14.0, 0.5, 30.0, "distance from P to each tip sensor (lab 28 m boom)"),
     _P("tip_left_offset_m", "m", 0.0, -2.0, 2.0, "subtracted from the left ultrasonic reading"),

@@ -17,8 +17,15 @@ otherwise held) level, the pendulum hanging plumb, nothing moving. Then
   true gauge pressure is 0 Pa) the mean PressureA/B reading is the offset (``p_a_offset_pa``,
   ``p_b_offset_pa``; the core subtracts them). A reading beyond +-0.5 MPa refuses the log: the system is
   not vented (or the transmitter is broken). Without ``--pump-off`` they are "not measured";
-* valve null and deadband: only from a slow valve ramp (valve enabled, command sweeping slowly through
-  zero); a log without one reports them "not measured" and leaves the calibration unchanged.
+* valve null and deadband: only from a slow valve ramp (``--valve-ramp``: valve enabled, boom free, the
+  command sweeping slowly through zero; such a log is used for nothing else). The deadband is the command
+  span where the stroke speed (200 ms windows) stays below 0.2 mm/s, the null its centre
+  (``valve_null_v``, ``valve_deadband_v``; the core adds the null and sign(u) deadband/2 to every command).
+  What a ramp measures is the command at which the cylinder *stands still*: the spool's hydraulic centre
+  plus whatever flow the valve must make up, chiefly piston leakage, which on an asymmetric cylinder
+  (A1 P1 = A2 P2, so P_B > P_A) always flows B -> A and extends it. The lab truth's worn seal (2.5e-12
+  m3/(s Pa)) puts the stand-still command at about -0.17 V for a perfectly nulled spool. A log without a
+  ramp reports them "not measured" and leaves the calibration unchanged.
 
 Each figure comes with its standard error (sample std / sqrt(number of independent samples)), the number
 of samples it used and its status. The log is refused (exit 2, the message says why) if the boom was not at
@@ -33,7 +40,8 @@ boom pinned level (the ``rigid`` reference: beta = vartheta = 0, stroke at its z
 with their noise, offsets injected with ``--inject CHANNEL=VALUE`` (a FaultKnob ``wrong`` of that
 magnitude, SI units: stroke, imu_roll, imu_rate, tip_left, tip_right). With ``--pump-off`` the SIL plant is
 depressurised (supply and both chambers 0 Pa), so the pressure readings are the sensor models' own offsets
-(U(+-0.2 MPa) per seed).
+(U(+-0.2 MPa) per seed). ``--sil SCENARIO --valve-ramp`` records the open-loop valve ramp instead
+(``record_ramp_sil``; ``--plant-file TOML`` for a plant with, e.g., a spool null offset ``valve_null_frac``).
 """
 
 from __future__ import annotations
@@ -46,7 +54,7 @@ import sys
 import numpy as np
 
 from firmware import seamlog
-from firmware.records import SampleStatus
+from firmware.records import Mode, SampleStatus
 
 DEG = 180.0 / math.pi
 SETTLE_S = 0.5  # discarded at the start (drivers and filters start up)
@@ -118,8 +126,11 @@ def _valve_ramp(a: dict, keep: np.ndarray) -> dict:
     if pos.size == 0 or neg.size == 0:
         return {"status": "not measured", "reason": "the cylinder moved in one direction only"}
     lo, hi = float(neg.max()), float(pos.min())
-    return {"status": "measured", "null_v": 0.5 * (lo + hi), "deadband_v": max(0.0, hi - lo), "unit": "V",
-            "note": "reported only: the calibration schema has no valve null/deadband parameter"}
+    null, db = 0.5 * (lo + hi), max(0.0, hi - lo)
+    return {"status": "measured", "param": "valve_null_v", "value": null, "null_v": null, "deadband_v": db,
+            "unit": "V", "params": {"valve_null_v": null, "valve_deadband_v": db},
+            "note": "the stand-still command of the cylinder: piston leakage on the asymmetric cylinder shifts it "
+                    "from the spool's hydraulic centre (see the module doc)"}
 
 
 def _pressure_offsets(a: dict, keep: np.ndarray, pump_off: bool, source: str) -> dict:
@@ -143,8 +154,12 @@ def _pressure_offsets(a: dict, keep: np.ndarray, pump_off: bool, source: str) ->
 
 
 def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None,
-         max_stroke_pp_m: float = 2e-4, pump_off: bool = False) -> dict:
-    """The zeroing figures from a seam log of the boom held level at rest (see the module doc)."""
+         max_stroke_pp_m: float = 2e-4, pump_off: bool = False, valve_ramp: bool = False) -> dict:
+    """The zeroing figures from a seam log of the boom held level at rest (see the module doc).
+
+    ``valve_ramp``: the log is a slow valve ramp with the boom free (``record_ramp_sil``): only the valve
+    null and deadband are measured from it, the other items are "not measured" (the boom moves).
+    """
     a = log.arrays()
     if a["now_us"].size == 0:
         raise ZeroError(f"{log.source}: no tick records")
@@ -154,6 +169,18 @@ def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None
         raise ZeroError(f"{log.source}: only {keep.sum() / 1000:.1f} s after the {SETTLE_S} s settling time; "
                         "record at least 2 s at rest")
     out: dict = {"source": log.source, "span_s": float(keep.sum()) * 1e-3, "items": {}}
+    if valve_ramp:
+        vr = _valve_ramp(a, keep)
+        if vr["status"] != "measured":
+            raise ZeroError(f"{log.source}: --valve-ramp: {vr['reason']}")
+        for name, key in (("cylinder_zero", "stroke_at_l20_m"), ("imu_roll_offset", "imu_offset_rad"),
+                          ("gyro_bias", "imu_rate_offset_rad_s"), ("tip_left_offset", "tip_left_offset_m"),
+                          ("tip_right_offset", "tip_right_offset_m"), ("p_a_offset", "p_a_offset_pa"),
+                          ("p_b_offset", "p_b_offset_pa")):
+            out["items"][name] = {"param": key, "status": "not measured",
+                                  "reason": "a valve-ramp log (the boom moves): record a hold log for these"}
+        out["items"]["valve_null"] = vr
+        return out
     st = _samples(a, "stroke_m", keep)
     roll = _samples(a, "imu_roll_rad", keep)
     if st.size and float(np.ptp(st)) > max_stroke_pp_m:
@@ -187,7 +214,11 @@ def apply(base: dict[str, float], result: dict) -> dict[str, float]:
     """``base`` with every measured calibration parameter replaced."""
     cal = dict(base)
     for it in result["items"].values():
-        if it.get("status") == "measured" and "param" in it:
+        if it.get("status") != "measured":
+            continue
+        if "params" in it:  # one measurement, several parameters (valve null and deadband)
+            cal.update(it["params"])
+        elif "param" in it:
             cal[it["param"]] = it["value"]
     return cal
 
@@ -213,6 +244,57 @@ def record_hold_sil(log_dir: str, scenario: str = "lab", seed: int = 1, duration
                 "tip_scale": sn.tip_left.scale, "inject": dict(inject or {}),
                 "p_a_pa": pl.p_a_pa, "p_b_pa": pl.p_b_pa,
                 "p_a_offset_pa": sn.p_a.offset, "p_b_offset_pa": sn.p_b.offset}
+
+
+RAMP_AMPLITUDE_V = 0.3  # open-loop ramp -0.3 .. +0.3 V (see record_ramp_sil)
+RAMP_DURATION_S = 12.0
+RAMP_ZETA_LIMIT_RAD = 0.12  # abort (disarm) beyond this joint angle: the stroke's ends are at about +-0.17 rad
+
+
+def record_ramp_sil(log_dir: str, scenario: str = "lab", seed: int = 1, plant_file: str | None = None,
+                    amplitude_v: float = RAMP_AMPLITUDE_V, duration_s: float = RAMP_DURATION_S,
+                    calibration: dict[str, float] | None = None) -> dict:
+    """Record a slow open-loop valve ramp on the lockstep SIL (still platform, boom free); returns the truth.
+
+    The core's bench law ``excite`` with ``kind="ramp"`` and ``kp_v_rad=0``: the command goes linearly from
+    ``-amplitude_v`` to ``+amplitude_v`` over ``duration_s``, valve enabled, no hold loop (a hold loop would
+    drive the cylinder itself and hide the null). A valve-controlled cylinder integrates, so the stroke moves
+    by the integral of (u - null): at about 20 mm/s per V (lab and field, 10 MPa) the default 0.05 V/s ramp
+    swings the stroke by K (A + |null|)^2 / (2 rate) = 32 mm for A = 0.3 V and a 0.1 V null, and ends K null T
+    = 24 mm from where it started: inside the +-90 mm of the stroke. The run disarms at the end of the ramp
+    (and earlier if the joint angle leaves +-RAMP_ZETA_LIMIT_RAD), so the log's enabled span is the ramp only.
+    """
+    from sim_target import lockstep as L
+    cfg = L.RunConfig(scenario, "excite", seed=seed, still=True, log_dir=log_dir, plant_file=plant_file,
+                      calibration=calibration)
+    with L.Rig(cfg) as rig:
+        core = rig.core
+        rig.ops.set_excitation(kind="ramp", kp_v_rad=0.0, amplitude_v=amplitude_v, u_limit_v=amplitude_v,
+                               hold_rad=0.0, steps_rad=(0.0,), settle_s=0.0, duration_s=duration_s)
+        aborted = ""
+        armed = False
+        for k in range(3000):  # drivers start up; arm as soon as the core accepts (every 50 ms after 0.3 s)
+            rig.step()
+            if k >= 300 and k % 50 == 0 and core.mode == Mode.STANDBY and rig.ops.arm():
+                armed = True
+                break
+        if not armed:
+            raise ZeroError(f"sil:{scenario}: the core refused to arm for the valve ramp: {core.arm_reason()}")
+        n = int(round(duration_s * 1000))
+        for _ in range(n):
+            rig.step()
+            if core.mode != Mode.ACTIVE:
+                aborted = f"core left ACTIVE ({Mode(core.mode).name})"
+                break
+            if abs(core.telemetry.zeta_rad) > RAMP_ZETA_LIMIT_RAD:
+                aborted = f"joint angle {core.telemetry.zeta_rad * DEG:+.2f} deg beyond the ramp's limit"
+                break
+        rig.ops.disarm()
+        for _ in range(100):
+            rig.step()
+        p = rig.side.ps.truth
+        return {"valve_null_v": p["valve_null_frac"] * p["u_max_v"], "lap_frac": p["lap_frac"],
+                "u_max_v": p["u_max_v"], "stroke_m": rig.side.plant.stroke_m, "aborted": aborted}
 
 
 def _fmt(it: dict) -> str:
@@ -262,7 +344,12 @@ def cmd_zero(args: argparse.Namespace) -> int:
     from host_tools.cli import write_json
     try:
         heights = _heights(args.known_height)
-        if args.sil:
+        if args.sil and args.valve_ramp:
+            truth = record_ramp_sil(args.log, args.sil, args.seed, args.plant_file)
+            print(f"boom-bench zero: recorded a {RAMP_DURATION_S:.0f} s valve ramp (+-{RAMP_AMPLITUDE_V} V, boom "
+                  f"free) on sil:{args.sil} into {args.log}" + (f"; aborted: {truth['aborted']}" if truth["aborted"]
+                                                                else ""), file=sys.stderr)
+        elif args.sil:
             truth = record_hold_sil(args.log, args.sil, args.seed, args.hold_s, _inject(args.inject),
                                     pump_off=args.pump_off)
             print(f"boom-bench zero: recorded {args.hold_s:.1f} s of the boom pinned level on sil:{args.sil} "
@@ -270,7 +357,7 @@ def cmd_zero(args: argparse.Namespace) -> int:
             if heights is None and args.known_height_from_truth:
                 heights = (truth["tip_left_height_m"], truth["tip_right_height_m"])
         log = seamlog.read(_seam_path(args.log))
-        res = zero(log, heights, args.max_stroke_pp, pump_off=args.pump_off)
+        res = zero(log, heights, args.max_stroke_pp, pump_off=args.pump_off, valve_ramp=args.valve_ramp)
         if args.calibration:
             base = calibration.load(args.calibration)
         else:
@@ -303,7 +390,11 @@ def register(subparsers) -> None:
                    help="refuse the log if the stroke moved more than this peak to peak (default 0.2 mm)")
     p.add_argument("--pump-off", action="store_true",
                    help="the pump is off and both chambers vented: the pressure readings are the sensor offsets")
+    p.add_argument("--valve-ramp", action="store_true",
+                   help="LOG is a slow valve ramp with the boom free: measure the valve null and deadband only "
+                        "(with --sil: record one)")
     p.add_argument("--sil", choices=("lab", "field"), help="first record a hold-level log on the SIL into LOG")
+    p.add_argument("--plant-file", metavar="TOML", help="with --sil: the plant parameter set (default: the scenario's)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--hold-s", type=float, default=3.0, help="seconds to record with --sil (default 3)")
     p.add_argument("--inject", action="append", metavar="CHANNEL=VALUE",

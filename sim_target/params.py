@@ -63,6 +63,9 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
     _S("spool_freq_hz", "Hz", 60.0, 0.5, 500.0, "spool 2nd-order natural frequency"),
     _S("spool_damping", "1", 0.7, 0.05, 5.0, "spool damping ratio"),
     _S("lap_frac", "1", 0.002, -0.2, 0.2, "underlap (+) / overlap (-) as a fraction of full spool travel"),
+    _S("valve_null_frac", "1", 0.0, -0.2, 0.2, "spool position (fraction of full travel) at which the valve is "
+       "hydraulically centred: the flow equations see spool - valve_null_frac (the null command is "
+       "valve_null_frac * u_max_v, the controller's valve_null_v)"),
     _S("laminar_dp_pa", "Pa", 1e5, 1e2, 1e7, "orifice laminar transition (sqrt regularisation)"),
     _S("cavitation_pa", "Pa", 1e4, 0.0, 1e6, "chamber pressure floor"),
     _S("relief_pa", "Pa", 1.4e7, 1e6, 1e8, "cross-port relief cracking pressure"),

@@ -8,7 +8,8 @@ Equations (paper = Cui et al. 2023; corrections from shared/docs/model_notes.md 
 - Linkage: eq. 1 (denominator corrected to 2 lPQ lPR), l2 by the cosine rule, g1 = eq. 2/5 with zeta.
 - Chambers: eq. 6-7 with the leakage sign of eq. 7 corrected to +Ct PL; V1 = V01 + A1 xL, V2 = V02 - A2 xL.
 - Valve: eq. 8-9 generalised to a 4-land symmetric spool (kq1 = kq2, notes #11) with lap, a laminar-
-  regularised sqrt, saturation and a 2nd-order spool lag (the paper has an ideal static valve).
+  regularised sqrt, saturation and a 2nd-order spool lag (the paper has an ideal static valve); a null
+  offset ``valve_null_frac`` (the spool position where the lands are centred) for the bench's valve zeroing.
 - Added (not in the paper): cavitation floor, port relief, end-stop cushions, smoothed Coulomb friction on
   both joints and the seal, air damping on beta. The null-force drift (A1 - A2) P0 of the asymmetric
   cylinder on a symmetric valve is not added: it emerges.
@@ -116,6 +117,7 @@ class Plant:
         be_ = p["bulk_modulus_pa"]
         ct = p["leakage_m3_s_pa"]
         lap = p["lap_frac"]
+        vnull = p["valve_null_frac"]                        # hydraulic centre of the spool (fraction of travel)
         dl2 = p["laminar_dp_pa"] ** 2
         pfl = p["cavitation_pa"]
         prel, krel = p["relief_pa"], p["relief_gain_m3_s_pa"]
@@ -143,7 +145,7 @@ class Plant:
             xld = g1 * zd                                    # eq. 2
             st = s0 + xl
             # valve: 4 lands, symmetric, lap; Q = kv * opening * sqrt_reg(dp)  (eq. 8-9 generalised)
-            x = 1.0 if xs > 1.0 else (-1.0 if xs < -1.0 else xs)
+            x = (1.0 if xs > 1.0 else (-1.0 if xs < -1.0 else xs)) - vnull   # opening from the hydraulic centre
             q1 = q2 = 0.0
             o = x + lap                                      # P->A and B->T open for x > -lap
             if o > 0.0:

@@ -197,3 +197,101 @@ def test_negative_pressure_round_trips_the_wire():
     drv.press.handle(buf, 1000)
     assert inp.p_a_pa.status == SampleStatus.OK and inp.p_a_pa.value == -0.15e6
     assert inp.p_b_pa.value == 3.5e6 and drv.stats.range_errors == 0
+
+
+# --- valve null and deadband from a slow open-loop ramp (issue 7) ----------------------------------------
+
+NULL_FRAC = 0.01  # 1 % of the spool travel = 0.1 V at u_max 10 V
+
+
+def _plant_file(tmp_path, scenario: str, **truth) -> str:
+    """sim_target/data/<scenario>.toml with [truth] overrides, written to tmp_path."""
+    import tomllib
+
+    from sim_target.params import DATA_DIR, load_plant
+    doc = tomllib.loads((DATA_DIR / f"{scenario}.toml").read_text())
+    doc["truth"].update(truth)
+    lines = ['schema = "openboom.plant"', "schema_version = 1"]
+    for sec in ("nominal", "truth"):
+        lines.append(f"[{sec}]")
+        lines += [f"{k} = {float(v)!r}" for k, v in doc[sec].items()]
+    path = tmp_path / f"{scenario}-null.toml"
+    path.write_text("\n".join(lines) + "\n")
+    assert load_plant(path).truth["valve_null_frac"] == truth.get("valve_null_frac", 0.0)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def null_plant(tmp_path_factory):
+    # leakage 0: the ramp measures the stand-still command, which piston leakage on the asymmetric cylinder
+    # shifts by about -0.17 V in the lab truth (bench_zero module doc); without it, it is the spool's null
+    return _plant_file(tmp_path_factory.mktemp("plant"), "lab", valve_null_frac=NULL_FRAC, leakage_m3_s_pa=0.0)
+
+
+@pytest.mark.slow
+def test_sil_valve_ramp_measures_the_null(null_plant, tmp_path):
+    d = str(tmp_path / "ramp")
+    out = tmp_path / "cal.toml"
+    rc = main(["zero", d, "--sil", "lab", "--valve-ramp", "--plant-file", null_plant, "--out", str(out),
+               "--json", str(tmp_path / "z.json")])
+    assert rc == 0
+    import json
+    doc = json.loads((tmp_path / "z.json").read_text())
+    it = doc["items"]["valve_null"]
+    assert it["status"] == "measured"
+    cal = calibration.load(out)
+    assert cal["valve_null_v"] == pytest.approx(NULL_FRAC * 10.0, abs=0.03)
+    assert 0.0 <= cal["valve_deadband_v"] < 0.05  # the lab spool is underlapped: no real deadband
+    assert doc["items"]["cylinder_zero"]["status"] == "not measured"  # the boom moved: nothing else from it
+
+
+def test_valve_ramp_flag_refuses_a_hold_log(pinned, capsys):
+    d, _ = pinned
+    assert main(["zero", d, "--valve-ramp"]) == 2
+    assert "--valve-ramp" in capsys.readouterr().err
+
+
+def test_core_adds_null_and_deadband_to_the_command():
+    from firmware.core import VALVE_LIN_V, Core
+    from firmware.params import defaults
+    c = Core({**defaults(), "valve_null_v": 0.1, "valve_deadband_v": 0.4}, law="vfpi")
+    assert c.v_comp and c.v_null == 0.1 and c.v_db2 == 0.2
+    assert VALVE_LIN_V == 0.01
+    c0 = Core(defaults(), law="vfpi")
+    assert not c0.v_comp
+
+
+def _hold_u(plant_file: str, cal: dict) -> tuple[float, float]:
+    """Mean law command (telemetry u_v) and mean command handed out (cmd.u_v) over the last second of a hold."""
+    from sim_target import lockstep as L
+    cfg = L.RunConfig("lab", "excite", seed=1, still=True, plant_file=plant_file, calibration=cal)
+    with L.Rig(cfg) as rig:
+        rig.core.law.set_plan(kind="prbs", kp_v_rad=40.0, amplitude_v=0.0, u_limit_v=2.0, settle_s=10.0,
+                              duration_s=1.0)
+        for k in range(3000):
+            rig.step()
+            if k >= 300 and k % 50 == 0 and rig.core.arm():
+                break
+        assert rig.core.mode.name == "ACTIVE"
+        law_u, out_u = [], []
+        for k in range(4000):
+            rig.step()
+            if k >= 3000:
+                law_u.append(rig.core.telemetry.u_v)
+                out_u.append(rig.core.command.u_v)
+    return sum(law_u) / len(law_u), sum(out_u) / len(out_u)
+
+
+@pytest.mark.slow
+def test_null_compensation_moves_the_steady_hold_command(null_plant):
+    from sim_target.params import load_plant, nominal_calibration
+    cal = nominal_calibration(load_plant(null_plant).nominal)
+    from firmware.params import defaults
+    cal = {**defaults(), **cal}
+    law0, out0 = _hold_u(null_plant, cal)
+    law1, out1 = _hold_u(null_plant, {**cal, "valve_null_v": NULL_FRAC * 10.0})
+    # the hydraulics need the same stand-still command either way; with the null in the calibration the
+    # law's own hold command moves by it and the core adds it back on the wire
+    assert out1 == pytest.approx(out0, abs=0.01)
+    assert law1 - law0 == pytest.approx(-NULL_FRAC * 10.0, abs=0.01)
+    assert out0 == pytest.approx(NULL_FRAC * 10.0, abs=0.03)
