@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import tempfile
@@ -79,9 +78,8 @@ def recording_from_seam(path: str) -> tuple[ident.Recording, dict]:
     t_us = a["now_us"]
     t = t_us[sl] * 1e-6
 
-    def channel(name: str) -> np.ndarray:
-        # each new sample (count changed) at its own accept time t_us, linearly interpolated onto the 1 ms
-        # grid: undoes the zero-order hold of the slower channels (pressures/stroke 2 ms, IMU 5 ms, spool 10 ms)
+    def samples(name: str) -> tuple[np.ndarray, np.ndarray]:
+        # each new sample (count changed) at its own accept time t_us
         cnt = a[f"{name}.count"]
         new = np.flatnonzero(np.diff(cnt, prepend=cnt[0] - 1) != 0)
         ts = a[f"{name}.t_us"][new].astype(float)
@@ -89,11 +87,29 @@ def recording_from_seam(path: str) -> tuple[ident.Recording, dict]:
         keep = np.concatenate(([True], np.diff(ts) > 0))
         if keep.sum() < 2:
             raise ident.IdentificationError(f"{path}: channel {name} has fewer than two samples")
-        return np.interp(t_us[sl].astype(float), ts[keep], vs[keep])
+        return ts[keep], vs[keep]
+
+    def channel(name: str) -> np.ndarray:
+        # linearly interpolated onto the 1 ms grid: undoes the zero-order hold of the slower channels
+        # (pressures/stroke 2 ms, IMU 5 ms, spool 10 ms)
+        ts, vs = samples(name)
+        return np.interp(t_us[sl].astype(float), ts, vs)
+
+    def raw(name: str) -> tuple[np.ndarray, np.ndarray]:
+        ts, vs = samples(name)
+        inside = (ts >= t_us[sl][0]) & (ts <= t_us[sl][-1])
+        return ts[inside] * 1e-6, vs[inside]
+
+    def period(name: str) -> float:
+        ts, _ = samples(name)
+        return float(np.median(np.diff(ts))) * 1e-6
 
     ch = {k: channel(k) for k in ident.CHANNELS if k != "u_v"}
+    periods = {k: period(k) for k in ch}
+    periods["spool"] = period("valve_spool")
     rec = ident.Recording(t_s=t, u_v=np.asarray(a["u_v"][sl], dtype=float), spool=channel("valve_spool"),
-                          source=path, **ch)
+                          spool_samples=raw("valve_spool"), imu_rate_samples=raw("imu_rate_rad_s"),
+                          interp_period_s=periods, source=path, **ch)
     return rec, dict(log.header["params"])
 
 
@@ -114,14 +130,39 @@ def _load_signals(d: str) -> ident.Recording:
     return ident.Recording(spool=z["spool"] if "spool" in z.files else None, source=path, **kw)
 
 
+def sil_zero_pressures(scenario: str, seed: int, log_dir: str, params_path: str | None = None) -> dict[str, float]:
+    """``boom-bench zero --sil --pump-off``: the pressure-transducer offsets of this rig (vented, pinned)."""
+    from firmware import seamlog
+    from host_tools import bench_zero
+    if params_path:
+        raise ident.IdentificationError("--params with --sil: the pump-off zero runs on the scenario's plant only; "
+                                        "zero the plant file's rig with boom-bench zero and pass --calibration")
+    bench_zero.record_hold_sil(log_dir, scenario, seed=seed, duration_s=3.0, pump_off=True)
+    res = bench_zero.zero(seamlog.read(os.path.join(log_dir, "seam.bin")), pump_off=True)
+    return {it["param"]: float(it["value"]) for it in res["items"].values()
+            if it.get("status") == "measured" and it.get("param") in ("p_a_offset_pa", "p_b_offset_pa")}
+
+
 def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None = None,
-               duration_s: float = 60.0, progress: bool = True) -> dict:
-    """``boom-bench excite --sil`` with the identification plan (still platform, real drivers)."""
+               duration_s: float = 60.0, progress: bool = True, zero_pressures: bool = True) -> dict:
+    """The bench sequence on the lockstep SIL (still platform, real drivers): ``boom-bench zero --pump-off``
+    (pressure offsets into the calibration, as one does before identifying: a 0.2 MPa offset is 2 % on
+    theta4 through sqrt(Ps - P)), then ``boom-bench excite`` with the identification plan into ``log_dir``."""
+    from firmware.params import defaults
     from host_tools import bench_excite, sil_ident
     from host_tools.progress import Progress
+    from sim_target.params import load_plant, nominal_calibration
     plan = sil_ident.default_plan(scenario, seed, duration_s=duration_s)
+    cal = None
+    offsets: dict[str, float] = {}
+    if zero_pressures and not params_path:
+        offsets = sil_zero_pressures(scenario, seed, os.path.join(log_dir, "zero"))
+        cal = {**defaults(), **nominal_calibration(load_plant(scenario).nominal), **offsets}
     with Progress("sil excite", enabled=None if progress else False) as bar:
-        return bench_excite.run_sil(scenario, plan, log_dir, seed=seed, params_path=params_path, progress=bar)
+        out = bench_excite.run_sil(scenario, plan, log_dir, seed=seed, params_path=params_path, calibration=cal,
+                                   progress=bar)
+    out["pressure_offsets_pa"] = offsets
+    return out
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
@@ -165,9 +206,15 @@ def cmd_identify(args: argparse.Namespace) -> int:
     print(f"fit R^2: x2 {res.mech.r2:.5f}, x3 {res.hyd.r2:.5f}; cond {res.mech.cond:.3g}, {res.hyd.cond:.3g}; "
           f"Levant L1 {rep['ftdo_l1']:.3g}, L2 {rep['ftdo_l2']:.3g}; eq. 29 min eig {rep['eq29_lambda_min']:.3g}")
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh, indent=2, default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else o)
+        from host_tools.cli import write_json
+        write_json(json.loads(json.dumps(doc, default=_jsonable)), args.json)
     return 0
+
+
+def _jsonable(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    return None
 
 
 def register(subparsers) -> None:

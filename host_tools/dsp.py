@@ -23,8 +23,15 @@ class SignalError(ValueError):
     """A signal cannot be processed; the message names the problem."""
 
 
-def zero_phase_lowpass(x: np.ndarray, fs_hz: float, fc_hz: float, order: int = 4) -> np.ndarray:
-    """Zero-phase Butterworth low-pass (forward-backward magnitude response), along the last axis."""
+def zero_phase_lowpass(x: np.ndarray, fs_hz: float, fc_hz: float, order: int = 4,
+                       desmooth_s: float = 0.0) -> np.ndarray:
+    """Zero-phase Butterworth low-pass (forward-backward magnitude response), along the last axis.
+
+    ``desmooth_s`` = T > 0 also undoes the linear interpolation of a channel sampled every T s onto the
+    grid: that interpolation is a triangle filter, sinc^2(f T) (1.8 % down at 15 Hz for T = 5 ms), which
+    otherwise tilts one channel's gain against the others' in the equations (the pendulum coupling of the
+    field boom moved by 15 %). Its inverse is applied where sinc^2 > 0.5 (well above any pass band here).
+    """
     x = np.asarray(x, dtype=float)
     if not (fs_hz > 0 and 0 < fc_hz < fs_hz / 2):
         raise SignalError(f"cut-off {fc_hz} Hz must be between 0 and half the sample rate {fs_hz / 2} Hz")
@@ -42,6 +49,8 @@ def zero_phase_lowpass(x: np.ndarray, fs_hz: float, fc_hz: float, order: int = 4
     ext = np.concatenate([r, -r[..., ::-1]], axis=-1)  # odd extension of a zero-ended signal: C1 at joins
     f = np.fft.rfftfreq(ext.shape[-1], d=1.0 / fs_hz)
     h2 = 1.0 / (1.0 + (f / fc_hz) ** (2 * order))
+    if desmooth_s > 0:
+        h2 = h2 / np.maximum(np.sinc(f * desmooth_s) ** 2, 0.5)
     y = np.fft.irfft(np.fft.rfft(ext, axis=-1) * h2, n=ext.shape[-1], axis=-1)[..., :n]
     return y + line
 

@@ -106,6 +106,14 @@ class Recording:
     u_v: np.ndarray
     spool: np.ndarray | None = None
     source: str = "<memory>"
+    # the raw samples behind the slow channels, (times s, values), when the recording interpolated them:
+    # the valve's spool report (100 Hz on the bus: too coarse for the oil-column band, so a spool model is
+    # fitted to it) and the gyro (its noise level and shape set the errors-in-variables correction)
+    spool_samples: tuple[np.ndarray, np.ndarray] | None = None
+    imu_rate_samples: tuple[np.ndarray, np.ndarray] | None = None
+    # channel name -> period (s) of the raw samples that were linearly interpolated onto the grid (the
+    # identification undoes that interpolation's triangle filter; see dsp.zero_phase_lowpass)
+    interp_period_s: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.t_s = np.asarray(self.t_s, dtype=float)
@@ -121,6 +129,21 @@ class Recording:
             if bad:
                 raise IdentificationError(f"{where}channel {name} has {bad} non-finite sample(s)")
             setattr(self, name, v)
+        for name, per in self.interp_period_s.items():
+            if name not in names or not (0 <= per <= 0.1):
+                raise IdentificationError(f"{where}interp_period_s[{name!r}] = {per}: not a channel, or not a period "
+                                          "in [0, 0.1] s")
+        for name in ("spool_samples", "imu_rate_samples"):
+            smp = getattr(self, name)
+            if smp is None:
+                continue
+            ts, vs = (np.asarray(x, dtype=float) for x in smp)
+            if ts.ndim != 1 or ts.shape != vs.shape or ts.size < 10:
+                raise IdentificationError(f"{where}{name} needs two 1-D arrays of equal length >= 10, got "
+                                          f"{ts.shape} and {vs.shape}")
+            if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(vs))) or np.any(np.diff(ts) <= 0):
+                raise IdentificationError(f"{where}{name}: non-finite values or times not strictly increasing")
+            setattr(self, name, (ts, vs))
         dt = np.diff(self.t_s)
         if np.any(dt <= 0):
             raise IdentificationError(f"{where}time base is not strictly increasing (first at sample "
@@ -165,6 +188,100 @@ def stroke_to_joint(stroke_m: np.ndarray, g: Mapping[str, float]) -> tuple[np.nd
 
 def sf(v: np.ndarray, slope: float = SF_SLOPE) -> np.ndarray:
     return (2.0 / math.pi) * np.arctan(slope * v)
+
+
+# --------------------------------------------------------------------------------------------------
+# the valve's spool and the gyro's noise, from their raw samples
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class SpoolModel:
+    """Spool position against command: a 2nd-order lag with a dead time, fitted to the valve's reports.
+
+    spool(t) = H(s) u(t - delay) / u_max,  H = w^2 / (s^2 + 2 damping w s + w^2),  w = 2 pi freq_hz.
+    Why: the valve reports its spool at 100 Hz; linear interpolation of those reports smears the flow in
+    the oil-column band (field valve: the x3 residual doubles and the dead volume becomes unidentifiable).
+    The model, run on the 1 kHz command, restores that band. ``rms`` is the fit error at the reports.
+    """
+
+    freq_hz: float
+    damping: float
+    delay_s: float
+    rms: float
+    n: int
+    rms_x3_ratio: float = math.nan   # x3 residual with the model / with the interpolated reports
+
+    def response(self, u_frac: np.ndarray, dt_s: float) -> np.ndarray:
+        return _lag2(np.asarray(u_frac, dtype=float), dt_s, 2 * math.pi * self.freq_hz, self.damping, self.delay_s)
+
+    def to_json(self) -> dict:
+        return {"freq_hz": self.freq_hz, "damping": self.damping, "delay_ms": self.delay_s * 1e3,
+                "fit_rms": self.rms, "reports": self.n, "x3_residual_ratio": self.rms_x3_ratio}
+
+
+def _lag2(u: np.ndarray, dt_s: float, w: float, z: float, tau: float, spec: np.ndarray | None = None) -> np.ndarray:
+    """Causal 2nd-order lag with a (fractional) dead time, in the frequency domain (zero-padded: linear)."""
+    n = u.size
+    m = 2 * n
+    f = np.fft.rfftfreq(m, dt_s)
+    jw = 2j * math.pi * f
+    h = w * w / (jw * jw + 2 * z * w * jw + w * w) * np.exp(-jw * tau)
+    u0 = u[0]
+    if spec is None:
+        spec = np.fft.rfft(u - u0, m)
+    return np.fft.irfft(spec * h, m)[:n] + u0
+
+
+SPOOL_FREQ_GRID_HZ = (3.0, 5.0, 8.0, 12.0, 20.0, 35.0, 60.0, 100.0)
+SPOOL_DAMPING_GRID = (0.5, 0.75, 1.0)
+SPOOL_DELAY_GRID_S = (0.0, 1e-3, 2e-3, 4e-3)
+
+
+def fit_spool_model(t_s: np.ndarray, u_frac: np.ndarray, samples: tuple[np.ndarray, np.ndarray]) -> SpoolModel:
+    """Least-squares (grid, then coordinate descent) fit of :class:`SpoolModel` to the spool reports."""
+    ts, vs = samples
+    inside = (ts >= t_s[0]) & (ts <= t_s[-1])
+    ts, vs = ts[inside], vs[inside]
+    if ts.size < 50:
+        raise NotExcitingError(f"only {ts.size} spool reports inside the recording; cannot fit the spool model")
+    dt = float((t_s[-1] - t_s[0]) / (t_s.size - 1))
+    spec = np.fft.rfft(u_frac - u_frac[0], 2 * u_frac.size)
+
+    def cost(w: float, z: float, tau: float) -> float:
+        y = _lag2(u_frac, dt, w, z, tau, spec)
+        e = np.interp(ts, t_s, y) - vs
+        return float(np.mean(e * e))
+
+    best = min((cost(2 * math.pi * f, z, tau), 2 * math.pi * f, z, tau) for f in SPOOL_FREQ_GRID_HZ
+                for z in SPOOL_DAMPING_GRID for tau in SPOOL_DELAY_GRID_S)
+    c, w, z, tau = best
+    step = [0.25 * w, 0.1, 0.5e-3]
+    for _ in range(30):
+        improved = False
+        for i in range(3):
+            for sgn in (1.0, -1.0):
+                q = [w, z, tau]
+                q[i] += sgn * step[i]
+                if q[0] <= 0 or q[1] < 0.05 or q[2] < 0:
+                    continue
+                cq = cost(*q)
+                if cq < c:
+                    c, (w, z, tau), improved = cq, q, True
+        if not improved:
+            step = [x * 0.5 for x in step]
+            if step[2] < 2e-5:
+                break
+    return SpoolModel(w / (2 * math.pi), z, tau, math.sqrt(c), int(ts.size))
+
+
+def white_noise_std(values: np.ndarray) -> float:
+    """Std of the white noise on a smooth signal, from its fifth differences (var = 252 sigma^2; robust:
+    MAD). The fifth difference suppresses a 5 Hz pendulum motion sampled at 200 Hz by 1e-4; the third
+    left enough of the field boom's motion in to read the gyro noise 30 % high."""
+    d5 = np.diff(np.asarray(values, dtype=float), 5)
+    if d5.size < 10:
+        return 0.0
+    mad = float(np.median(np.abs(d5 - np.median(d5))))
+    return 1.4826 * mad / math.sqrt(252.0)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -214,7 +331,7 @@ class Identification:
     duration_s: float
     disturbance: dict[str, float]
     source: str
-    options: dict[str, float] = field(default_factory=dict)
+    options: dict = field(default_factory=dict)
 
     def theta(self) -> dict[str, float]:
         return {k: self.estimates[k].value for k in THETA_NAMES}
@@ -234,7 +351,11 @@ class Identification:
 # --------------------------------------------------------------------------------------------------
 # the regression
 # --------------------------------------------------------------------------------------------------
-def _lstsq(name: str, y: np.ndarray, cols: dict[str, np.ndarray], cond_max: float, fs_hz: float) -> Regression:
+def _lstsq(name: str, y: np.ndarray, cols: dict[str, np.ndarray], cond_max: float, fs_hz: float,
+           noise: tuple[np.ndarray, np.ndarray] | None = None) -> Regression:
+    """Least squares with column scaling; ``noise = (Sxx, Sxy)`` (columns in ``cols`` order) compensates
+    the bias from noise that the regressors (and y) carry: coef = (X'X - Sxx)^-1 (X'y - Sxy)
+    (bias-compensated least squares, the errors-in-variables correction for a known noise covariance)."""
     names = tuple(cols)
     X = np.column_stack([cols[k] for k in names])
     scale = np.sqrt(np.mean(X * X, axis=0))
@@ -251,7 +372,13 @@ def _lstsq(name: str, y: np.ndarray, cols: dict[str, np.ndarray], cond_max: floa
             f"not exciting enough: the {name} equation's regressors are nearly collinear (condition number "
             f"{cond:.3g} > limit {cond_max:.3g}; weakest direction mixes {', '.join(worst)}). Excite with a "
             "larger amplitude and a wider band (boom-bench excite --amplitude / --kind prbs)")
-    beta_s, *_ = np.linalg.lstsq(Xs, y, rcond=None)
+    xtx = Xs.T @ Xs
+    xty = Xs.T @ y
+    if noise is not None:
+        sxx, sxy = noise
+        xtx = xtx - sxx / np.outer(scale, scale)
+        xty = xty - sxy / scale
+    beta_s = np.linalg.solve(xtx, xty)
     coef = beta_s / scale
     res = y - X @ coef
     n, p = X.shape
@@ -260,7 +387,7 @@ def _lstsq(name: str, y: np.ndarray, cols: dict[str, np.ndarray], cond_max: floa
     r2 = 1.0 - rss / tss if tss > 0 else 0.0
     n_eff = dsp.effective_sample_size(res)
     s2 = rss / max(n - p, 1)
-    xtx_inv = np.linalg.inv(Xs.T @ Xs) / np.outer(scale, scale)
+    xtx_inv = np.linalg.inv(xtx) / np.outer(scale, scale)
     cov = s2 * xtx_inv * (n / max(n_eff, p + 1.0))
     f, a = dsp.amplitude_spectrum(res, fs_hz)
     peaks = []
@@ -282,10 +409,15 @@ class Options:
     p_min_pa: float = 0.3e6        # samples with a chamber below this (cavitation) are not used
     sf_slope: float = SF_SLOPE
     imu_delay_s: float | None = None        # None: chosen by profile least squares
-    # a known correction to both chamber volumes (fittings measured at the machine). Not profiled: the x3
-    # residual is too flat in it (SIL: the minimum lands anywhere within +-3e-5 m^3, i.e. +-10 % on theta5)
-    dead_volume_add_m3: float = 0.0
+    # correction to both chamber volumes (fittings, hoses) against the data sheet. None: profiled (the
+    # chamber volumes vary over the hold staircase, so beta_e and V separate); a number: a measured value
+    dead_volume_add_m3: float | None = None
     coulomb_eps_rad_s: float | None = None  # None: chosen by profile least squares; 0: arctan shape
+    eiv: bool = True               # compensate the gyro noise carried by the pendulum regressors
+    # pre-filter of the joint rate inside the Coulomb shape, as a multiple of fc (see _identify_once); the
+    # estimates' spread over COULOMB_PREFILTER_SPREAD is added to their intervals as model structure
+    coulomb_prefilter_k: float = 10.0
+    spool_model: bool = True       # fit a spool model when the spool reports are slower than 400 Hz
     progress: bool = False
 
 
@@ -317,36 +449,107 @@ def _auto_fc(rec: Recording, fs: float) -> float:
 IMU_DELAY_GRID_S = tuple(i * 1e-3 for i in range(11))
 IMU_DELAY_REFINE_S = (-0.5e-3, 0.5e-3)
 COULOMB_EPS_GRID_RAD_S = (0.0, 0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3)
+# dead-volume profile: fractions of the smaller chamber volume at x_L = 0
+DEAD_VOLUME_GRID = tuple(round(-0.3 + 0.05 * i, 3) for i in range(19))   # -30 % .. +60 %, DEAD_VOLUME_STEP
+EIV_REALISATIONS = 2
+
+
+@dataclass
+class _Prepared:
+    """What does not change across the profiled nuisance values."""
+
+    p_a_pa: np.ndarray
+    p_b_pa: np.ndarray
+    u_eff_v: np.ndarray
+    spool: SpoolModel | None
+    gyro_noise_std: float
+    gyro_noise_unit: list[np.ndarray]   # unit-variance noise realisations, shaped like the recorded gyro
+    offsets_pa: tuple[float, float]
+    cache: dict = field(default_factory=dict)   # filtered signals and fits shared across the profiles
+
+
+def _prepare(rec: Recording, calib: Mapping[str, float], opts: Options) -> _Prepared:
+    oa = float(calib.get("p_a_offset_pa", 0.0))
+    ob = float(calib.get("p_b_offset_pa", 0.0))
+    u_max = float(calib["u_max_v"]) if "u_max_v" in calib else 10.0
+    spool = None
+    u_model = None
+    if opts.use_spool and rec.spool is not None:
+        u_eff = rec.spool * u_max
+        smp = rec.spool_samples
+        if opts.spool_model and smp is not None and np.median(np.diff(smp[0])) > 2.5e-3:
+            spool = fit_spool_model(rec.t_s, rec.u_v / u_max, smp)
+            u_model = spool.response(rec.u_v / u_max, rec.dt_s) * u_max
+    else:
+        u_eff = rec.u_v
+    rng = np.random.default_rng(20231)
+    if rec.imu_rate_samples is not None:
+        ts, vs = rec.imu_rate_samples
+        sigma = white_noise_std(vs)
+        unit = [np.interp(rec.t_s, ts, rng.standard_normal(ts.size)) for _ in range(EIV_REALISATIONS)]
+    else:
+        sigma = white_noise_std(rec.imu_rate_rad_s)
+        unit = [rng.standard_normal(rec.t_s.size) for _ in range(EIV_REALISATIONS)]
+    prep = _Prepared(rec.p_a_pa - oa, rec.p_b_pa - ob, np.asarray(u_eff, dtype=float), None, sigma,
+                     unit if opts.eiv else [], (oa, ob))
+    if u_model is not None:
+        # the model is kept only if it explains the chamber dynamics better than the interpolated reports:
+        # a spool faster than the reports' Nyquist rate (lab valve: 60 Hz against 50 Hz) is not identifiable
+        # from them, and a wrong spool phase costs more than the interpolation does (1 ms is 10 % on theta4)
+        import dataclasses
+        probe = dataclasses.replace(opts, imu_delay_s=0.0, coulomb_eps_rad_s=2e-3, dead_volume_add_m3=0.0,
+                                    eiv=False, progress=False)
+        with_model = dataclasses.replace(prep, u_eff_v=u_model, spool=spool, gyro_noise_unit=[], cache={})
+        try:
+            r_int = _identify_once(rec, dataclasses.replace(prep, gyro_noise_unit=[], cache={}), calib, probe)
+            r_mod = _identify_once(rec, with_model, calib, probe)
+        except IdentificationError:
+            return prep
+        spool.rms_x3_ratio = r_mod.hyd.residual_rms / r_int.hyd.residual_rms
+        if r_mod.hyd.residual_rms < r_int.hyd.residual_rms:
+            prep = dataclasses.replace(prep, u_eff_v=u_model, spool=spool, cache={})
+    return prep
 
 
 def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = None) -> Identification:
     """Identify theta1..theta6 (and I_P, the pendulum coupling and offsets) from one recording.
 
-    Two nuisance quantities are chosen by profile least squares (smallest x2-equation residual): the IMU's
-    latency against the CAN signals (0..10 ms every 1 ms, refined by +-0.5 ms; 5 ms in the SIL) and the
-    width of the Coulomb friction shape v/(|v| + eps) (eps = 0 means the controller's arctan shape).
+    Three nuisance quantities are chosen by profile least squares: the IMU's latency against the CAN
+    signals (0..10 ms every 1 ms, refined by +-0.5 ms; 5 ms in the SIL) and the width of the Coulomb
+    friction shape v/(|v| + eps) (eps = 0 means the controller's arctan shape), both on the x2 residual;
+    and the dead-volume correction on the x3 residual (:func:`_dead_volume_profile`).
     """
     import dataclasses
     opts = opts or Options()
     quiet = dataclasses.replace(opts, progress=False)
+    _progress(opts, 0.0, "spool model, noise")
+    prep = _prepare(rec, calib, opts)
     delays = IMU_DELAY_GRID_S if opts.imu_delay_s is None else (opts.imu_delay_s,)
     epss = COULOMB_EPS_GRID_RAD_S if opts.coulomb_eps_rad_s is None else (opts.coulomb_eps_rad_s,)
+    dv_fixed = opts.dead_volume_add_m3
     best = None
-    n_total = len(delays) + len(epss) + (len(IMU_DELAY_REFINE_S) if opts.imu_delay_s is None else 0)
+    n_total = len(delays) + len(epss) + (len(IMU_DELAY_REFINE_S) if opts.imu_delay_s is None else 0) \
+        + (len(DEAD_VOLUME_GRID) if dv_fixed is None else 0)
     i = 0
     eps0 = epss[0] if len(epss) == 1 else 2e-3
+    dv0 = dv_fixed or 0.0
+
+    def once(dly: float, eps: float, dv: float) -> Identification:
+        return _identify_once(rec, prep, calib, dataclasses.replace(quiet, imu_delay_s=dly, coulomb_eps_rad_s=eps,
+                                                                   dead_volume_add_m3=dv))
     for dly in delays:
         i += 1
         _progress(opts, 0.9 * i / n_total, f"IMU delay {dly * 1e3:.0f} ms")
-        r = _identify_once(rec, calib, dataclasses.replace(quiet, imu_delay_s=dly, coulomb_eps_rad_s=eps0))
+        r = once(dly, eps0, dv0)
         if best is None or r.mech.residual_rms < best.mech.residual_rms:
             best = r
+    assert best is not None
     dly = best.options["imu_delay_s"]
     if opts.imu_delay_s is None:
         for off in IMU_DELAY_REFINE_S:
             if dly + off < 0:
                 continue
-            r = _identify_once(rec, calib, dataclasses.replace(quiet, imu_delay_s=dly + off, coulomb_eps_rad_s=eps0))
+            r = once(dly + off, eps0, dv0)
             if r.mech.residual_rms < best.mech.residual_rms:
                 best = r
         dly = best.options["imu_delay_s"]
@@ -355,14 +558,100 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
         _progress(opts, 0.9 * i / n_total, f"friction eps {eps * 1e3:.1f} mrad/s")
         if eps == eps0:
             continue
-        r = _identify_once(rec, calib, dataclasses.replace(quiet, imu_delay_s=dly, coulomb_eps_rad_s=eps))
+        r = once(dly, eps, dv0)
         if r.mech.residual_rms < best.mech.residual_rms:
             best = r
+    eps = best.options["coulomb_eps_rad_s"]
+    dv, sigma_dv, dv_note = dv0, 0.0, "given"
+    if dv_fixed is None:
+        dv, sigma_dv, dv_note = _dead_volume_profile(calib, lambda v: once(dly, eps, v), opts, i, n_total)
+    best = once(dly, eps, dv)
+    # what the profiled nuisances leave uncertain goes into every interval: sigma of the nuisance from the
+    # curvature of its profile (delta chi^2 = 1 at the residual's effective sample size), times the slope
+    # of each estimate against it, added in quadrature
+    spreads = {}
+    h = 0.5e-3
+    if opts.imu_delay_s is None and dly >= h:
+        lo, hi = once(dly - h, eps, dv), once(dly + h, eps, dv)
+        spreads["imu_delay_s"] = (_profile_sigma(lo.mech, best.mech, hi.mech, h, IMU_DELAY_FLOOR_S), lo, hi, h)
+    if opts.coulomb_eps_rad_s is None and eps > 0:
+        he = 0.25 * eps
+        lo, hi = once(dly, eps - he, dv), once(dly, eps + he, dv)
+        spreads["coulomb_eps_rad_s"] = (_profile_sigma(lo.mech, best.mech, hi.mech, he, 0.0), lo, hi, he)
+    if dv_fixed is None:
+        hv = DEAD_VOLUME_STEP * min(float(calib["v01_m3"]), float(calib["v02_m3"]))
+        spreads["dead_volume_add_m3"] = (sigma_dv, once(dly, eps, dv - hv), once(dly, eps, dv + hv), hv)
+    # model structure: the Coulomb regressor needs the joint rate's fast edges (wide pre-filter) but then
+    # carries its noise (which attenuates theta3); no bandwidth is right for both, so the estimates' spread
+    # over a factor 2 either side is part of their uncertainty (sigma = half the range)
+    alt = [_identify_once(rec, prep, calib, dataclasses.replace(quiet, imu_delay_s=dly, coulomb_eps_rad_s=eps,
+                                                                dead_volume_add_m3=dv, coulomb_prefilter_k=k))
+           for k in COULOMB_PREFILTER_SPREAD]
+    for e in best.estimates.values():
+        extra = 0.0
+        for sigma, lo, hi, hh in spreads.values():
+            slope = (hi.estimates[e.name].value - lo.estimates[e.name].value) / (2 * hh)
+            extra += (slope * sigma) ** 2
+        vals = [e.value] + [a.estimates[e.name].value for a in alt]
+        extra += (0.5 * (max(vals) - min(vals))) ** 2
+        e.std = math.sqrt(e.std ** 2 + extra)
+    best.options["dead_volume_note"] = dv_note
+    best.options["nuisance_std"] = {k: v[0] for k, v in spreads.items()}
     _progress(opts, 1.0, "done")
     return best
 
 
-def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) -> Identification:
+# floors on the profiled nuisances' standard deviations (model structure the profile cannot see): the
+# IMU's latency is a sample-timing quantity of a 5 ms stream (a quarter millisecond); the dead-volume
+# profile moved by up to 2 % of the chamber volume in the SIL between noise-free and noisy, sampled runs
+DEAD_VOLUME_STEP = 0.05
+COULOMB_PREFILTER_SPREAD = (5.0, 20.0)
+DEAD_VOLUME_FLOOR = 0.02
+IMU_DELAY_FLOOR_S = 0.0
+
+
+def _profile_sigma(lo: Regression, mid: Regression, hi: Regression, h: float, floor: float) -> float:
+    """Std of a profiled nuisance from three fits h apart (parabola through their RSS)."""
+    a, b, c = (r.residual_rms ** 2 * r.n for r in (lo, mid, hi))
+    curv = (a - 2 * b + c) / h ** 2
+    s2 = mid.residual_rms ** 2 * mid.n / max(mid.n_eff, 1.0)   # RSS per effective sample
+    sigma = math.sqrt(2.0 * s2 / curv) if curv > 0 else 2.0 * h
+    return max(sigma, floor)
+
+
+def _dead_volume_profile(calib, fit, opts, i0, n_total) -> tuple[float, float, str]:
+    """The dead-volume correction dv (m^3), its std and a note, from the profile of the x3 residual.
+
+    Why it is identifiable: the hold staircase moves the piston, so V1 = V01 + dv + A1 x_L and V2 change by
+    +-15 % while beta_e does not; a wrong dv leaves a residual that grows with |x_L|. sigma_dv comes from
+    the curvature of the profile, with a floor of DEAD_VOLUME_FLOOR of the chamber volume. A minimum on
+    the edge of the grid is reported as such and the data-sheet volume (dv = 0) is kept, with half the
+    grid as its uncertainty.
+    """
+    vmin = min(float(calib["v01_m3"]), float(calib["v02_m3"]))
+    grid = [f * vmin for f in DEAD_VOLUME_GRID]
+    runs: list[Identification | None] = []
+    for k, dv in enumerate(grid):
+        _progress(opts, 0.9 * (i0 + k + 1) / n_total, f"dead volume {dv * 1e6:+.1f} cm^3")
+        try:
+            runs.append(fit(dv))
+        except IdentificationError:
+            runs.append(None)
+    rss = np.array([np.inf if r is None else r.hyd.residual_rms ** 2 for r in runs])
+    j = int(np.argmin(rss))
+    h = grid[1] - grid[0]
+    floor = DEAD_VOLUME_FLOOR * vmin
+    if 0 < j < len(grid) - 1 and np.all(np.isfinite(rss[j - 1:j + 2])):
+        a, b, c = rss[j - 1], rss[j], rss[j + 1]
+        shift = 0.5 * h * (a - c) / (a - 2 * b + c) if a - 2 * b + c > 0 else 0.0
+        dv = grid[j] + shift
+        lo, mid, hi = runs[j - 1], runs[j], runs[j + 1]
+        assert lo is not None and mid is not None and hi is not None
+        return dv, _profile_sigma(lo.hyd, mid.hyd, hi.hyd, h, floor), "profiled"
+    return 0.0, 0.5 * (grid[-1] - grid[0]), "minimum on the edge of the grid: data-sheet volume kept"
+
+
+def _identify_once(rec: Recording, prep: _Prepared, calib: Mapping[str, float], opts: Options) -> Identification:
     g = _geometry(calib)
     fs = 1.0 / rec.dt_s
     if rec.duration_s < 4 * opts.trim_s + 5.0:
@@ -375,48 +664,34 @@ def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) ->
     dt = rec.dt_s
     lp = dsp.zero_phase_lowpass
     d = dsp.derivative
-    pass
+    dly = float(opts.imu_delay_s or 0.0)
+    eps = opts.coulomb_eps_rad_s
+    dv = opts.dead_volume_add_m3 or 0.0
+    per = rec.interp_period_s
+    cache = prep.cache
+    t_gyro = per.get("imu_rate_rad_s", 0.0)
+
+    def advance(x: np.ndarray) -> np.ndarray:  # the IMU channels by their latency (fractional: linear)
+        return np.interp(rec.t_s + dly, rec.t_s, x) if dly > 0 else x
 
     # --- stage 1: clean measured signals, derived joint and hydraulic quantities -------------------
-    stroke = lp(rec.stroke_m, fs, fpre)
-    pa = lp(rec.p_a_pa, fs, fpre)
-    pb = lp(rec.p_b_pa, fs, fpre)
-    th_raw, thd_raw = rec.imu_roll_rad, rec.imu_rate_rad_s
-    if opts.imu_delay_s > 0:  # advance the IMU channels by their latency (fractional: linear interpolation)
-        tt = rec.t_s + opts.imu_delay_s
-        th_raw = np.interp(tt, rec.t_s, th_raw)
-        thd_raw = np.interp(tt, rec.t_s, thd_raw)
-    th = lp(th_raw, fs, fpre)
-    thd = lp(thd_raw, fs, fpre)
-    zeta, g1, xl = stroke_to_joint(stroke, g)
-    zd = d(zeta, dt)
-    beta = zeta + th
-    bd = zd + thd
-    thdd = d(thd, dt)
+    key = ("can", fc, opts.coulomb_prefilter_k)
+    if key not in cache:
+        stroke = lp(rec.stroke_m, fs, fpre, desmooth_s=per.get("stroke_m", 0.0))
+        pa = lp(prep.p_a_pa, fs, fpre, desmooth_s=per.get("p_a_pa", 0.0))
+        pb = lp(prep.p_b_pa, fs, fpre, desmooth_s=per.get("p_b_pa", 0.0))
+        zeta, g1, xl = stroke_to_joint(stroke, g)
+        zd = d(zeta, dt)
+        # the Coulomb shape is a sharp nonlinearity: evaluated on the joint rate behind the 2.5 fc pre-filter
+        # it misses the jerks at each reversal, and the pendulum's reaction (vartheta'') absorbs the
+        # difference (field: kappa -13 %). So its input gets a wider pre-filter (10 fc); the eps profile
+        # absorbs the noise that lets in.
+        fwide = min(opts.coulomb_prefilter_k * fc, 0.45 * fs)
+        zdw = d(stroke_to_joint(lp(rec.stroke_m, fs, fwide, desmooth_s=per.get("stroke_m", 0.0)), g)[0], dt)
+        u_eff = lp(prep.u_eff_v, fs, fpre, desmooth_s=0.0 if prep.spool is not None else per.get("spool", 0.0))
+        cache[key] = (pa, pb, zeta, g1, xl, zd, zdw, u_eff)
+    pa, pb, zeta, g1, xl, zd, zdw, u_eff = cache[key]
     force = g["a1_m2"] * pa - g["a2_m2"] * pb
-    dv = opts.dead_volume_add_m3 or 0.0
-    v1 = g["v01_m3"] + dv + g["a1_m2"] * xl
-    v2 = g["v02_m3"] + dv - g["a2_m2"] * xl
-    if np.any(v1 <= 0) or np.any(v2 <= 0):
-        raise IdentificationError("chamber volume went non-positive: stroke_at_l20_m / v01_m3 / v02_m3 do not "
-                                  "match the recorded stroke")
-    if opts.use_spool and rec.spool is not None:
-        u_eff = lp(rec.spool, fs, fpre) * g["u_max_v"]
-    else:
-        u_eff = lp(rec.u_v, fs, fpre)
-    up = u_eff >= 0
-    ps, pr = g["ps_pa"], g["pr_pa"]
-    def ssqrt(x):  # signed root: the orifice flow reverses when a chamber exceeds Ps (overrunning load)
-        return np.sign(x) * np.sqrt(np.abs(x))
-    r1 = np.where(up, ssqrt(ps - pa), ssqrt(pa - pr))
-    r2 = np.where(up, ssqrt(pb - pr), ssqrt(ps - pb))
-    a1v1, a2v2 = g["a1_m2"] / v1, g["a2_m2"] / v2
-    f31r = a1v1 * r1 + a2v2 * r2
-    f31u = f31r * u_eff
-    f31lap = f31r * np.sign(u_eff) * g["u_max_v"]   # valve lap/null-leak term (opening offset per land)
-    f32 = (g["a1_m2"] * a1v1 + g["a2_m2"] * a2v2) * g1 * zd
-    f33 = (a1v1 + a2v2) * (pa - pb)
-
 
     # excitation checks on the raw-ish signals (inside the trimmed window)
     sl = slice(int(opts.trim_s * fs), rec.t_s.size - int(opts.trim_s * fs))
@@ -427,19 +702,11 @@ def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) ->
             f"not exciting enough: joint rate RMS {zrms:.2e} rad/s (need >= {opts.min_zeta_rate_rms:.1e}) and "
             f"valve command RMS {urms:.3f} V (need >= {opts.min_u_rms_v}); run boom-bench excite with a larger "
             "--amplitude")
-
-    # --- stage 2: same zero-phase filter on every equation term, derivatives, decimation ----------
-    sig = np.vstack([zeta, th, thd, g1 * force, np.sin(beta), bd, zd, (sf(zd, opts.sf_slope) if not opts.coulomb_eps_rad_s else zd / (np.abs(zd) + opts.coulomb_eps_rad_s)),
-                     np.cos(zeta) * thdd + np.sin(zeta) * thd ** 2, force, f31u, f32, f33, f31lap])
-    sig = lp(sig, fs, fc)
-    (zeta_f, _th_f, thd_f, g1f_f, sinb_f, bd_f, zd_f, sf_f, pend_f, force_f, f31u_f, f32_f, f33_f, lap_f) = sig
-    bdd = d(d(zeta_f, dt), dt) + d(thd_f, dt)
-    fdot = d(force_f, dt)
     step = max(1, int(round(fs / opts.fs_reg_hz)))
     idx = np.arange(sl.start, sl.stop, step)
     # drop samples near cavitation (the chamber equation does not hold at the pressure floor), widened by
     # the filter's impulse-response length
-    bad = (rec.p_a_pa < opts.p_min_pa) | (rec.p_b_pa < opts.p_min_pa)
+    bad = (prep.p_a_pa < opts.p_min_pa) | (prep.p_b_pa < opts.p_min_pa)
     if np.any(bad):
         w = int(round(fs / fc))
         bad = np.convolve(bad.astype(float), np.ones(2 * w + 1), mode="same") > 0
@@ -448,16 +715,79 @@ def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) ->
         raise NotExcitingError(f"only {idx.size} usable samples after removing cavitation (pressure < "
                                f"{opts.p_min_pa / 1e6:.2f} MPa) and the ends; reduce the --amplitude")
     fs_reg = fs / step
-
-
     one = np.ones(idx.size)
-    mech_cols = {"inv_i_p": g1f_f[idx], "theta1": -sinb_f[idx], "theta2": -zd_f[idx], "c_aero_vartheta": -(bd_f - zd_f)[idx],
-                 "theta3": -sf_f[idx], "kappa": -pend_f[idx], "d1_0": -one}
-    mech = _lstsq("x2 (boom/joint)", bdd[idx], mech_cols, opts.cond_max, fs_reg)
+
+    # --- x2 (boom row): same zero-phase filter on every term, derivatives, decimation --------------
+    key = ("mech", fc, dly, eps, opts.sf_slope, opts.cond_max, bool(prep.gyro_noise_unit), opts.coulomb_prefilter_k)
+    if key not in cache:
+        th = lp(advance(rec.imu_roll_rad), fs, fpre, desmooth_s=per.get("imu_roll_rad", 0.0))
+        thd = lp(advance(rec.imu_rate_rad_s), fs, fpre, desmooth_s=t_gyro)
+        beta = zeta + th
+        thdd = d(thd, dt)
+        coul = sf(zdw, opts.sf_slope) if not eps else zdw / (np.abs(zdw) + eps)
+        cz, sz = np.cos(zeta), np.sin(zeta)
+        # the cylinder's seal friction acts on x_L, so its torque scales with g1 (viscous: g1^2): theta2 and
+        # theta3 are the values at g1(0); the deviation over the stroke is a nuisance column each
+        g10 = float(stroke_to_joint(np.array([g["stroke_at_l20_m"]]), g)[1][0])
+        rg = g1 / g10
+        sig = lp(np.vstack([zeta, thd, g1 * force, np.sin(beta), zd, coul, cz * thdd + sz * thd ** 2,
+                            (rg * rg - 1.0) * zd, (rg - 1.0) * coul]), fs, fc)
+        (zeta_f, thd_f, g1f_f, sinb_f, zd_f, sf_f, pend_f, sv_f, sc_f) = sig
+        bdd = d(d(zeta_f, dt), dt) + d(thd_f, dt)
+        mech_cols = {"inv_i_p": g1f_f[idx], "theta1": -sinb_f[idx], "theta2": -zd_f[idx],
+                     "c_aero_vartheta": -thd_f[idx], "theta3": -sf_f[idx], "kappa": -pend_f[idx], "d1_0": -one,
+                     "seal_viscous_g1": -sv_f[idx], "seal_coulomb_g1": -sc_f[idx]}
+        noise = None
+        if prep.gyro_noise_unit and prep.gyro_noise_std > 0:
+            # errors in variables: the gyro noise is in y (beta'' = zeta'' + vartheta'') and, with the
+            # opposite sign, in the kappa and aero regressors, which biases kappa by about -(noise/signal
+            # power) of vartheta'' (lab: kappa -4x). Its covariance comes from unit-noise realisations run
+            # through the very same chain (delay, pre-filter, derivative, equation filter, decimation).
+            names = tuple(mech_cols)
+            ka, kk = names.index("c_aero_vartheta"), names.index("kappa")
+            sxx = np.zeros((len(names), len(names)))
+            sxy = np.zeros(len(names))
+            for n_unit in prep.gyro_noise_unit:
+                tn = lp(advance(n_unit), fs, fpre, desmooth_s=t_gyro)
+                nn = lp(np.vstack([tn, cz * d(tn, dt) + 2.0 * sz * thd * tn]), fs, fc)
+                xn = np.zeros((idx.size, len(names)))
+                xn[:, ka] = -nn[0][idx]
+                xn[:, kk] = -nn[1][idx]
+                yn = d(nn[0], dt)[idx]
+                sxx += xn.T @ xn
+                sxy += xn.T @ yn
+            var = prep.gyro_noise_std ** 2 / len(prep.gyro_noise_unit)
+            noise = (sxx * var, sxy * var)
+        cache[key] = _lstsq("x2 (boom/joint)", bdd[idx], mech_cols, opts.cond_max, fs_reg, noise)
+    mech = cache[key]
+
+    # --- x3 (force): depends on the dead-volume correction only ----------------------------------
+    v1 = g["v01_m3"] + dv + g["a1_m2"] * xl
+    v2 = g["v02_m3"] + dv - g["a2_m2"] * xl
+    if np.any(v1 <= 0) or np.any(v2 <= 0):
+        raise IdentificationError("chamber volume went non-positive: stroke_at_l20_m / v01_m3 / v02_m3 do not "
+                                  "match the recorded stroke")
+    up = u_eff >= 0
+    ps, pr = g["ps_pa"], g["pr_pa"]
+
+    def ssqrt(x):  # signed root: the orifice flow reverses when a chamber exceeds Ps (overrunning load)
+        return np.sign(x) * np.sqrt(np.abs(x))
+    r1 = np.where(up, ssqrt(ps - pa), ssqrt(pa - pr))
+    r2 = np.where(up, ssqrt(pb - pr), ssqrt(ps - pb))
+    a1v1, a2v2 = g["a1_m2"] / v1, g["a2_m2"] / v2
+    f31r = a1v1 * r1 + a2v2 * r2
+    f31u = f31r * u_eff
+    f31lap = f31r * np.sign(u_eff) * g["u_max_v"]   # valve lap/null-leak term (opening offset per land)
+    f32 = (g["a1_m2"] * a1v1 + g["a2_m2"] * a2v2) * g1 * zd
+    f33 = (a1v1 + a2v2) * (pa - pb)
+    key = ("fdot", fc)
+    if key not in cache:
+        cache[key] = d(lp(force, fs, fc), dt)
+    fdot = cache[key]
+    f31u_f, f32_f, f33_f, lap_f = lp(np.vstack([f31u, f32, f33, f31lap]), fs, fc)
     hyd_cols = {"beta_e_k_u": f31u_f[idx], "beta_e": -f32_f[idx], "beta_e_c_t": -f33_f[idx],
                 "beta_e_k_u_lap": lap_f[idx], "d2_0": -one}
     hyd = _lstsq("x3 (hydraulic)", fdot[idx], hyd_cols, opts.cond_max, fs_reg)
-
 
     mi = {k: i for i, k in enumerate(mech.columns)}
     hi = {k: i for i, k in enumerate(hyd.columns)}
@@ -507,5 +837,9 @@ def _identify_once(rec: Recording, calib: Mapping[str, float], opts: Options) ->
         return float(np.percentile(np.abs(x[k:-k]), 99.5))
     dist = {"d1_max_rad_s2": p995(d1), "d1_ddot_max_rad_s4": p995(dd1),
             "d2_max_per_m_s3": p995(d2), "d2_dot_max_per_m_s4": p995(dd2)}
-    return Identification(est, mech, hyd, fc, rec.duration_s, dist, rec.source,
-                          {"imu_delay_s": opts.imu_delay_s, "coulomb_eps_rad_s": opts.coulomb_eps_rad_s})
+    nuis: dict = {"imu_delay_s": opts.imu_delay_s, "coulomb_eps_rad_s": opts.coulomb_eps_rad_s,
+                  "dead_volume_add_m3": dv, "gyro_noise_std_rad_s": prep.gyro_noise_std,
+                  "pressure_offsets_pa": list(prep.offsets_pa)}
+    if prep.spool is not None:
+        nuis["spool_model"] = prep.spool.to_json()
+    return Identification(est, mech, hyd, fc, rec.duration_s, dist, rec.source, nuis)

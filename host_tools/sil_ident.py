@@ -2,14 +2,10 @@
 
 ``simulate_direct`` drives ``sim_target.plant.Plant`` (the truth set, still platform: bench identification)
 with an excitation plan (``host_tools.excite``) through the hold loop on the *measured* joint angle, and
-records what the rig's sensors would deliver: the models below follow shared/docs/model_notes.md §2
-"Sensors" (stroke +-2.5 um uniform noise and 1 um quantisation; pressures with a fixed offset U(+-0.2 MPa)
-per sensor and seed plus 0.02 MPa white noise and the 1 kPa CAN resolution; IMU roll at 200 Hz zero-order
-hold with 0.025 deg noise, gyro 0.03 deg/s; the valve's spool feedback at the CAN resolution 1e-4). It is
-the math-level path (no drivers) for the identifier's unit tests (tests/test_identify.py);
+records what the rig's sensors deliver, through the SIL's own sensor models (``sim_target.sensors``). It is
+the math-level path (no drivers, no bus) for the identifier's unit tests (tests/test_identify.py);
 ``boom-bench identify --sil`` runs the excitation through the lockstep runner and the real drivers
-instead (tests/test_identify_sil.py). Its noise models repeat sim_target.sensors in simplified form; moving
-them onto SensorSuite is open.
+instead (tests/test_identify_sil.py).
 """
 
 from __future__ import annotations
@@ -48,35 +44,49 @@ def default_plan(scenario: str, seed: int = 1, duration_s: float = 60.0) -> exci
 def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | None = None,
                     params_path: str | None = None, progress: bool = False,
                     noise: bool = True) -> tuple[Recording, dict[str, float]]:
-    """Run ``plan`` on the truth plant; return (recording, true parameters)."""
+    """Run ``plan`` on the truth plant; return (recording, true parameters).
+
+    The sensors are the SIL's own models (``sim_target.sensors.SensorSuite``, the seed the lockstep rig
+    gives them); the recording is built as ``recording_from_seam`` builds it from a log: every channel's
+    samples at their own times, linearly interpolated onto the 1 ms grid. The spool is reported at 100 Hz
+    with the CAN resolution, as the valve does. ``noise=False`` switches every sensor's noise, offset and
+    quantisation off (the identifier's exactness check). The true pressure-sensor offsets are returned in
+    the truth as ``p_a_offset_pa``/``p_b_offset_pa`` (what a pump-off ``boom-bench zero`` measures).
+    """
     from sim_target.params import load_plant
     from sim_target.plant import Plant
+    from sim_target.sensors import SensorSuite
     ps = load_plant(params_path or scenario)
     truth = ps.truth
     plan = plan or default_plan(scenario, seed)
-    rng = np.random.default_rng(1000 + seed)
     plant = Plant(truth, None, seed=seed)
+    sensors = SensorSuite(plant, truth, seed=seed + 1000)
+    names = {"stroke_m": sensors.stroke, "p_a_pa": sensors.p_a, "p_b_pa": sensors.p_b,
+             "imu_roll_rad": sensors.imu_roll, "imu_rate_rad_s": sensors.imu_rate}
+    if not noise:
+        for m in names.values():
+            m.noise = m.offset = m.quantum = 0.0
+            m.rate_hz, m._period_s = 1000.0, 1e-3
     n = int(round(plan.total_s * 1000))
     t = np.arange(n) * 1e-3
-    rec = {k: np.empty(n) for k in ("stroke_m", "p_a_pa", "p_b_pa", "imu_roll_rad", "imu_rate_rad_s", "u_v", "spool")}
-    off_a, off_b = rng.uniform(-0.2e6, 0.2e6, 2)
-    ns = 1.0 if noise else 0.0
-    if not noise:
-        off_a = off_b = 0.0
+    smp: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in (*names, "spool")}
     zeta0 = plant.zeta0
     lq, lr, l20, s0 = truth["l_pq_m"], truth["l_pr_m"], truth["l20_m"], truth["stroke_at_l20_m"]
-    imu_roll = imu_rate = 0.0
-    u = 0.0
+    u_rec = np.empty(n)
     ref = excite.reference(plan, t)
     sig = excite.signal(plan, t)
     for k in range(n):
-        stroke = plant.stroke_m + ns * rng.uniform(-2.5e-6, 2.5e-6)
-        stroke = round(stroke * 1e6) * 1e-6
-        pa = round((plant.p_a_pa + off_a + ns * rng.normal(0, 0.02e6)) / 1e3) * 1e3
-        pb = round((plant.p_b_pa + off_b + ns * rng.normal(0, 0.02e6)) / 1e3) * 1e3
-        if k % 5 == 0 or not noise:
-            imu_roll = plant.vartheta_rad + ns * rng.normal(0, 0.025 * DEG)
-            imu_rate = plant.vartheta_dot_rad_s + ns * rng.normal(0, 0.03 * DEG)
+        now_us = k * 1000
+        for key, m in names.items():
+            before = m._t_next
+            v = m.measure(now_us)
+            if m._t_next != before:        # the model took a new sample
+                smp[key][0].append(t[k])
+                smp[key][1].append(v)
+        if k % 10 == 0 or not noise:
+            smp["spool"][0].append(t[k])
+            smp["spool"][1].append(round(plant.spool * 1e4) * 1e-4 if noise else plant.spool)
+        stroke = smp["stroke_m"][1][-1]
         # hold loop on the measured joint angle (the bench computes zeta from the stroke, eq. 1)
         l2 = l20 + (stroke - s0)
         zeta_m = math.acos(max(-1.0, min(1.0, (lq * lq + lr * lr - l2 * l2) / (2 * lq * lr)))) - zeta0
@@ -84,13 +94,7 @@ def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | No
         why = excite.check_limits(plan, zeta_m, plant.zeta_dot_rad_s)
         if why is not None:
             raise RuntimeError(f"SIL excitation aborted at t = {t[k]:.2f} s: {why}")
-        rec["stroke_m"][k] = stroke
-        rec["p_a_pa"][k] = pa
-        rec["p_b_pa"][k] = pb
-        rec["imu_roll_rad"][k] = imu_roll
-        rec["imu_rate_rad_s"][k] = imu_rate
-        rec["u_v"][k] = u
-        rec["spool"][k] = round(plant.spool * 1e4) * 1e-4
+        u_rec[k] = u
         plant.step(u, True)
         if progress and k % 2000 == 0:
             frac = k / n
@@ -98,8 +102,14 @@ def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | No
             sys.stderr.flush()
     if progress:
         sys.stderr.write(f"\rsil excite [{'#' * 30}] 100.0%\n")
-    r = Recording(t_s=t, source=f"sil:{scenario}:seed{seed}", **rec)
-    return r, true_params(truth)
+    arr = {k: (np.asarray(ts), np.asarray(vs)) for k, (ts, vs) in smp.items()}
+    ch = {k: np.interp(t, *arr[k]) for k in (*names, "spool")}
+    periods = {k: float(np.median(np.diff(arr[k][0]))) for k in arr}
+    r = Recording(t_s=t, u_v=u_rec, source=f"sil:{scenario}:seed{seed}", spool_samples=arr["spool"],
+                  imu_rate_samples=arr["imu_rate_rad_s"], interp_period_s=periods, **ch)
+    out = true_params(truth)
+    out["p_a_offset_pa"], out["p_b_offset_pa"] = sensors.p_a.offset, sensors.p_b.offset
+    return r, out
 
 
 def nominal_params(scenario: str, params_path: str | None = None) -> dict[str, float]:

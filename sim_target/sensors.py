@@ -53,6 +53,9 @@ class SensorModel:
     def _truth_at(self, t_s: float) -> float:
         """Latest recorded truth not newer than t_s (the oldest one if history is too short)."""
         h = self._hist
+        # 1 ns slack: t - latency in float misses the sample it names (k ms - 2 ms < (k - 2) ms for 21 %
+        # of k), which made a 2 ms latency 3 ms at random
+        t_s += 1e-9
         for i in range(len(h) - 1, -1, -1):
             if h[i][0] <= t_s:
                 return h[i][1]

@@ -2,7 +2,8 @@
 own sensor models, still platform), 60 s of excitation, seeds 1-3, lab and field (issue 7).
 
 The 1-DOF theta of eq. 14 map onto the 2-DOF plant as sil_ident.true_params says (nominal_calibration of the
-truth set, I_P = I1 + M d^2, kappa = M d l1 / I_P the pendulum coupling seen on a still platform).
+truth set, I_P = I1 + M d^2, kappa = M d l1 / I_P the pendulum coupling seen on a still platform); see the
+module doc of host_tools.identify. The sequence is the bench's: pump-off zero, then excite, then identify.
 Then: NRCDC on the identified calibration within 1.1x of its Me on the true parameters (compare, lockstep).
 """
 
@@ -39,17 +40,8 @@ def tmp(tmp_path_factory):
     return str(tmp_path_factory.mktemp("ident"))
 
 
-# Lab: the data sheet's chamber volumes (v01/v02 = dead volume + A x stroke) miss the +15 % fittings of the
-# truth set, so beta_e/V is identified with the nominal V: theta4..6 come out about 3.8 % low on every seed
-# (the x3 residual is too flat in the dead volume to profile it, see identify.Options.dead_volume_add_m3).
-# After the IMU-latency fix, seeds 2 and 3 are at -3.9/-3.9 % and -4.1/-3.8 %; seed 1's theta4 -5.6 %.
-LAB1_XFAIL = pytest.mark.xfail(reason="lab seed 1: theta4 -5.6 % (theta5 -4.2 %): the -3.8 % nominal-dead-volume "
-                               "bias plus noise; open", strict=False)
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario,seed", [pytest.param("lab", 1, marks=LAB1_XFAIL), ("lab", 2), ("lab", 3),
-                                           ("field", 1), ("field", 2), ("field", 3)])
+@pytest.mark.parametrize("scenario,seed", [("lab", 1), ("lab", 2), ("lab", 3), ("field", 1), ("field", 2), ("field", 3)])
 def test_theta4_theta5_within_5_percent(scenario, seed, tmp):
     res, truth, _ = _run(scenario, seed, tmp)
     for k in ("theta4", "theta5"):
@@ -57,9 +49,6 @@ def test_theta4_theta5_within_5_percent(scenario, seed, tmp):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="CIs miss the truth: lab kappa (-4..-5x: the pendulum coupling on the stiff lab mount is "
-                   "not observable on a still platform), lab theta6 (the dead-volume bias above), lab seed 1 theta3; "
-                   "field i_p_kgm2 (-1 %, CI +-0.8 %), kappa (+9..12 %) and theta2 on seeds 1-2; open", strict=False)
 @pytest.mark.parametrize("scenario", ["lab", "field"])
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_other_params_ci_contains_truth(scenario, seed, tmp):
@@ -67,6 +56,20 @@ def test_other_params_ci_contains_truth(scenario, seed, tmp):
     bad = [k for k in ("theta1", "theta2", "theta3", "theta6", "i_p_kgm2", "kappa")
            if not res.estimates[k].ci95[0] <= truth[k] <= res.estimates[k].ci95[1]]
     assert not bad, bad
+
+
+@pytest.mark.slow
+def test_pressure_offsets_come_from_the_pump_off_zero(tmp):
+    """The bench sequence zeroes the transducers first; the excitation log's calibration carries them."""
+    res, _, base = _run("lab", 1, tmp)
+    from sim_target.params import load_plant
+    from sim_target.plant import Plant
+    from sim_target.sensors import SensorSuite
+    p = load_plant("lab").truth
+    sensors = SensorSuite(Plant(p, None, seed=1), p, seed=1 + 1000)   # the lockstep rig's suite for seed 1
+    assert base["p_a_offset_pa"] == pytest.approx(sensors.p_a.offset, abs=2e3)
+    assert base["p_b_offset_pa"] == pytest.approx(sensors.p_b.offset, abs=2e3)
+    assert res.options["pressure_offsets_pa"] == [base["p_a_offset_pa"], base["p_b_offset_pa"]]
 
 
 @pytest.mark.slow
