@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import tempfile
@@ -205,10 +206,34 @@ def cmd_identify(args: argparse.Namespace) -> int:
         print(line)
     print(f"fit R^2: x2 {res.mech.r2:.5f}, x3 {res.hyd.r2:.5f}; cond {res.mech.cond:.3g}, {res.hyd.cond:.3g}; "
           f"Levant L1 {rep['ftdo_l1']:.3g}, L2 {rep['ftdo_l2']:.3g}; eq. 29 min eig {rep['eq29_lambda_min']:.3g}")
+    print(nuisance_line(res.options))
     if args.json:
         from host_tools.cli import write_json
         write_json(json.loads(json.dumps(doc, default=_jsonable)), args.json)
     return 0
+
+
+def nuisance_line(o: dict) -> str:
+    """One line on what identify chose besides theta (the quantities a reviewer checks first)."""
+    parts = []
+    if o.get("imu_delay_s") is not None:
+        parts.append(f"IMU delay {o['imu_delay_s'] * 1e3:.1f} ms")
+    if o.get("coulomb_eps_rad_s") is not None:
+        parts.append(f"Coulomb eps {o['coulomb_eps_rad_s'] * 1e3:.2f} mrad/s")
+    sd = o.get("nuisance_std", {}).get("dead_volume_add_m3")
+    dv = f"dead volume {o.get('dead_volume_add_m3', 0.0) * 1e6:+.1f} cm^3"
+    parts.append(dv + (f" +- {sd * 1e6:.1f}" if sd else "") + f" ({o.get('dead_volume_note', '')})")
+    sm = o.get("spool_model")
+    if sm:
+        parts.append(f"spool model {sm['freq_hz']:.1f} Hz, damping {sm['damping']:.2f}, delay {sm['delay_ms']:.1f} ms "
+                     f"({'used' if sm.get('used') else 'not used'}: x3 residual x{sm['x3_residual_ratio']:.2f} "
+                     "against the interpolated reports)")
+    off = o.get("pressure_offsets_pa")
+    if off:
+        parts.append(f"pressure offsets {off[0] / 1e3:+.1f} / {off[1] / 1e3:+.1f} kPa")
+    if o.get("gyro_noise_std_rad_s"):
+        parts.append(f"gyro noise {math.degrees(o['gyro_noise_std_rad_s']):.3f} deg/s")
+    return "chosen: " + "; ".join(parts)
 
 
 def _jsonable(o):

@@ -2,8 +2,11 @@
 
 What is measured (the rig's sensors, as the HAL delivers them): cylinder stroke, both chamber pressures,
 the IMU roll angle and rate of the pendulum (vartheta, vartheta_dot), the valve command u (V) and, where
-the valve reports it, the spool position (-1..1). Geometry and hydraulic constants (linkage, areas, dead
-volumes, Ps, Pr, u_max) come from the calibration (data sheet); they are not identified.
+the valve reports it, the spool position (-1..1). Geometry and hydraulic constants (linkage, areas, Ps,
+Pr, u_max) come from the calibration (data sheet) and are not identified; the pressure-transducer offsets
+come from the calibration too (``boom-bench zero --pump-off`` measures them: at 0.2 MPa they were 2 % on
+theta4 through sqrt(Ps - P)). The chamber dead volume *is* identified (below): fittings and hoses are
+rarely in the data sheet.
 
 How the 1-DOF theta map onto the 2-DOF plant (pendulum vartheta about O, boom beta about P)
 ------------------------------------------------------------------------------------------
@@ -44,14 +47,34 @@ Filtering and differentiation
 All raw signals are put on one uniform grid, pre-smoothed with a zero-phase low-pass at 2.5 fc (to make
 the nonlinear regressors from clean rates), the equation terms are then filtered with the *same*
 zero-phase Butterworth at fc (exactness: an LTI filter commutes with constant parameters and with the
-central-difference derivative), decimated, and the first/last ``trim_s`` discarded (filter ends).
+central-difference derivative), decimated, and the first/last ``trim_s`` discarded (filter ends). Three
+things keep the channels consistent with each other, because the field boom's pendulum coupling moves by
+10-15 % on a 0.2 % gain or 0.5 ms timing error between them:
+
+* channels sampled slower than the grid and linearly interpolated onto it (``Recording.interp_period_s``:
+  IMU 5 ms, CAN sensors 2 ms) have that interpolation's sinc^2 undone in the pre-filter;
+* the valve's 100 Hz spool reports are replaced by a fitted spool model (:class:`SpoolModel`, 2nd order
+  plus dead time, run on the 1 kHz command) when that lowers the x3 residual;
+* the Coulomb shape is evaluated on a joint rate pre-filtered at 10 fc (its sharp reversals otherwise leak
+  into the pendulum coupling).
+
+Nuisances chosen by profile least squares: the IMU latency (x2 residual), the Coulomb smoothing width
+(x2) and the dead-volume correction dv added to both chamber volumes (x3; the hold staircase moves the
+piston, so V changes by +-15 % while beta_e does not). The gyro noise is compensated in the x2 fit
+(bias-compensated least squares, its covariance from noise realisations run through the same chain):
+beta'' and the kappa regressor carry the same gyro noise with opposite signs.
 
 Confidence intervals
 --------------------
 cov = s^2 (X^T X)^-1 * N / N_eff, s^2 = RSS/(N - p), N_eff from the residual autocorrelation (coloured
-residuals carry fewer independent samples than N); 95 % = +- t * sqrt(diag), t = 1.96 (N_eff is large).
-Derived parameters (theta4..6 = B * b) use the delta method with the two equations' estimates treated as
-independent.
+residuals carry fewer independent samples than N); 95 % = +- 1.96 sqrt(diag). Derived parameters
+(theta4..6 = B * b) use the delta method with the two equations' estimates treated as independent. Then
+the model structure: each profiled nuisance's sigma (from its profile's curvature; the dead volume with a
+floor of 2 % of the chamber volume, which the SIL showed between noise-free and noisy runs) times each
+estimate's slope against it, and half the estimates' spread over Coulomb pre-filters of 5 and 20 fc, are
+added in quadrature. In the SIL (tests/test_identify_sil.py, lab and field, seeds 1-3) every 95 %
+interval then contains its true value; the lab's theta2, theta3 and kappa intervals are wide (+-50..150 %)
+because the stiff lab mount barely lets the pendulum move on a still platform: they are honest, not tight.
 
 Refusal
 -------
@@ -466,6 +489,7 @@ class _Prepared:
     gyro_noise_unit: list[np.ndarray]   # unit-variance noise realisations, shaped like the recorded gyro
     offsets_pa: tuple[float, float]
     cache: dict = field(default_factory=dict)   # filtered signals and fits shared across the profiles
+    spool_fit: SpoolModel | None = None         # fitted whether or not it is used (valve dynamics report)
 
 
 def _prepare(rec: Recording, calib: Mapping[str, float], opts: Options) -> _Prepared:
@@ -508,6 +532,7 @@ def _prepare(rec: Recording, calib: Mapping[str, float], opts: Options) -> _Prep
         spool.rms_x3_ratio = r_mod.hyd.residual_rms / r_int.hyd.residual_rms
         if r_mod.hyd.residual_rms < r_int.hyd.residual_rms:
             prep = dataclasses.replace(prep, u_eff_v=u_model, spool=spool, cache={})
+        prep.spool_fit = spool
     return prep
 
 
@@ -840,6 +865,6 @@ def _identify_once(rec: Recording, prep: _Prepared, calib: Mapping[str, float], 
     nuis: dict = {"imu_delay_s": opts.imu_delay_s, "coulomb_eps_rad_s": opts.coulomb_eps_rad_s,
                   "dead_volume_add_m3": dv, "gyro_noise_std_rad_s": prep.gyro_noise_std,
                   "pressure_offsets_pa": list(prep.offsets_pa)}
-    if prep.spool is not None:
-        nuis["spool_model"] = prep.spool.to_json()
+    if prep.spool_fit is not None:
+        nuis["spool_model"] = {**prep.spool_fit.to_json(), "used": prep.spool is not None}
     return Identification(est, mech, hyd, fc, rec.duration_s, dist, rec.source, nuis)
