@@ -207,6 +207,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
     print(f"fit R^2: x2 {res.mech.r2:.5f}, x3 {res.hyd.r2:.5f}; cond {res.mech.cond:.3g}, {res.hyd.cond:.3g}; "
           f"Levant L1 {rep['ftdo_l1']:.3g}, L2 {rep['ftdo_l2']:.3g}; eq. 29 min eig {rep['eq29_lambda_min']:.3g}")
     print(nuisance_line(res.options))
+    if args.report:
+        from host_tools.report import write_identify_report
+        print(f"boom-bench identify: wrote {write_identify_report(res, args.report, base, truth)}", file=sys.stderr)
     if args.json:
         from host_tools.cli import write_json
         write_json(json.loads(json.dumps(doc, default=_jsonable)), args.json)
@@ -257,6 +260,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", metavar="FILE", help="write the identified calibration TOML here")
     p.add_argument("--save-signals", metavar="DIR", help="also write the recording as DIR/signals.npz")
     p.add_argument("--json", metavar="PATH")
+    p.add_argument("--report", metavar="DIR", help="write report.md with plots (fits, residual spectra, estimates, "
+                   "dead-volume profile) here")
     p.set_defaults(func=_guarded(cmd_identify))
 
 

@@ -19,13 +19,15 @@ otherwise held) level, the pendulum hanging plumb, nothing moving. Then
   not vented (or the transmitter is broken). Without ``--pump-off`` they are "not measured";
 * valve null and deadband: only from a slow valve ramp (``--valve-ramp``: valve enabled, boom free, the
   command sweeping slowly through zero; such a log is used for nothing else). The deadband is the command
-  span where the stroke speed (200 ms windows) stays below 0.2 mm/s, the null its centre
+  span where the stroke speed (200 ms windows) stays below 0.2 mm/s, its centre the stand-still command
   (``valve_null_v``, ``valve_deadband_v``; the core adds the null and sign(u) deadband/2 to every command).
-  What a ramp measures is the command at which the cylinder *stands still*: the spool's hydraulic centre
-  plus whatever flow the valve must make up, chiefly piston leakage, which on an asymmetric cylinder
-  (A1 P1 = A2 P2, so P_B > P_A) always flows B -> A and extends it. The lab truth's worn seal (2.5e-12
-  m3/(s Pa)) puts the stand-still command at about -0.17 V for a perfectly nulled spool. A log without a
-  ramp reports them "not measured" and leaves the calibration unchanged.
+  The stand-still command is the spool's hydraulic centre plus whatever flow the valve must make up,
+  chiefly piston leakage, which on an asymmetric cylinder (A1 P1 = A2 P2, so P_B > P_A) always flows
+  B -> A and extends it: the lab truth's worn seal (2.5e-12 m3/(s Pa)) puts it at about -0.17 V for a
+  perfectly nulled spool. The law compensates leakage itself (theta6), so the null is the stand-still
+  command minus what the calibration's leakage model needs at the measured pressures: identify first,
+  then run the ramp against the identified calibration. A log without a ramp reports them "not
+  measured" and leaves the calibration unchanged.
 
 Each figure comes with its standard error (sample std / sqrt(number of independent samples)), the number
 of samples it used and its status. The log is refused (exit 2, the message says why) if the boom was not at
@@ -97,8 +99,36 @@ def _mean(v: np.ndarray, name: str, unit: str, key: str) -> dict:
             "spread": sd, "n": n, "unit": unit, "status": "measured"}
 
 
-def _valve_ramp(a: dict, keep: np.ndarray) -> dict:
-    """Valve null/deadband from a slow ramp, if the log has one (else 'not measured' with the reason)."""
+def _leak_command_v(calib: dict, pa: float, pb: float, stroke: float) -> float | None:
+    """The command whose flow makes up the piston leakage at these pressures (eq. 6-9 at rest: theta4 f31 u
+    = theta6 f33, i.e. k_u u (A1 R1/V1 + A2 R2/V2) = C_t P_L (A1/V1 + A2/V2)); None without the parameters."""
+    need = ("theta4", "theta6", "a1_m2", "a2_m2", "v01_m3", "v02_m3", "ps_pa", "pr_pa", "stroke_at_l20_m")
+    if any(k not in calib for k in need) or calib["theta4"] <= 0:
+        return None
+    c = {k: float(calib[k]) for k in need}
+    pa -= float(calib.get("p_a_offset_pa", 0.0))
+    pb -= float(calib.get("p_b_offset_pa", 0.0))
+    xl = stroke - c["stroke_at_l20_m"]
+    v1, v2 = c["v01_m3"] + c["a1_m2"] * xl, c["v02_m3"] - c["a2_m2"] * xl
+    if v1 <= 0 or v2 <= 0:
+        return None
+    pl = pa - pb
+    if pl >= 0:   # leakage A -> B: the valve must feed A (u > 0: P->A, B->T)
+        r1, r2 = math.sqrt(max(c["ps_pa"] - pa, 0.0)), math.sqrt(max(pb - c["pr_pa"], 0.0))
+    else:         # B -> A: feed B (u < 0: A->T, P->B)
+        r1, r2 = math.sqrt(max(pa - c["pr_pa"], 0.0)), math.sqrt(max(c["ps_pa"] - pb, 0.0))
+    f31 = c["a1_m2"] / v1 * r1 + c["a2_m2"] / v2 * r2
+    if f31 <= 0:
+        return None
+    return c["theta6"] / c["theta4"] * (c["a1_m2"] / v1 + c["a2_m2"] / v2) * pl / f31
+
+
+def _valve_ramp(a: dict, keep: np.ndarray, calib: dict | None = None) -> dict:
+    """Valve null/deadband from a slow ramp, if the log has one (else 'not measured' with the reason).
+
+    The ramp finds the command at which the cylinder stands still; the null is that minus the command the
+    calibration's leakage model needs there (``_leak_command_v``), so identify first (theta4, theta6),
+    then ramp: the law compensates the leakage itself, and a null that contained it would do so twice."""
     en = (a["enable"] != 0) & keep
     span_s = float(en.sum()) * 1e-3
     if span_s < 5.0:
@@ -126,11 +156,21 @@ def _valve_ramp(a: dict, keep: np.ndarray) -> dict:
     if pos.size == 0 or neg.size == 0:
         return {"status": "not measured", "reason": "the cylinder moved in one direction only"}
     lo, hi = float(neg.max()), float(pos.min())
-    null, db = 0.5 * (lo + hi), max(0.0, hi - lo)
+    still, db = 0.5 * (lo + hi), max(0.0, hi - lo)
+    rest = np.flatnonzero(~moving) + w // 2
+    leak = None
+    if calib is not None and rest.size:
+        pa = float(np.mean(np.asarray(a["p_a_pa.value"], dtype=float)[en][rest]))
+        pb = float(np.mean(np.asarray(a["p_b_pa.value"], dtype=float)[en][rest]))
+        leak = _leak_command_v(calib, pa, pb, float(np.mean(stroke[rest])))
+    null = still - (leak or 0.0)
+    note = ("the stand-still command minus the command the calibration's leakage (theta6/theta4) needs there"
+            if leak is not None else
+            "the stand-still command: no theta4/theta6 in the calibration, so piston leakage is not taken out "
+            "(see the module doc)")
     return {"status": "measured", "param": "valve_null_v", "value": null, "null_v": null, "deadband_v": db,
-            "unit": "V", "params": {"valve_null_v": null, "valve_deadband_v": db},
-            "note": "the stand-still command of the cylinder: piston leakage on the asymmetric cylinder shifts it "
-                    "from the spool's hydraulic centre (see the module doc)"}
+            "standstill_v": still, "leak_v": leak, "unit": "V",
+            "params": {"valve_null_v": null, "valve_deadband_v": db}, "note": note}
 
 
 def _pressure_offsets(a: dict, keep: np.ndarray, pump_off: bool, source: str) -> dict:
@@ -154,11 +194,13 @@ def _pressure_offsets(a: dict, keep: np.ndarray, pump_off: bool, source: str) ->
 
 
 def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None,
-         max_stroke_pp_m: float = 2e-4, pump_off: bool = False, valve_ramp: bool = False) -> dict:
+         max_stroke_pp_m: float = 2e-4, pump_off: bool = False, valve_ramp: bool = False,
+         calib: dict | None = None) -> dict:
     """The zeroing figures from a seam log of the boom held level at rest (see the module doc).
 
     ``valve_ramp``: the log is a slow valve ramp with the boom free (``record_ramp_sil``): only the valve
     null and deadband are measured from it, the other items are "not measured" (the boom moves).
+    ``calib``: the calibration the null is measured against (its leakage model; default: the log header's).
     """
     a = log.arrays()
     if a["now_us"].size == 0:
@@ -169,8 +211,10 @@ def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None
         raise ZeroError(f"{log.source}: only {keep.sum() / 1000:.1f} s after the {SETTLE_S} s settling time; "
                         "record at least 2 s at rest")
     out: dict = {"source": log.source, "span_s": float(keep.sum()) * 1e-3, "items": {}}
+    if calib is None:
+        calib = dict(log.header.get("params", {}))
     if valve_ramp:
-        vr = _valve_ramp(a, keep)
+        vr = _valve_ramp(a, keep, calib)
         if vr["status"] != "measured":
             raise ZeroError(f"{log.source}: --valve-ramp: {vr['reason']}")
         for name, key in (("cylinder_zero", "stroke_at_l20_m"), ("imu_roll_offset", "imu_offset_rad"),
@@ -206,7 +250,7 @@ def zero(log: seamlog.SeamLog, known_height_m: tuple[float, float] | None = None
         m["value"] = m["value"] - h
         items[f"tip_{side}_offset"] = m
     items.update(_pressure_offsets(a, keep, pump_off, log.source))
-    items["valve_null"] = _valve_ramp(a, keep)
+    items["valve_null"] = _valve_ramp(a, keep, calib)
     return out
 
 
@@ -344,8 +388,9 @@ def cmd_zero(args: argparse.Namespace) -> int:
     from host_tools.cli import write_json
     try:
         heights = _heights(args.known_height)
+        start = calibration.load(args.calibration) if args.calibration else None
         if args.sil and args.valve_ramp:
-            truth = record_ramp_sil(args.log, args.sil, args.seed, args.plant_file)
+            truth = record_ramp_sil(args.log, args.sil, args.seed, args.plant_file, calibration=start)
             print(f"boom-bench zero: recorded a {RAMP_DURATION_S:.0f} s valve ramp (+-{RAMP_AMPLITUDE_V} V, boom "
                   f"free) on sil:{args.sil} into {args.log}" + (f"; aborted: {truth['aborted']}" if truth["aborted"]
                                                                 else ""), file=sys.stderr)
@@ -357,11 +402,12 @@ def cmd_zero(args: argparse.Namespace) -> int:
             if heights is None and args.known_height_from_truth:
                 heights = (truth["tip_left_height_m"], truth["tip_right_height_m"])
         log = seamlog.read(_seam_path(args.log))
-        res = zero(log, heights, args.max_stroke_pp, pump_off=args.pump_off, valve_ramp=args.valve_ramp)
-        if args.calibration:
-            base = calibration.load(args.calibration)
+        if start is not None:
+            base = start
         else:
             base = check(log.header["params"], source=f"{log.source} header")
+        res = zero(log, heights, args.max_stroke_pp, pump_off=args.pump_off, valve_ramp=args.valve_ramp,
+                   calib=base)
     except (ZeroError, seamlog.SeamLogError, calibration.CalibrationError, OSError) as e:
         print(f"boom-bench zero: {e}", file=sys.stderr)
         return 2

@@ -336,6 +336,7 @@ class Regression:
     residual_rms: float
     fs_hz: float
     spectrum_peaks_hz: list[tuple[float, float]] = field(default_factory=list)
+    y: np.ndarray | None = None   # the left-hand side at the regression samples (fitted = y - residual)
 
     def summary(self) -> dict:
         return {"columns": list(self.columns), "coef": [float(c) for c in self.coef],
@@ -417,7 +418,7 @@ def _lstsq(name: str, y: np.ndarray, cols: dict[str, np.ndarray], cond_max: floa
     if a.size > 3:
         order = np.argsort(a[1:])[::-1][:5] + 1
         peaks = [(float(f[i]), float(a[i])) for i in sorted(order)]
-    return Regression(name, names, coef, cov, r2, cond, n, n_eff, res, float(math.sqrt(rss / n)), fs_hz, peaks)
+    return Regression(name, names, coef, cov, r2, cond, n, n_eff, res, float(math.sqrt(rss / n)), fs_hz, peaks, y)
 
 
 @dataclass
@@ -588,8 +589,9 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
             best = r
     eps = best.options["coulomb_eps_rad_s"]
     dv, sigma_dv, dv_note = dv0, 0.0, "given"
+    profile: dict = {}
     if dv_fixed is None:
-        dv, sigma_dv, dv_note = _dead_volume_profile(calib, lambda v: once(dly, eps, v), opts, i, n_total)
+        dv, sigma_dv, dv_note = _dead_volume_profile(calib, lambda v: once(dly, eps, v), opts, i, n_total, profile)
     best = once(dly, eps, dv)
     # what the profiled nuisances leave uncertain goes into every interval: sigma of the nuisance from the
     # curvature of its profile (delta chi^2 = 1 at the residual's effective sample size), times the slope
@@ -621,6 +623,8 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
         extra += (0.5 * (max(vals) - min(vals))) ** 2
         e.std = math.sqrt(e.std ** 2 + extra)
     best.options["dead_volume_note"] = dv_note
+    if profile:
+        best.options["dead_volume_profile"] = profile
     best.options["nuisance_std"] = {k: v[0] for k, v in spreads.items()}
     _progress(opts, 1.0, "done")
     return best
@@ -644,7 +648,7 @@ def _profile_sigma(lo: Regression, mid: Regression, hi: Regression, h: float, fl
     return max(sigma, floor)
 
 
-def _dead_volume_profile(calib, fit, opts, i0, n_total) -> tuple[float, float, str]:
+def _dead_volume_profile(calib, fit, opts, i0, n_total, profile: dict) -> tuple[float, float, str]:
     """The dead-volume correction dv (m^3), its std and a note, from the profile of the x3 residual.
 
     Why it is identifiable: the hold staircase moves the piston, so V1 = V01 + dv + A1 x_L and V2 change by
@@ -663,6 +667,7 @@ def _dead_volume_profile(calib, fit, opts, i0, n_total) -> tuple[float, float, s
         except IdentificationError:
             runs.append(None)
     rss = np.array([np.inf if r is None else r.hyd.residual_rms ** 2 for r in runs])
+    profile.update(dv_m3=list(grid), rss=[float(x) if np.isfinite(x) else None for x in rss])
     j = int(np.argmin(rss))
     h = grid[1] - grid[0]
     floor = DEAD_VOLUME_FLOOR * vmin

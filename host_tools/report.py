@@ -121,3 +121,91 @@ def write_compare_report(doc: dict, series: dict, out_dir: str) -> str:
     path = os.path.join(out_dir, "report.md")
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path
+
+
+def write_identify_report(res, out_dir: str, nominal: dict | None = None, truth: dict | None = None) -> str:
+    """``boom-bench identify --report DIR``: report.md and its PNGs (fits, residual spectra, the estimates
+    against the data sheet and, on the SIL, the truth; the dead-volume profile). Returns the Markdown path.
+
+    ``res`` is a host_tools.identify.Identification; ``nominal`` the starting calibration (data sheet)."""
+    import numpy as np
+
+    from host_tools import dsp
+    os.makedirs(out_dir, exist_ok=True)
+    lines = [f"# Identification: {res.source}", "",
+             f"{res.duration_s:.1f} s of excitation, equation filter {res.fc_hz:.1f} Hz.", ""]
+    # 1. fits: measured left-hand side against the model, 10 s window, and the residual
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=False)
+    for ax, reg, unit in ((axes[0], res.mech, "rad/s^2"), (axes[1], res.hyd, "N/s")):
+        n = min(reg.residual.size, int(10 * reg.fs_hz))
+        t = np.arange(n) / reg.fs_hz
+        if reg.y is not None:
+            ax.plot(t, reg.y[:n], lw=1.0, label="measured")
+            ax.plot(t, (reg.y - reg.residual)[:n], lw=0.8, ls="--", label="model")
+        ax.plot(t, reg.residual[:n], lw=0.6, color="0.5", label="residual")
+        ax.set_ylabel(unit)
+        ax.set_title(f"{reg.name}: R^2 = {reg.r2:.5f}, cond {reg.cond:.3g}", fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[1].set_xlabel("s (first 10 s of the regression samples)")
+    fig.tight_layout()
+    _save(fig, os.path.join(out_dir, "fits.png"))
+    # 2. residual spectra
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    for reg in (res.mech, res.hyd):
+        f, a = dsp.amplitude_spectrum(reg.residual / max(reg.residual_rms, 1e-300), reg.fs_hz)
+        ax.semilogy(f[1:], a[1:], lw=0.8, label=reg.name)
+    ax.set_xlabel("Hz")
+    ax.set_ylabel("amplitude / RMS")
+    ax.set_title("residual spectra (a peak is a mode the model misses)", fontsize=9)
+    ax.legend(fontsize=7)
+    _save(fig, os.path.join(out_dir, "residual_spectrum.png"))
+    # 3. estimates with their 95 % intervals, relative to the data sheet (and the truth on the SIL)
+    names = [k for k in res.estimates if nominal is None or k in nominal or truth is not None]
+    ref = truth if truth is not None else nominal
+    if ref:
+        names = [k for k in names if k in ref and ref[k]]
+        fig, ax = plt.subplots(figsize=(7, 0.45 * len(names) + 1.2))
+        for i, k in enumerate(names):
+            e = res.estimates[k]
+            lo, hi = e.ci95
+            r = float(ref[k])
+            ax.errorbar([100 * (e.value / r - 1)], [i], xerr=[[100 * (e.value - lo) / abs(r)], [100 * (hi - e.value) / abs(r)]],
+                        fmt="o", color="C3", capsize=3)
+            if truth is not None and nominal is not None and k in nominal and nominal[k]:
+                ax.plot([100 * (float(nominal[k]) / r - 1)], [i], "s", color="0.5", ms=5)
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_yticks(range(len(names)), names)
+        ax.set_xlim(-40, 40)
+        what = "truth" if truth is not None else "data sheet"
+        ax.set_xlabel(f"% against the {what}" + (" (grey: the data sheet)" if truth is not None else ""))
+        ax.set_title("estimates and 95 % intervals (clipped at +-40 %)", fontsize=9)
+        _save(fig, os.path.join(out_dir, "estimates.png"))
+    # 4. dead-volume profile
+    prof = res.options.get("dead_volume_profile")
+    if prof:
+        dv = np.array(prof["dv_m3"]) * 1e6
+        rss = np.array([np.nan if x is None else x for x in prof["rss"]], dtype=float)
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        ax.plot(dv, rss / np.nanmin(rss), "o-", ms=3)
+        ax.axvline(res.options["dead_volume_add_m3"] * 1e6, color="C3", lw=1, label="chosen")
+        ax.set_xlabel("dead-volume correction, cm^3")
+        ax.set_ylabel("x3 RSS / min")
+        ax.legend(fontsize=7)
+        _save(fig, os.path.join(out_dir, "dead_volume.png"))
+    lines += ["| parameter | value | 95 % interval | unit |" + (" true | error |" if truth else ""),
+              "|---|---|---|---|" + ("---|---|" if truth else "")]
+    for k, e in res.estimates.items():
+        lo, hi = e.ci95
+        row = f"| {k} | {e.value:.5g} | {lo:.5g} .. {hi:.5g} | {e.unit} |"
+        if truth:
+            t = truth.get(k)
+            row += (f" {t:.5g} | {100 * (e.value / t - 1):+.2f} % |" if t else " | |")
+        lines.append(row)
+    lines += ["", "![fits](fits.png)", "", "![residual spectra](residual_spectrum.png)", ""]
+    if ref:
+        lines += ["![estimates](estimates.png)", ""]
+    if prof:
+        lines += ["![dead volume](dead_volume.png)", ""]
+    path = os.path.join(out_dir, "report.md")
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path

@@ -113,3 +113,17 @@ def test_cli_argument_errors(capsys):
         bench_main(["identify", "--sil", "--log", "x"])
     assert bench_main(["identify", "--log", "/nonexistent-dir"]) == 3
     assert "not a directory" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_report_writes_plots_and_table(tmp_path):
+    from host_tools.report import write_identify_report
+    res, truth = _run("field", 1)
+    path = write_identify_report(res, str(tmp_path), sil_ident.nominal_params("field"), truth)
+    text = open(path, encoding="utf-8").read()
+    for k in ("theta4", "i_p_kgm2", "kappa"):
+        assert f"| {k} |" in text
+    for png in ("fits.png", "residual_spectrum.png", "estimates.png", "dead_volume.png"):
+        assert (tmp_path / png).stat().st_size > 5000, png
+    assert res.mech.y is not None and res.mech.y.size == res.mech.residual.size
+

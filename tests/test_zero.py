@@ -228,12 +228,21 @@ def null_plant(tmp_path_factory):
     return _plant_file(tmp_path_factory.mktemp("plant"), "lab", valve_null_frac=NULL_FRAC, leakage_m3_s_pa=0.0)
 
 
+def _true_calibration(plant_file: str, path) -> str:
+    """The plant's truth as a calibration file (what identify would give: theta6 carries its leakage)."""
+    from firmware.params import defaults
+    from sim_target.params import load_plant, nominal_calibration
+    calibration.save(str(path), {**defaults(), **nominal_calibration(load_plant(plant_file).truth)})
+    return str(path)
+
+
 @pytest.mark.slow
 def test_sil_valve_ramp_measures_the_null(null_plant, tmp_path):
     d = str(tmp_path / "ramp")
     out = tmp_path / "cal.toml"
-    rc = main(["zero", d, "--sil", "lab", "--valve-ramp", "--plant-file", null_plant, "--out", str(out),
-               "--json", str(tmp_path / "z.json")])
+    start = _true_calibration(null_plant, tmp_path / "true.toml")
+    rc = main(["zero", d, "--sil", "lab", "--valve-ramp", "--plant-file", null_plant, "--calibration", start,
+               "--out", str(out), "--json", str(tmp_path / "z.json")])
     assert rc == 0
     import json
     doc = json.loads((tmp_path / "z.json").read_text())
@@ -243,6 +252,21 @@ def test_sil_valve_ramp_measures_the_null(null_plant, tmp_path):
     assert cal["valve_null_v"] == pytest.approx(NULL_FRAC * 10.0, abs=0.03)
     assert 0.0 <= cal["valve_deadband_v"] < 0.05  # the lab spool is underlapped: no real deadband
     assert doc["items"]["cylinder_zero"]["status"] == "not measured"  # the boom moved: nothing else from it
+
+
+@pytest.mark.slow
+def test_valve_ramp_takes_the_leakage_out_of_the_null(tmp_path):
+    """The lab truth's worn seal: the cylinder stands still at about -0.07 V for a +0.1 V null; with the
+    identified leakage (theta6) in the calibration the ramp reports the spool's null, not the leak."""
+    leaky = _plant_file(tmp_path, "lab", valve_null_frac=NULL_FRAC)
+    start = _true_calibration(leaky, tmp_path / "true.toml")
+    assert main(["zero", str(tmp_path / "ramp"), "--sil", "lab", "--valve-ramp", "--plant-file", leaky,
+                 "--calibration", start, "--out", str(tmp_path / "cal.toml"), "--json", str(tmp_path / "z.json")]) == 0
+    import json
+    it = json.loads((tmp_path / "z.json").read_text())["items"]["valve_null"]
+    assert it["leak_v"] < -0.1                                 # the seal's share of the stand-still command
+    assert abs(it["standstill_v"] - NULL_FRAC * 10.0) > 0.1     # uncorrected, the null would be this far off
+    assert calibration.load(tmp_path / "cal.toml")["valve_null_v"] == pytest.approx(NULL_FRAC * 10.0, abs=0.03)
 
 
 def test_valve_ramp_flag_refuses_a_hold_log(pinned, capsys):
