@@ -34,6 +34,14 @@ SBG_NAME = "imu.sbg"
 SEAM_NAME = "seam.bin"
 META_NAME = "meta.json"
 TEXT_CAN = (".log", ".asc")
+CAN_FORMATS = {"log": "can.log", "asc": "can.asc", "blf": "can.blf"}  # --can-format -> file name
+
+
+def can_name(fmt: str) -> str:
+    """The CAN log's file name for a ``--can-format`` (candump ``log``, Vector ``asc`` or ``blf``)."""
+    if fmt not in CAN_FORMATS:
+        raise ValueError(f"CAN log format {fmt!r}: choose one of {', '.join(CAN_FORMATS)}")
+    return CAN_FORMATS[fmt]
 
 
 def write_json_atomic(path: str, obj) -> None:

@@ -117,11 +117,12 @@ def _restore_sigint(old) -> None:
 
 
 def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, params_path: str | None = None,
-            calibration: dict | None = None, progress=None, sigint: bool = True, faults=None) -> dict:
+            calibration: dict | None = None, progress=None, sigint: bool = True, faults=None,
+            can_name: str = "can.log") -> dict:
     """Run the plan on the lockstep SIL (still platform, real drivers); returns a summary dict."""
     from sim_target import lockstep as L
     cfg = L.RunConfig(scenario, "excite", seed=seed, still=True, log_dir=log_dir, plant_file=params_path,
-                      calibration=calibration, faults=faults or {})
+                      calibration=calibration, faults=faults or {}, log_can_name=can_name)
     max_ticks = int((plan.total_s + 5.0) * 1000)
     with L.Rig(cfg) as rig:
         sess = ExciteSession(rig.core, rig.ops, plan)
@@ -146,7 +147,7 @@ def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, param
 
 
 def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, params: dict,
-            baudrate: int = 921600, progress=None) -> dict:
+            baudrate: int = 921600, progress=None, can_name: str = "can.log") -> dict:
     """Run the plan on a real bus at 1 kHz (App.run_realtime); the recorder is the same LogDir."""
     import serial
 
@@ -165,7 +166,7 @@ def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, 
         core = Core(params, law="excite")
         hal = Hal(bus, port, core.inputs)
         app = App(hal, core)
-        with LogDir(log_dir, meta={"source": "bus", "can": can_config, "serial": serial_port}) as ld:
+        with LogDir(log_dir, can_name=can_name, meta={"source": "bus", "can": can_config, "serial": serial_port}) as ld:
             seam = ld.attach(app, hal, core, law="excite", params=params)
             sess = ExciteSession(core, seam, plan)
             prev = app.on_tick
@@ -225,6 +226,7 @@ def describe(plan: excite.Plan, target: str) -> str:
 
 
 def cmd_excite(args: argparse.Namespace) -> int:
+    from hal.logdir import can_name
     from host_tools.progress import Progress
     try:
         plan = plan_from_args(args)
@@ -250,13 +252,14 @@ def cmd_excite(args: argparse.Namespace) -> int:
     with Progress("excite") as bar:
         if args.sil:
             summary = run_sil(args.sil, plan, args.log_dir, seed=args.seed, params_path=args.params,
-                              calibration=cal, progress=bar)
+                              calibration=cal, progress=bar, can_name=can_name(args.can_format))
         else:
             if cal is None:
                 print("boom-bench excite: a real bus needs --calibration FILE (geometry for the joint angle)",
                       file=sys.stderr)
                 return 2
-            summary = run_bus(args.can, args.serial, plan, args.log_dir, cal, progress=bar)
+            summary = run_bus(args.can, args.serial, plan, args.log_dir, cal, progress=bar,
+                              can_name=can_name(args.can_format))
     print(f"{'completed' if summary['completed'] else 'ABORTED'}: {summary['reason']}; "
           f"log in {args.log_dir}; final mode {summary['mode']}")
     if args.json:
@@ -274,6 +277,8 @@ def register(subparsers) -> None:
     p.add_argument("--serial", metavar="PORT", help="IMU serial port (pyserial URL)")
     p.add_argument("--arm", action="store_true", help="really move the valve (without it: print the plan, exit 2)")
     p.add_argument("--log-dir", default="excite-log", metavar="DIR")
+    p.add_argument("--can-format", choices=("log", "asc", "blf"), default="log",
+                   help="CAN log format: candump text (log, default), Vector ASC or BLF")
     p.add_argument("--kind", choices=excite.KINDS)
     p.add_argument("--duration", type=float, default=60.0, help="excitation seconds (default 60)")
     p.add_argument("--amplitude", type=float, help="excitation amplitude, V")

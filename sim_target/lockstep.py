@@ -71,6 +71,7 @@ class RunConfig:
     arm_at_s: float = 0.3
     still: bool = False  # no platform/terrain excitation (bench identification on a still platform)
     log_dir: str | None = None  # record the run (hal.logdir.LogDir: can.log, imu.sbg, seam.bin, meta.json)
+    log_can_name: str = "can.log"  # the CAN log's name; its extension picks the writer (.log, .asc, .blf)
     pump_off: bool = False  # pump off, chambers vented (Plant.depressurise): zeroing the pressure transducers
 
 
@@ -164,8 +165,9 @@ class Rig:
             self.logdir = None
             if cfg.log_dir is not None:
                 from hal.logdir import LogDir
-                self.logdir = LogDir(cfg.log_dir, meta={"scenario": cfg.scenario, "seed": cfg.seed,
-                                                        "controller": cfg.controller, "source": "lockstep"})
+                self.logdir = LogDir(cfg.log_dir, can_name=cfg.log_can_name,
+                                     meta={"scenario": cfg.scenario, "seed": cfg.seed,
+                                           "controller": cfg.controller, "source": "lockstep"})
                 self._closers.insert(0, self.logdir.close)
                 self.ops = self.logdir.attach(self.app, self.hal, self.core, law=law, params=params,
                                               reference={"kind": sc.reference, "args": dict(sc.reference_args)})

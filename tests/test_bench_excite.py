@@ -8,6 +8,7 @@ import os
 import signal
 
 import can
+import pytest
 
 from firmware import seamlog
 from host_tools import bench_excite as B
@@ -66,3 +67,15 @@ def test_completed_run_replays_exactly(tmp_path):
     assert abs(arr["u_v"]).max() > 0.5 * plan.amplitude_v
     r = replay(log)
     assert r["exact"], r["first_mismatches"]
+
+
+@pytest.mark.parametrize("fmt", ["asc", "blf"])
+def test_can_log_format_is_chosen_and_decodes(fmt, tmp_path, capsys):
+    from host_tools.cli import decode_file
+    d = tmp_path / "run"
+    assert main(["excite", "--sil", "lab", "--arm", "--duration", "1.5", "--log-dir", str(d), "--can-format", fmt,
+                 "--json", str(tmp_path / "s.json")]) == 0
+    path = d / f"can.{fmt}"
+    assert path.exists() and not (d / "can.log").exists()
+    stats = decode_file(str(path))["stats"]
+    assert stats["decoded"] > 1000 and stats["unknown"] == 0, stats
