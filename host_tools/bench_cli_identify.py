@@ -40,6 +40,13 @@ def calibration_from(base: dict[str, float], res: ident.Identification, levant_s
             notes[k] = f"identified {v:.4g} outside {spec.lo}..{spec.hi}; clamped"
             v = min(max(v, spec.lo), spec.hi)
         out[k] = v
+    # the chamber volumes theta4..6 were identified with (eq. 6-7: the law uses beta_e / V, so theta5 with
+    # the data-sheet volume would put the dead-volume error back into the controller)
+    dv = float(res.options.get("dead_volume_add_m3") or 0.0)
+    if dv:
+        for k in ("v01_m3", "v02_m3"):
+            out[k] = float(base[k]) + dv
+        notes["dead_volume"] = f"v01_m3/v02_m3 corrected by {dv * 1e6:+.2f} cm^3 (identified)"
     # Levant bounds from the residual disturbance (still platform: a floor keeps field disturbances in view)
     l1 = max(levant_safety * res.disturbance["d1_ddot_max_rad_s4"], PARAM_TABLE["ftdo_l1"].default)
     l2 = max(levant_safety * res.disturbance["d2_dot_max_per_m_s4"], PARAM_TABLE["ftdo_l2"].default)
@@ -191,7 +198,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         os.makedirs(args.save_signals, exist_ok=True)
         np.savez(os.path.join(args.save_signals, "signals.npz"),
                  **{k: getattr(rec, k) for k in ("t_s", *ident.CHANNELS)}, **({"spool": rec.spool} if rec.spool is not None else {}))
-    res = ident.identify(rec, base, ident.Options(progress=True, fc_hz=args.fc))
+    dv = None if args.dead_volume_cm3 is None else args.dead_volume_cm3 * 1e-6
+    res = ident.identify(rec, base, ident.Options(progress=True, fc_hz=args.fc, dead_volume_add_m3=dv))
     doc = res.to_json(truth)
     cal, rep = calibration_from(base, res)
     doc["calibration"] = rep
@@ -257,6 +265,9 @@ def register(subparsers) -> None:
     p.add_argument("--log-dir", metavar="DIR", help="with --sil: keep the excitation log here (default: a temp dir)")
     p.add_argument("--duration", type=float, default=60.0, help="with --sil: excitation seconds (default 60)")
     p.add_argument("--fc", type=float, default=None, help="equation filter cut-off, Hz (default: automatic)")
+    p.add_argument("--dead-volume-cm3", type=float, default=None, metavar="CM3",
+                   help="a measured correction to both chamber volumes against the data sheet, cm^3 (default: "
+                        "profiled from the recording)")
     p.add_argument("--out", metavar="FILE", help="write the identified calibration TOML here")
     p.add_argument("--save-signals", metavar="DIR", help="also write the recording as DIR/signals.npz")
     p.add_argument("--json", metavar="PATH")

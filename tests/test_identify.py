@@ -127,3 +127,21 @@ def test_report_writes_plots_and_table(tmp_path):
         assert (tmp_path / png).stat().st_size > 5000, png
     assert res.mech.y is not None and res.mech.y.size == res.mech.residual.size
 
+
+
+@pytest.mark.slow
+def test_calibration_carries_the_identified_chamber_volumes():
+    """theta5 = beta_e / I_P is identified against V + dv; the law uses theta5 with the calibration's V, so
+    the calibration must carry V + dv (else the dead-volume error returns in beta_e / V)."""
+    from firmware.params import defaults
+    from host_tools.bench_cli_identify import calibration_from
+    res, truth = _run("lab", 1)
+    base = {**defaults(), **sil_ident.nominal_params("lab")}
+    cal, rep = calibration_from(base, res)
+    dv = res.options["dead_volume_add_m3"]
+    assert dv > 2e-6 and "dead_volume" in rep["notes"]
+    for k in ("v01_m3", "v02_m3"):
+        assert cal[k] == pytest.approx(base[k] + dv)
+    from sim_target.params import load_plant, nominal_calibration
+    true_v = nominal_calibration(load_plant("lab").truth)
+    assert cal["v01_m3"] == pytest.approx(true_v["v01_m3"], rel=0.02)
