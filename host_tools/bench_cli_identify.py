@@ -142,10 +142,7 @@ def sil_zero_pressures(scenario: str, seed: int, log_dir: str, params_path: str 
     """``boom-bench zero --sil --pump-off``: the pressure-transducer offsets of this rig (vented, pinned)."""
     from firmware import seamlog
     from host_tools import bench_zero
-    if params_path:
-        raise ident.IdentificationError("--params with --sil: the pump-off zero runs on the scenario's plant only; "
-                                        "zero the plant file's rig with boom-bench zero and pass --calibration")
-    bench_zero.record_hold_sil(log_dir, scenario, seed=seed, duration_s=3.0, pump_off=True)
+    bench_zero.record_hold_sil(log_dir, scenario, seed=seed, duration_s=3.0, pump_off=True, plant_file=params_path)
     res = bench_zero.zero(seamlog.read(os.path.join(log_dir, "seam.bin")), pump_off=True)
     return {it["param"]: float(it["value"]) for it in res["items"].values()
             if it.get("status") == "measured" and it.get("param") in ("p_a_offset_pa", "p_b_offset_pa")}
@@ -163,9 +160,9 @@ def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None =
     plan = sil_ident.default_plan(scenario, seed, duration_s=duration_s)
     cal = None
     offsets: dict[str, float] = {}
-    if zero_pressures and not params_path:
-        offsets = sil_zero_pressures(scenario, seed, os.path.join(log_dir, "zero"))
-        cal = {**defaults(), **nominal_calibration(load_plant(scenario).nominal), **offsets}
+    if zero_pressures:
+        offsets = sil_zero_pressures(scenario, seed, os.path.join(log_dir, "zero"), params_path)
+        cal = {**defaults(), **nominal_calibration(load_plant(params_path or scenario).nominal), **offsets}
     with Progress("sil excite", enabled=None if progress else False) as bar:
         out = bench_excite.run_sil(scenario, plan, log_dir, seed=seed, params_path=params_path, calibration=cal,
                                    progress=bar)

@@ -268,7 +268,8 @@ def apply(base: dict[str, float], result: dict) -> dict[str, float]:
 
 
 def record_hold_sil(log_dir: str, scenario: str = "lab", seed: int = 1, duration_s: float = 3.0,
-                    inject: dict[str, float] | None = None, pump_off: bool = False) -> dict:
+                    inject: dict[str, float] | None = None, pump_off: bool = False,
+                    plant_file: str | None = None) -> dict:
     """Record a 'boom pinned level at rest' log on the lockstep SIL; returns the plant's truth at the end.
 
     ``pump_off``: supply and chambers at 0 Pa (``Plant.depressurise``), the state for zeroing the pressure
@@ -277,7 +278,8 @@ def record_hold_sil(log_dir: str, scenario: str = "lab", seed: int = 1, duration
     from sim_target import lockstep as L
     from sim_target.faults import FaultKnob
     faults = {ch: FaultKnob("wrong", 0.0, math.inf, float(v)) for ch, v in (inject or {}).items()}
-    cfg = L.RunConfig(scenario, "rigid", seed=seed, still=True, log_dir=log_dir, faults=faults, pump_off=pump_off)
+    cfg = L.RunConfig(scenario, "rigid", seed=seed, still=True, log_dir=log_dir, faults=faults, pump_off=pump_off,
+                      plant_file=plant_file)
     with L.Rig(cfg) as rig:
         for _ in range(int(round(duration_s * 1000))):
             rig.step()
@@ -396,7 +398,7 @@ def cmd_zero(args: argparse.Namespace) -> int:
                                                                 else ""), file=sys.stderr)
         elif args.sil:
             truth = record_hold_sil(args.log, args.sil, args.seed, args.hold_s, _inject(args.inject),
-                                    pump_off=args.pump_off)
+                                    pump_off=args.pump_off, plant_file=args.plant_file)
             print(f"boom-bench zero: recorded {args.hold_s:.1f} s of the boom pinned level on sil:{args.sil} "
                   f"{'(pump off) ' if args.pump_off else ''}into {args.log}", file=sys.stderr)
             if heights is None and args.known_height_from_truth:
