@@ -11,15 +11,28 @@ from host_tools.bench_cli_identify import main as bench_main
 _CACHE: dict = {}
 
 
+RUNS = [(sc, sd) for sc in ("field", "lab") for sd in (1, 2, 3)]
+
+
+def _one(key):
+    scenario, seed = key
+    rec, truth = sil_ident.simulate_direct(scenario, seed)
+    # the pressure offsets as a pump-off zero measures them (tests/test_zero.py: within 1 kPa)
+    cal = {**sil_ident.nominal_params(scenario), "p_a_offset_pa": truth["p_a_offset_pa"],
+           "p_b_offset_pa": truth["p_b_offset_pa"]}
+    return key, (identify.identify(rec, cal), truth)
+
+
 def _run(scenario, seed):
-    key = (scenario, seed)
-    if key not in _CACHE:
-        rec, truth = sil_ident.simulate_direct(scenario, seed)
-        # the pressure offsets as a pump-off zero measures them (tests/test_zero.py: within 1 kPa)
-        cal = {**sil_ident.nominal_params(scenario), "p_a_offset_pa": truth["p_a_offset_pa"],
-               "p_b_offset_pa": truth["p_b_offset_pa"]}
-        _CACHE[key] = (identify.identify(rec, cal), truth)
-    return _CACHE[key]
+    if (scenario, seed) not in _CACHE:
+        # deterministic and independent: two forked workers halve the wall time (as host_tools.compare)
+        import multiprocessing as mp
+        todo = [k for k in RUNS if k not in _CACHE]
+        with mp.get_context("fork").Pool(2) as pool:
+            _CACHE.update(pool.map(_one, todo))
+            pool.close()
+            pool.join()
+    return _CACHE[(scenario, seed)]
 
 
 @pytest.mark.slow

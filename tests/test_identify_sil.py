@@ -9,6 +9,7 @@ Then: NRCDC on the identified calibration within 1.1x of its Me on the true para
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 
 import pytest
@@ -18,21 +19,45 @@ from host_tools import sil_ident
 from host_tools.bench_cli_identify import calibration_from, recording_from_seam, sil_excite
 
 _CACHE: dict = {}
+RUNS = [("lab", 1), ("lab", 2), ("lab", 3), ("field", 1), ("field", 2), ("field", 3)]
+
+
+def _one(args):
+    """zero --pump-off, excite, identify: one (scenario, seed); runs in a forked worker."""
+    scenario, seed, tmp = args
+    from firmware.params import defaults
+    from sim_target.params import load_plant
+    d = os.path.join(tmp, f"{scenario}-{seed}")
+    s = sil_excite(scenario, seed, d, progress=False)
+    assert s["completed"], s
+    rec, base = recording_from_seam(os.path.join(d, "seam.bin"))
+    base = {**defaults(), **base}
+    res = ident.identify(rec, base)
+    return (scenario, seed), (res, sil_ident.true_params(load_plant(scenario).truth), base)
+
+
+def _pool(fn, items):
+    # the runs are deterministic and independent (own bus, pty and plant), so two cores halve the wall
+    # time; fork, not spawn (no resource tracker left behind), as host_tools.compare does
+    ctx = mp.get_context("fork")
+    with ctx.Pool(min(2, len(items))) as pool:
+        out = pool.map(fn, items)
+        pool.close()
+        pool.join()
+    return out
 
 
 def _run(scenario, seed, tmp):
-    key = (scenario, seed)
-    if key not in _CACHE:
-        from firmware.params import defaults
-        from sim_target.params import load_plant
-        d = os.path.join(tmp, f"{scenario}-{seed}")
-        s = sil_excite(scenario, seed, d, progress=False)
-        assert s["completed"], s
-        rec, base = recording_from_seam(os.path.join(d, "seam.bin"))
-        base = {**defaults(), **base}
-        res = ident.identify(rec, base)
-        _CACHE[key] = (res, sil_ident.true_params(load_plant(scenario).truth), base)
-    return _CACHE[key]
+    if (scenario, seed) not in _CACHE:
+        todo = [(sc, sd, tmp) for sc, sd in RUNS if (sc, sd) not in _CACHE]
+        _CACHE.update(_pool(_one, todo))
+    return _CACHE[(scenario, seed)]
+
+
+def _me(args):
+    from sim_target import lockstep as L
+    scenario, cal = args
+    return L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=cal)).summary()["metrics"]["Me_deg"]
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +66,7 @@ def tmp(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario,seed", [("lab", 1), ("lab", 2), ("lab", 3), ("field", 1), ("field", 2), ("field", 3)])
+@pytest.mark.parametrize("scenario,seed", RUNS)
 def test_theta4_theta5_within_5_percent(scenario, seed, tmp):
     res, truth, _ = _run(scenario, seed, tmp)
     for k in ("theta4", "theta5"):
@@ -75,11 +100,9 @@ def test_pressure_offsets_come_from_the_pump_off_zero(tmp):
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["lab", "field"])
 def test_nrcdc_on_identified_calibration_within_1p1_of_true(scenario, tmp):
-    from sim_target import lockstep as L
     from sim_target.params import load_plant, nominal_calibration
     res, _, base = _run(scenario, 1, tmp)
     cal, _ = calibration_from(base, res)
     true_cal = {**base, **nominal_calibration(load_plant(scenario).truth)}
-    me_id = L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=cal)).summary()["metrics"]["Me_deg"]
-    me_true = L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=true_cal)).summary()["metrics"]["Me_deg"]
+    me_id, me_true = _pool(_me, [(scenario, cal), (scenario, true_cal)])
     assert me_id <= 1.1 * me_true, (me_id, me_true)
