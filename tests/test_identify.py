@@ -158,3 +158,20 @@ def test_calibration_carries_the_identified_chamber_volumes():
     from sim_target.params import load_plant, nominal_calibration
     true_v = nominal_calibration(load_plant("lab").truth)
     assert cal["v01_m3"] == pytest.approx(true_v["v01_m3"], rel=0.02)
+
+
+@pytest.mark.slow
+def test_valve_without_spool_feedback_is_profiled():
+    """No spool reports: the 12 Hz field valve's lag is profiled on the x3 residual (taking the command as
+    the flow put theta4 77 % low)."""
+    import dataclasses
+    rec, truth = sil_ident.simulate_direct("field", 1)
+    rec = dataclasses.replace(rec, spool=None, spool_samples=None,
+                              interp_period_s={k: v for k, v in rec.interp_period_s.items() if k != "spool"})
+    cal = {**sil_ident.nominal_params("field"), "p_a_offset_pa": truth["p_a_offset_pa"],
+           "p_b_offset_pa": truth["p_b_offset_pa"]}
+    res = identify.identify(rec, cal)
+    sm = res.options["spool_model"]
+    assert sm["used"] and sm["freq_hz"] == pytest.approx(12.0, rel=0.1) and sm["damping"] == pytest.approx(0.8, abs=0.1)
+    for k in ("theta4", "theta5"):
+        assert res.estimates[k].value == pytest.approx(truth[k], rel=0.05), k
