@@ -38,7 +38,7 @@ from firmware.laws import LAW_NAMES
 from firmware.records import Mode, ValveCommand
 from hal.bus import BusConfigError, open_bus
 from hal.hal import Hal
-from hal.logdir import LogDir, can_name, write_json_atomic
+from hal.logdir import CAN_FORMATS, LogDir, can_name, write_json_atomic
 
 REFERENCES = {  # the SIL scenarios' references (sim_target.scenarios), so a bench run matches `serve`
     "lab": ("sine", {"amplitude_rad": 0.05, "freq_rad_s": 1.0}),
@@ -157,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--arm", action="store_true", help="request ACTIVE once the inputs are fresh")
     r.add_argument("--log", metavar="DIR", help="record the run: can.log, imu.sbg, seam.bin, meta.json "
                    "(hal.logdir; `boom-bench replay DIR` re-runs the core over it)")
-    r.add_argument("--can-format", choices=("log", "asc", "blf"), default="log",
+    r.add_argument("--can-format", choices=tuple(CAN_FORMATS), default="log",
                    help="CAN log format with --log: candump text (log, default), Vector ASC or BLF")
     r.add_argument("--stats-json", metavar="PATH", help="also write the end-of-run summary here")
     r.add_argument("--spin-us", type=int, default=200,

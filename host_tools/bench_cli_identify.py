@@ -16,7 +16,6 @@ own sensor models) into ``--log-dir`` and then identifies from that log alone.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -217,7 +216,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         print(f"boom-bench identify: wrote {write_identify_report(res, args.report, base, truth)}", file=sys.stderr)
     if args.json:
         from host_tools.cli import write_json
-        write_json(json.loads(json.dumps(doc, default=_jsonable)), args.json)
+        write_json(doc, args.json)
     return 0
 
 
@@ -242,12 +241,6 @@ def nuisance_line(o: dict) -> str:
     if o.get("gyro_noise_std_rad_s"):
         parts.append(f"gyro noise {math.degrees(o['gyro_noise_std_rad_s']):.3f} deg/s")
     return "chosen: " + "; ".join(parts)
-
-
-def _jsonable(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    return None
 
 
 def register(subparsers) -> None:

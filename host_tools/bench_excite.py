@@ -23,6 +23,7 @@ import signal
 import sys
 
 from firmware.records import Mode
+from hal.logdir import CAN_FORMATS, can_name
 from host_tools import excite
 
 DEG = math.pi / 180.0
@@ -226,7 +227,6 @@ def describe(plan: excite.Plan, target: str) -> str:
 
 
 def cmd_excite(args: argparse.Namespace) -> int:
-    from hal.logdir import can_name
     from host_tools.progress import Progress
     try:
         plan = plan_from_args(args)
@@ -277,7 +277,7 @@ def register(subparsers) -> None:
     p.add_argument("--serial", metavar="PORT", help="IMU serial port (pyserial URL)")
     p.add_argument("--arm", action="store_true", help="really move the valve (without it: print the plan, exit 2)")
     p.add_argument("--log-dir", default="excite-log", metavar="DIR")
-    p.add_argument("--can-format", choices=("log", "asc", "blf"), default="log",
+    p.add_argument("--can-format", choices=tuple(CAN_FORMATS), default="log",
                    help="CAN log format: candump text (log, default), Vector ASC or BLF")
     p.add_argument("--kind", choices=excite.KINDS)
     p.add_argument("--duration", type=float, default=60.0, help="excitation seconds (default 60)")

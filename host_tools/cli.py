@@ -122,13 +122,15 @@ def write_csv(result: dict, out) -> None:
 
 
 def _json_safe(obj):
+    if hasattr(obj, "dtype") and hasattr(obj, "tolist"):  # numpy scalars and arrays
+        obj = obj.tolist()
     if isinstance(obj, float) and obj != obj:
         return None
     if isinstance(obj, float) and obj in (float("inf"), float("-inf")):
         return None
     if isinstance(obj, dict):
         return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list):
+    if isinstance(obj, (list, tuple)):
         return [_json_safe(v) for v in obj]
     return obj
 

@@ -87,6 +87,7 @@ if the joint rate or the valve command barely moved.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from collections.abc import Mapping
@@ -259,11 +260,12 @@ def _lag2(u: np.ndarray, dt_s: float, w: float, z: float, tau: float, spec: np.n
 SPOOL_FREQ_GRID_HZ = (3.0, 5.0, 8.0, 12.0, 20.0, 35.0, 60.0, 100.0)
 SPOOL_DAMPING_GRID = (0.5, 0.75, 1.0)
 SPOOL_DELAY_GRID_S = (0.0, 1e-3, 2e-3, 4e-3)
+SPOOL_FIT_EVALS = 80        # Nelder-Mead evaluations against the spool reports
 SPOOL_PROFILE_EVALS = 120   # Nelder-Mead evaluations of the x3 residual (no spool feedback)
 
 
 def fit_spool_model(t_s: np.ndarray, u_frac: np.ndarray, samples: tuple[np.ndarray, np.ndarray]) -> SpoolModel:
-    """Least-squares (grid, then coordinate descent) fit of :class:`SpoolModel` to the spool reports."""
+    """Least-squares fit of :class:`SpoolModel` to the spool reports (``_minimise_lag2``)."""
     ts, vs = samples
     inside = (ts >= t_s[0]) & (ts <= t_s[-1])
     ts, vs = ts[inside], vs[inside]
@@ -277,26 +279,26 @@ def fit_spool_model(t_s: np.ndarray, u_frac: np.ndarray, samples: tuple[np.ndarr
         e = np.interp(ts, t_s, y) - vs
         return float(np.mean(e * e))
 
-    best = min((cost(2 * math.pi * f, z, tau), 2 * math.pi * f, z, tau) for f in SPOOL_FREQ_GRID_HZ
-                for z in SPOOL_DAMPING_GRID for tau in SPOOL_DELAY_GRID_S)
-    c, w, z, tau = best
-    step = [0.25 * w, 0.1, 0.5e-3]
-    for _ in range(30):
-        improved = False
-        for i in range(3):
-            for sgn in (1.0, -1.0):
-                q = [w, z, tau]
-                q[i] += sgn * step[i]
-                if q[0] <= 0 or q[1] < 0.05 or q[2] < 0:
-                    continue
-                cq = cost(*q)
-                if cq < c:
-                    c, (w, z, tau), improved = cq, q, True
-        if not improved:
-            step = [x * 0.5 for x in step]
-            if step[2] < 2e-5:
-                break
+    w, z, tau, c = _minimise_lag2(cost, SPOOL_DAMPING_GRID, SPOOL_DELAY_GRID_S, SPOOL_FIT_EVALS)
     return SpoolModel(w / (2 * math.pi), z, tau, math.sqrt(c), int(ts.size))
+
+
+def _minimise_lag2(cost, dampings, delays, evals: int) -> tuple[float, float, float, float]:
+    """(w rad/s, damping, delay s, cost) of the best 2nd-order lag: a grid (SPOOL_FREQ_GRID_HZ x dampings x
+    delays), then Nelder-Mead in (ln freq, damping, delay ms). Coordinate descent stalled in the narrow
+    delay valley (1 ms is 10 % on theta4), where the simplex does not."""
+    c0, w0, z0, t0 = min((cost(2 * math.pi * f, z, tau), 2 * math.pi * f, z, tau) for f in SPOOL_FREQ_GRID_HZ
+                         for z in dampings for tau in delays)
+
+    def cost_p(p: np.ndarray) -> float:
+        if not (0.05 <= p[1] <= 3.0 and 0.0 <= p[2] <= 20.0):
+            return math.inf
+        return cost(2 * math.pi * math.exp(p[0]), float(p[1]), float(p[2]) * 1e-3)
+    p, c = _nelder_mead(cost_p, np.array([math.log(w0 / (2 * math.pi)), z0, t0 * 1e3]), np.array([0.3, 0.15, 1.0]),
+                        evals)
+    if not c < c0:
+        return w0, z0, t0, c0
+    return 2 * math.pi * math.exp(p[0]), float(p[1]), float(p[2]) * 1e-3, c
 
 
 def _nelder_mead(f, x0: np.ndarray, step: np.ndarray, max_evals: int) -> tuple[np.ndarray, float]:
@@ -558,7 +560,6 @@ def _prepare(rec: Recording, calib: Mapping[str, float], opts: Options) -> _Prep
         # the model is kept only if it explains the chamber dynamics better than the interpolated reports:
         # a spool faster than the reports' Nyquist rate (lab valve: 60 Hz against 50 Hz) is not identifiable
         # from them, and a wrong spool phase costs more than the interpolation does (1 ms is 10 % on theta4)
-        import dataclasses
         probe = dataclasses.replace(opts, imu_delay_s=0.0, coulomb_eps_rad_s=2e-3, dead_volume_add_m3=0.0,
                                     eiv=False, progress=False)
         with_model = dataclasses.replace(prep, u_eff_v=u_model, spool=spool, gyro_noise_unit=[], cache={})
@@ -581,7 +582,6 @@ def _profile_spool_model(rec: Recording, prep: _Prepared, calib: Mapping[str, fl
     """A valve without spool feedback: the flow follows the spool, not the command (the field valve lags by
     13 ms), and treating them as one put theta4 77 % low. So the spool model is profiled on the x3
     residual itself (grid, then coordinate descent), and kept if it beats the bare command."""
-    import dataclasses
     probe = dataclasses.replace(opts, imu_delay_s=0.0, coulomb_eps_rad_s=2e-3, dead_volume_add_m3=0.0,
                                 eiv=False, progress=False)
     u_frac = rec.u_v / u_max
@@ -599,15 +599,7 @@ def _profile_spool_model(rec: Recording, prep: _Prepared, calib: Mapping[str, fl
         bare = float(_identify_once(rec, base, calib, probe, hyd_only=True).residual_rms)
     except IdentificationError:
         return prep
-    def cost_p(p: np.ndarray) -> float:   # p = (ln freq_hz, damping, delay_ms)
-        if not (0.05 <= p[1] <= 3.0 and 0.0 <= p[2] <= 20.0):
-            return math.inf
-        return cost(2 * math.pi * math.exp(p[0]), float(p[1]), float(p[2]) * 1e-3)
-    c0, w0, z0, t0 = min((cost(2 * math.pi * f, z, tau), 2 * math.pi * f, z, tau) for f in SPOOL_FREQ_GRID_HZ
-                         for z in (0.6, 0.9) for tau in (0.0, 2e-3))
-    p, c = _nelder_mead(cost_p, np.array([math.log(w0 / (2 * math.pi)), z0, t0 * 1e3]), np.array([0.3, 0.15, 1.0]),
-                        SPOOL_PROFILE_EVALS)
-    w, z, tau = 2 * math.pi * math.exp(p[0]), float(p[1]), float(p[2]) * 1e-3
+    w, z, tau, c = _minimise_lag2(cost, (0.6, 0.9), (0.0, 2e-3), SPOOL_PROFILE_EVALS)
     model = SpoolModel(w / (2 * math.pi), z, tau, math.nan, 0, c / bare)
     out = dataclasses.replace(prep, spool_fit=model, cache={})
     if c < bare:
@@ -623,7 +615,6 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
     friction shape v/(|v| + eps) (eps = 0 means the controller's arctan shape), both on the x2 residual;
     and the dead-volume correction on the x3 residual (:func:`_dead_volume_profile`).
     """
-    import dataclasses
     opts = opts or Options()
     quiet = dataclasses.replace(opts, progress=False)
     _progress(opts, 0.0, "spool model, noise")
