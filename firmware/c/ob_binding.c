@@ -1,0 +1,141 @@
+/* Host-side accessors for the Python binding (firmware/ccore.py); not part of a target build.
+ * The core struct stays opaque to Python: it is allocated by size and read through these. */
+#include <stddef.h>
+
+#include "ob_core.h"
+
+uint32_t ob_b_sizeof_core(void);
+uint32_t ob_b_sizeof(int16_t which);
+ob_inputs_t *ob_b_inputs(ob_core_t *c);
+ob_command_t *ob_b_command(ob_core_t *c);
+ob_telemetry_t *ob_b_telemetry(ob_core_t *c);
+ob_params_t *ob_b_params(ob_core_t *c);
+ob_law_t *ob_b_law(ob_core_t *c);
+uint16_t ob_b_mode(const ob_core_t *c);
+uint32_t ob_b_faults(const ob_core_t *c);
+uint32_t ob_b_latched(const ob_core_t *c);
+int16_t ob_b_arm_reason(const ob_core_t *c);
+float ob_b_gain_min_eig(const ob_core_t *c);
+float ob_b_u_prev(const ob_core_t *c);
+float ob_b_u_max(const ob_core_t *c);
+uint32_t ob_b_last_now_us(const ob_core_t *c);
+int32_t ob_b_excite(const ob_core_t *c, int16_t what);
+void ob_b_tick_n(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, float *u_out);
+
+uint32_t ob_b_sizeof_core(void)
+{
+    return (uint32_t)sizeof(ob_core_t);
+}
+
+uint32_t ob_b_sizeof(int16_t which)
+{
+    switch (which) {
+    case 0:
+        return (uint32_t)sizeof(ob_inputs_t);
+    case 1:
+        return (uint32_t)sizeof(ob_command_t);
+    case 2:
+        return (uint32_t)sizeof(ob_telemetry_t);
+    case 3:
+        return (uint32_t)sizeof(ob_params_t);
+    case 4:
+        return (uint32_t)offsetof(ob_inputs_t, link);
+    case 5:
+        return (uint32_t)offsetof(ob_telemetry_t, tick_count);
+    default:
+        return 0;
+    }
+}
+
+ob_inputs_t *ob_b_inputs(ob_core_t *c)
+{
+    return &c->inputs;
+}
+
+ob_command_t *ob_b_command(ob_core_t *c)
+{
+    return &c->command;
+}
+
+ob_telemetry_t *ob_b_telemetry(ob_core_t *c)
+{
+    return &c->telemetry;
+}
+
+ob_params_t *ob_b_params(ob_core_t *c)
+{
+    return &c->p;
+}
+
+ob_law_t *ob_b_law(ob_core_t *c)
+{
+    return &c->law;
+}
+
+uint16_t ob_b_mode(const ob_core_t *c)
+{
+    return c->sup.mode;
+}
+
+uint32_t ob_b_faults(const ob_core_t *c)
+{
+    return c->sup.faults;
+}
+
+uint32_t ob_b_latched(const ob_core_t *c)
+{
+    return c->sup.latched;
+}
+
+int16_t ob_b_arm_reason(const ob_core_t *c)
+{
+    return c->sup.arm_reason;
+}
+
+float ob_b_gain_min_eig(const ob_core_t *c)
+{
+    return c->gain_min_eig;
+}
+
+float ob_b_u_prev(const ob_core_t *c)
+{
+    return c->u_prev;
+}
+
+float ob_b_u_max(const ob_core_t *c)
+{
+    return c->u_max;
+}
+
+uint32_t ob_b_last_now_us(const ob_core_t *c)
+{
+    return c->last_now_us;
+}
+
+int32_t ob_b_excite(const ob_core_t *c, int16_t what)
+{
+    const ob_excite_t *x = &c->law.ex;
+    switch (what) {
+    case 0:
+        return x->k;
+    case 1:
+        return x->settle;
+    case 2:
+        return x->run;
+    case 3:
+        return x->done ? 1 : 0;
+    default:
+        return 0;
+    }
+}
+
+/* n ticks over a prepared input array, 1 ms apart (the raw C tick-time bench) */
+void ob_b_tick_n(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, float *u_out)
+{
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        c->inputs = inputs[i];
+        ob_core_tick(c, now0_us + 1000u * i);
+        u_out[i] = c->command.u_v;
+    }
+}

@@ -1,0 +1,314 @@
+/* core.py: the tick in design.md's fixed order, configuration, operator requests.
+ *
+ * 1 supervisor check_inputs  2 estimation  3 supervisor check_estimates  4 reference  5 observers correct
+ * 6 law  7 saturation + rate limit + mode override  8 observers store  9 command shaping + telemetry.
+ */
+#include "ob_core.h"
+
+const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS] = OB_PARAM_SPECS_INIT;
+
+void ob_params_defaults(ob_params_t *p)
+{
+    float *v = (float *)(void *)p; /* ob_params_t is OB_N_PARAMS floats, in table order */
+    int16_t i;
+    for (i = 0; i < OB_N_PARAMS; i++) {
+        v[i] = OB_PARAM_SPECS[i].def;
+    }
+}
+
+int16_t ob_params_validate(const ob_params_t *p)
+{
+    const float *v = (const float *)(const void *)p;
+    int16_t i;
+    for (i = 0; i < OB_N_PARAMS; i++) {
+        float x = v[i];
+        if (!ob_isfinite(x) || !(x >= OB_PARAM_SPECS[i].lo && x <= OB_PARAM_SPECS[i].hi)) {
+            return i;
+        }
+    }
+    return -1;
+}
+
+/* m2 of eq. 16 while no law runs (keeps the D1 observer consistent in STANDBY) */
+static float m2_idle(const ob_core_t *c)
+{
+    const ob_estimator_t *e = &c->est;
+    return e->g1 * e->x3 - c->p.theta1 * e->beta - c->p.theta2 * e->beta_dot;
+}
+
+static bool is_active(uint16_t m)
+{
+    return m == OB_MODE_ACTIVE || m == OB_MODE_DEGRADED;
+}
+
+void ob_core_init(ob_core_t *c, int16_t law)
+{
+    ob_params_t p;
+    ob_sample_t *s = &c->inputs.stroke_m;
+    int16_t i;
+    c->law_name = law;
+    /* Inputs() defaults: stroke 0.09 m, tips 0.5 m, others 0, no data */
+    for (i = 0; i < 8; i++) {
+        s[i].value = 0.0f;
+        s[i].t_us = 0;
+        s[i].status = OB_ST_NO_DATA;
+        s[i].count = 0;
+    }
+    c->inputs.stroke_m.value = 0.09f;
+    c->inputs.tip_left_m.value = 0.5f;
+    c->inputs.tip_right_m.value = 0.5f;
+    c->inputs.link.bus_off = false;
+    c->inputs.link.error_frames = 0;
+    c->inputs.link.send_failures = 0;
+    c->inputs.link.e2e_errors = 0;
+    c->inputs.link.wrong_dlc = 0;
+    c->inputs.link.unknown_ids = 0;
+    c->inputs.link.serial_crc_errors = 0;
+    c->inputs.link.serial_bytes_dropped = 0;
+    c->inputs.link.valve_fault = false;
+    c->inputs.link.valve_enabled = false;
+    c->command.u_v = 0.0f;
+    c->command.enable = false;
+    c->command.t_us = 0;
+    c->telemetry.t_us = 0;
+    c->telemetry.mode = OB_MODE_INIT;
+    c->telemetry.faults = 0;
+    c->telemetry.beta_rad = c->telemetry.vartheta_rad = c->telemetry.zeta_rad = 0.0f;
+    c->telemetry.zeta_dot_rad_s = c->telemetry.x1d_rad = c->telemetry.x3 = 0.0f;
+    c->telemetry.d1_hat = c->telemetry.d2_hat = c->telemetry.u_v = 0.0f;
+    c->telemetry.saturated = false;
+    c->telemetry.ground_angle_rad = 0.0f;
+    c->telemetry.tick_count = 0;
+    c->u_prev = 0.0f;
+    c->tick_count = 0;
+    c->last_now_us = 0;
+    ob_params_defaults(&p);
+    c->p = p;
+    ob_estimator_init(&c->est, &p);
+    ob_reference_init(&c->ref, &p);
+    ob_observers_init(&c->obs, &p, true);
+    ob_supervisor_init(&c->sup, &p);
+    ob_law_init(&c->law, law, &p);
+    ob_law_init(&c->fallback, OB_LAW_VFPI, &p);
+    c->params_invalid = false;
+    c->param_error_index = -1;
+    c->gain_min_eig = 0.0f;
+    (void)ob_core_set_params(c, &p);
+}
+
+bool ob_core_set_params(ob_core_t *c, const ob_params_t *params)
+{
+    bool ok;
+    bool model_based;
+    int16_t bad;
+    ob_params_t p;
+    if (is_active(c->sup.mode)) {
+        return false; /* refused while ACTIVE/DEGRADED */
+    }
+    bad = ob_params_validate(params);
+    if (bad < 0) {
+        p = *params;
+        ok = true;
+    } else {
+        ob_params_defaults(&p);
+        ok = false;
+    }
+    c->params_invalid = !ok;
+    c->param_error_index = bad;
+    c->p = p;
+    ob_estimator_configure(&c->est, &p);
+    ob_reference_configure(&c->ref, &p);
+    ob_observers_configure(&c->obs, &p);
+    ob_supervisor_configure(&c->sup, &p);
+    ob_law_configure(&c->law, &p);
+    ob_law_configure(&c->fallback, &p);
+    c->fallback.pend_ff = true;
+    c->obs.enabled = c->law.uses_observers;
+    c->u_max = p.u_max_v;
+    c->du_max = p.u_rate_v_s * OB_H_S;
+    c->v_null = p.valve_null_v;
+    c->v_db2 = 0.5f * p.valve_deadband_v;
+    c->v_comp = c->v_null != 0.0f || c->v_db2 != 0.0f;
+    c->th4 = p.theta4;
+    c->th5 = p.theta5;
+    c->th6 = p.theta6;
+    if (c->law_name == OB_LAW_NRCDC) {
+        c->m3_zeta = (int16_t)p.f32_mode == OB_F32_ZETA_DOT;
+    } else {
+        c->m3_zeta = (int16_t)p.baseline_f32_mode == OB_F32_ZETA_DOT;
+    }
+    c->gain_min_eig = ob_core_gain_check(c, false);
+    model_based = c->law_name == OB_LAW_NRCDC || c->law_name == OB_LAW_FLC || c->law_name == OB_LAW_RFC;
+    c->sup.params_ok = ok;
+    c->sup.gain_ok = c->gain_min_eig > 0.0f || !model_based;
+    return ok && c->sup.gain_ok;
+}
+
+float ob_core_gain_check(ob_core_t *c, bool paper_form)
+{
+    const ob_params_t *p = &c->p;
+    ob_estimator_t *e = &c->est;
+    float g1_max = 0.0f;
+    int16_t i;
+    const int16_t n = 21;
+    for (i = 0; i < n; i++) { /* worst-case |g1| over the usable stroke */
+        float g;
+        ob_estimator_kinematics(e, p->stroke_max_m * (float)i / (float)(n - 1));
+        g = ob_fabsf(e->g1);
+        if (g > g1_max) {
+            g1_max = g;
+        }
+    }
+    ob_estimator_kinematics(e, p->stroke_at_l20_m);
+    return ob_gain_check(p->k1, p->k2, p->k3, paper_form ? p->theta1 : p->theta2, p->theta3, p->sf_dmin, g1_max);
+}
+
+int16_t ob_core_set_reference(ob_core_t *c, int16_t kind, float amplitude_rad, float freq_rad_s, float phase_rad,
+                              uint32_t t0_us, float offset_rad, float f0_hz, float f1_hz, float duration_s)
+{
+    int16_t r = ob_reference_set(&c->ref, kind, amplitude_rad, freq_rad_s, phase_rad, t0_us, offset_rad, f0_hz,
+                                 f1_hz, duration_s);
+    c->sup.terrain = c->ref.kind == OB_REF_TERRAIN;
+    return r;
+}
+
+bool ob_core_arm(ob_core_t *c)
+{
+    bool ok;
+    if (c->params_invalid) {
+        c->sup.arm_reason = OB_WHY_PARAMS;
+        return false;
+    }
+    if (!c->sup.gain_ok) {
+        c->sup.arm_reason = OB_WHY_GAIN;
+        return false;
+    }
+    ok = ob_supervisor_arm(&c->sup);
+    if (ok) {
+        ob_estimator_t *e = &c->est;
+        ob_law_reset(&c->law);
+        ob_law_reset(&c->fallback);
+        ob_reference_reset_to(&c->ref, e->beta, e->ground_slope);
+        if (c->obs.enabled) {
+            ob_observers_prime(&c->obs, e->beta_dot, e->x3, m2_idle(c),
+                               ob_m3_model(e, c->th4, c->th5, c->th6, 0.0f, c->m3_zeta));
+        }
+    }
+    return ok;
+}
+
+bool ob_core_reset(ob_core_t *c)
+{
+    bool ok = ob_supervisor_reset(&c->sup);
+    if (ok) {
+        ob_observers_reset(&c->obs, c->est.beta_dot, c->est.x3);
+    }
+    return ok;
+}
+
+void ob_core_disarm(ob_core_t *c)
+{
+    ob_supervisor_disarm(&c->sup);
+}
+
+void ob_core_note_overrun(ob_core_t *c, uint32_t missed_cycles)
+{
+    ob_supervisor_note_overrun(&c->sup, missed_cycles);
+}
+
+void ob_core_tick(ob_core_t *c, uint32_t now_us)
+{
+    ob_supervisor_t *sup = &c->sup;
+    ob_estimator_t *est = &c->est;
+    ob_observers_t *obs = &c->obs;
+    ob_law_t *law = &c->law;
+    ob_telemetry_t *tm = &c->telemetry;
+    uint16_t mode;
+    bool active;
+    bool sat = false;
+    float u;
+    float um;
+    float uo;
+    sup->u_prev = c->u_prev;
+    ob_supervisor_check_inputs(sup, &c->inputs, now_us);
+    ob_estimator_update(est, &c->inputs);
+    ob_supervisor_check_estimates(sup, est, now_us);
+    mode = sup->mode;
+    ob_reference_update(&c->ref, now_us, est->beta, est->ground_slope, !(sup->tipl_bad || sup->tipr_bad));
+    ob_observers_correct(obs, est->beta_dot, est->x3);
+    active = is_active(mode);
+    if (active && sup->press_bad && law->uses_pressures) {
+        law = &c->fallback;
+    }
+    u = active ? ob_law_update(law, est, &c->ref, obs) : 0.0f;
+    if (!ob_isfinite(u)) {
+        ob_supervisor_note_nonfinite(sup, now_us);
+        ob_observers_reset(obs, 0.0f, 0.0f);
+        mode = sup->mode;
+        active = false;
+        u = 0.0f;
+    }
+    /* saturation, rate limit, mode override */
+    um = c->u_max;
+    if (u > um) {
+        u = um;
+        sat = true;
+    } else if (u < -um) {
+        u = -um;
+        sat = true;
+    }
+    if (!active) {
+        u = 0.0f; /* safe state: neutral, enable dropped */
+    } else {
+        float du = u - c->u_prev;
+        float dm = c->du_max;
+        if (du > dm) {
+            u = c->u_prev + dm;
+        } else if (du < -dm) {
+            u = c->u_prev - dm;
+        }
+    }
+    ob_law_post(law, u, sat);
+    if (obs->enabled) {
+        ob_observers_store(obs, active ? law->m2 : m2_idle(c), ob_m3_model(est, c->th4, c->th5, c->th6, u, c->m3_zeta));
+    }
+    c->u_prev = u;
+    /* valve null and deadband (overlap) compensation: the one place the command handed out is formed */
+    uo = u;
+    if (active && c->v_comp) {
+        float db2 = c->v_db2;
+        if (u > OB_VALVE_LIN_V) {
+            uo = u + db2;
+        } else if (u < -OB_VALVE_LIN_V) {
+            uo = u - db2;
+        } else {
+            uo = u * (1.0f + db2 / OB_VALVE_LIN_V);
+        }
+        uo += c->v_null;
+        if (uo > um) {
+            uo = um;
+        } else if (uo < -um) {
+            uo = -um;
+        }
+    }
+    c->command.u_v = uo;
+    c->command.enable = active;
+    c->command.t_us = now_us;
+    c->tick_count += 1u; /* modular */
+    tm->t_us = now_us;
+    tm->mode = mode;
+    tm->faults = sup->faults | sup->latched;
+    tm->beta_rad = est->beta;
+    tm->vartheta_rad = est->vartheta;
+    tm->zeta_rad = est->zeta;
+    tm->zeta_dot_rad_s = est->zeta_dot;
+    tm->x1d_rad = c->ref.r0;
+    tm->x3 = est->x3;
+    tm->d1_hat = obs->d1;
+    tm->d2_hat = obs->d2;
+    tm->u_v = u;
+    tm->saturated = sat;
+    tm->ground_angle_rad = est->ground_angle;
+    tm->tick_count = c->tick_count;
+    c->last_now_us = now_us;
+}

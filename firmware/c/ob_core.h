@@ -1,0 +1,249 @@
+/* openboom controller core, C99 single precision: the same 1 ms tick as firmware/core.py.
+ *
+ * Parts, order and names follow the Python modules one to one (estimation.py, reference.py,
+ * observers.py, laws.py, excitelaw.py, supervisor.py, core.py); see those for the equations and the
+ * paper's equation numbers. All state lives in caller-owned structs (no malloc, no static mutable data:
+ * several cores can run side by side); loops have fixed counts; no recursion, no VLAs; every division
+ * is guarded by construction (parameter ranges, clamps). Types: float, int16/32, uint16/32, bool only
+ * (C28x: 16-bit char). Time: a uint32_t microsecond counter, every difference modular (ob_sdiff_us).
+ */
+#ifndef OB_CORE_H
+#define OB_CORE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "ob_fmath.h"
+#include "ob_params.h"
+#include "ob_records.h"
+
+#define OB_H_S 1e-3f         /* the core's fixed period, s (firmware/core.py H_S) */
+#define OB_VALVE_LIN_V 0.01f /* deadband compensation linear inside |u| < this */
+/* monitors hold at most this age, so an age never wraps the 32-bit clock (~17 min) */
+#define OB_AGE_CAP_US ((uint32_t)1000000000UL)
+
+/* reference kinds (firmware/reference.py) */
+#define OB_REF_HOLD 0
+#define OB_REF_SINE 1
+#define OB_REF_STEP 2
+#define OB_REF_CHIRP 3
+#define OB_REF_TERRAIN 4
+
+/* excite kinds (firmware/excitelaw.py) */
+#define OB_EXC_PRBS 0
+#define OB_EXC_CHIRP 1
+#define OB_EXC_RAMP 2
+
+/* arm/reset refusal reasons (core.arm_reason() text is formed by the caller) */
+#define OB_WHY_NONE 0
+#define OB_WHY_MODE 1         /* arm refused: mode is ... */
+#define OB_WHY_FAULTS 2       /* arm refused: faults ... */
+#define OB_WHY_RESET_FAULTS 3 /* reset refused: faults ... */
+#define OB_WHY_PARAMS 4       /* arm refused: invalid parameters */
+#define OB_WHY_GAIN 5         /* arm refused: eq. 29 Lambda not positive definite */
+
+/* ---- estimation.py ---------------------------------------------------------------------------- */
+typedef struct {
+    float w2h, den, h, y, yd;
+} ob_svf2_t;
+
+typedef struct {
+    /* parameters (derived once in configure) */
+    float lpq, lpr, l20, s20, a_pp, two_a, zeta0, a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r,
+        imu_off, gyro_off, p_off_a, p_off_b, inv_span;
+    ob_svf2_t svf_l2, svf_roll, svf_gyro;
+    /* outputs */
+    float l2, x_l, zeta, zeta_dot, g1, dg1, vartheta, vartheta_dot, beta, beta_dot, p1, p2, x3, f31_pos,
+        f31_neg, c32, f33, tip_l, tip_r, ground_angle, ground_slope, roll_rate_diff;
+    bool primed;
+} ob_estimator_t;
+
+/* ---- reference.py ----------------------------------------------------------------------------- */
+typedef struct {
+    float w, c0, c1, c2, x, v, a, j;
+} ob_prefilter3_t;
+
+typedef struct {
+    int16_t kind;
+    float amp, w, phase;
+    uint32_t t0_us;
+    float offset, f0, f1, dur;
+    ob_prefilter3_t pf;
+    float lpf_a, slope_lpf, r_max, r0, r1, r2, r3;
+    bool primed;
+} ob_reference_t;
+
+/* ---- observers.py ----------------------------------------------------------------------------- */
+typedef struct {
+    int16_t kind;
+    float a1, a2, a3, a4, a5, b1;
+    int16_t n_iter;
+    float w1, w2, d1_max, d2_max;
+    float z0, z1, z2, z3, z4, m2, m3, d1, d1dot, d2;
+    bool enabled;
+} ob_observers_t;
+
+/* ---- excitelaw.py ----------------------------------------------------------------------------- */
+typedef struct {
+    int16_t kind;
+    float kp, amp, u_lim, hold, s0, s1, s2, s3;
+    int32_t n_steps, settle, run, bit_ticks, taper;
+    uint16_t lfsr, seed_state;
+    float bit, f, f_mul, phase;
+    int32_t k;
+    bool done;
+    float u_exc, f0;
+} ob_excite_t;
+
+/* ---- laws.py: one struct for every law (Law + Backstepping/RFC/VFPI/Excite fields) ----------------- */
+typedef struct {
+    int16_t name; /* OB_LAW_* */
+    bool uses_observers, uses_pressures, with_obs;
+    float m2, u_max, th1, th2, th3, th4, th5, th6, c_sf, k1, k2, k3;
+    bool zeta_f32;
+    float z1, z2, z3, alpha2;
+    /* VFPI */
+    float kp, ki, kf;
+    bool pend_ff;
+    float integ, e, u_unsat;
+    /* excite (bench) */
+    ob_excite_t ex;
+} ob_law_t;
+
+/* ---- supervisor.py ---------------------------------------------------------------------------- */
+typedef struct {
+    uint32_t last_count;
+    float last_value;
+    uint32_t since_us;
+    bool primed;
+} ob_stuck_t;
+
+typedef struct {
+    uint32_t last;
+    float score, decay, limit;
+    bool primed;
+} ob_ratemon_t;
+
+typedef struct { /* a sample's staleness, held until a new sample arrives (wrap-proof) */
+    uint32_t count, t_us;
+    bool stale, primed;
+} ob_fresh_t;
+
+typedef struct {
+    uint16_t mode;
+    uint32_t faults, latched;
+    bool crit, degr, both_tips_lost, params_ok, gain_ok;
+    uint32_t to_stroke, to_press, to_imu, to_tip, to_valve;
+    float zeta_max, beta_max, tip_min, zd_max, pl_rate_tol, pl_tips_tol;
+    uint32_t pl_window, stuck_window;
+    float stuck_u, p_max;
+    uint32_t pl_rate_since, pl_tips_since;
+    bool pl_rate_on, pl_tips_on;
+    float slope_slow, slope_a;
+    bool slope_primed;
+    ob_stuck_t st_stroke, st_rate, st_roll, st_pa, st_pb;
+    ob_fresh_t fr_stroke, fr_roll, fr_rate, fr_spool, fr_pa, fr_pb, fr_tipl, fr_tipr;
+    ob_ratemon_t rm_send, rm_err, rm_crc, rm_e2e, rm_over;
+    uint32_t overrun_max;
+    bool overrun_flag;
+    uint32_t overrun_cycles;
+    float u_prev;
+    bool terrain, press_bad, tipl_bad, tipr_bad;
+    uint32_t trip_us;
+    int16_t arm_reason; /* OB_WHY_* */
+} ob_supervisor_t;
+
+/* ---- core.py ---------------------------------------------------------------------------------- */
+typedef struct {
+    ob_params_t p;
+    int16_t law_name;
+    ob_inputs_t inputs;   /* written by the HAL glue before every tick */
+    ob_command_t command; /* read by the HAL glue after every tick */
+    ob_telemetry_t telemetry;
+    float u_prev, du_max, u_max, gain_min_eig, th4, th5, th6, v_null, v_db2;
+    bool v_comp, m3_zeta, params_invalid;
+    int16_t param_error_index; /* first invalid parameter (struct order), -1 none */
+    ob_estimator_t est;
+    ob_reference_t ref;
+    ob_observers_t obs;
+    ob_supervisor_t sup;
+    ob_law_t law;
+    ob_law_t fallback; /* VFPI with pendulum feed-forward: DEGRADED without pressures */
+    uint32_t tick_count;
+    uint32_t last_now_us;
+} ob_core_t;
+
+/* parameters */
+void ob_params_defaults(ob_params_t *p);
+int16_t ob_params_validate(const ob_params_t *p); /* index of the first invalid value, -1 if valid */
+extern const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS];
+
+/* estimation.py */
+void ob_svf2_init(ob_svf2_t *s, float w);
+void ob_svf2_reset(ob_svf2_t *s, float y);
+void ob_svf2_step(ob_svf2_t *s, float u);
+void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p);
+void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p);
+void ob_estimator_kinematics(ob_estimator_t *e, float stroke);
+void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp);
+
+/* reference.py */
+void ob_reference_init(ob_reference_t *r, const ob_params_t *p);
+void ob_reference_configure(ob_reference_t *r, const ob_params_t *p);
+/* 0 ok, 1 unknown kind, 2 non-finite amplitude/frequency/offset, 3 |amplitude| + |offset| > ref_max_rad */
+int16_t ob_reference_set(ob_reference_t *r, int16_t kind, float amplitude_rad, float freq_rad_s, float phase_rad,
+                         uint32_t t0_us, float offset_rad, float f0_hz, float f1_hz, float duration_s);
+void ob_reference_reset_to(ob_reference_t *r, float beta, float ground_slope);
+void ob_reference_update(ob_reference_t *r, uint32_t now_us, float beta, float ground_slope, bool tips_ok);
+
+/* observers.py */
+void ob_observers_init(ob_observers_t *o, const ob_params_t *p, bool enabled);
+void ob_observers_configure(ob_observers_t *o, const ob_params_t *p);
+void ob_observers_reset(ob_observers_t *o, float y2, float y3);
+void ob_observers_prime(ob_observers_t *o, float y2, float y3, float m2, float m3);
+void ob_observers_correct(ob_observers_t *o, float y2, float y3);
+void ob_observers_store(ob_observers_t *o, float m2, float m3);
+
+/* laws.py, excitelaw.py */
+void ob_law_init(ob_law_t *l, int16_t name, const ob_params_t *p);
+void ob_law_configure(ob_law_t *l, const ob_params_t *p);
+void ob_law_reset(ob_law_t *l);
+float ob_law_update(ob_law_t *l, const ob_estimator_t *est, const ob_reference_t *ref, const ob_observers_t *obs);
+void ob_law_post(ob_law_t *l, float u_applied, bool saturated);
+float ob_m2_model(const ob_estimator_t *est, float th1, float th2, float th3, float s);
+float ob_m3_model(const ob_estimator_t *est, float th4, float th5, float th6, float u, bool zeta_f32);
+float ob_sf(float x2, float c);
+float ob_dsf(float x2, float c);
+float ob_gain_check(float k1, float k2, float k3, float theta_a, float theta3, float sf_dmin, float g1_max);
+/* 0 ok, 1 kind, 2 steps count; times in s are rounded to ticks here */
+int16_t ob_excite_set_plan(ob_law_t *l, int16_t kind, float kp_v_rad, float amplitude_v, float u_limit_v,
+                           float hold_rad, const float steps_rad[4], int16_t n_steps, float settle_s,
+                           float duration_s, float bit_s, int32_t seed, float f0_hz, float f1_hz, float taper_s);
+void ob_excite_reset(ob_law_t *l);
+
+/* supervisor.py */
+void ob_supervisor_init(ob_supervisor_t *s, const ob_params_t *p);
+void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p);
+void ob_supervisor_note_overrun(ob_supervisor_t *s, uint32_t missed_cycles);
+void ob_supervisor_check_inputs(ob_supervisor_t *s, const ob_inputs_t *inp, uint32_t now_us);
+void ob_supervisor_check_estimates(ob_supervisor_t *s, const ob_estimator_t *est, uint32_t now_us);
+void ob_supervisor_note_nonfinite(ob_supervisor_t *s, uint32_t now_us);
+bool ob_supervisor_arm(ob_supervisor_t *s);
+bool ob_supervisor_reset(ob_supervisor_t *s);
+void ob_supervisor_disarm(ob_supervisor_t *s);
+
+/* core.py */
+void ob_core_init(ob_core_t *c, int16_t law); /* default parameters, hold reference */
+/* false: refused while ACTIVE/DEGRADED (nothing changed), or invalid set (defaults kept, ACTIVE refused),
+ * or eq. 29 gain check failed */
+bool ob_core_set_params(ob_core_t *c, const ob_params_t *p);
+float ob_core_gain_check(ob_core_t *c, bool paper_form);
+int16_t ob_core_set_reference(ob_core_t *c, int16_t kind, float amplitude_rad, float freq_rad_s, float phase_rad,
+                              uint32_t t0_us, float offset_rad, float f0_hz, float f1_hz, float duration_s);
+bool ob_core_arm(ob_core_t *c);
+bool ob_core_reset(ob_core_t *c);
+void ob_core_disarm(ob_core_t *c);
+void ob_core_note_overrun(ob_core_t *c, uint32_t missed_cycles);
+void ob_core_tick(ob_core_t *c, uint32_t now_us);
+
+#endif

@@ -1,0 +1,193 @@
+/* estimation.py: joint angle, rates, boom angle, x3, hydraulic terms, ground angle (eq. 1-3, 5, 9, 12, 13). */
+#include "ob_core.h"
+
+void ob_svf2_init(ob_svf2_t *s, float w)
+{
+    float h = OB_H_S;
+    s->h = h;
+    s->w2h = w * w * h;
+    s->den = 1.0f + 2.0f * w * h + w * w * h * h;
+    s->y = 0.0f;
+    s->yd = 0.0f;
+}
+
+void ob_svf2_reset(ob_svf2_t *s, float y)
+{
+    s->y = y;
+    s->yd = 0.0f;
+}
+
+void ob_svf2_step(ob_svf2_t *s, float u)
+{
+    float yd = (s->yd + s->w2h * (u - s->y)) / s->den; /* den >= 1 */
+    s->yd = yd;
+    s->y += s->h * yd;
+}
+
+void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p)
+{
+    ob_svf2_init(&e->svf_l2, p->svf_rad_s);
+    ob_svf2_init(&e->svf_roll, 40.0f);
+    ob_svf2_init(&e->svf_gyro, 40.0f);
+    e->primed = false;
+    e->l2 = e->x_l = e->zeta = e->zeta_dot = 0.0f;
+    e->g1 = 0.5f;
+    e->dg1 = 0.0f;
+    e->vartheta = e->vartheta_dot = e->beta = e->beta_dot = 0.0f;
+    e->p1 = e->p2 = e->x3 = 0.0f;
+    e->f31_pos = e->f31_neg = 1.0f;
+    e->c32 = e->f33 = 0.0f;
+    e->tip_l = e->tip_r = 0.0f;
+    e->ground_angle = e->ground_slope = e->roll_rate_diff = 0.0f;
+    ob_estimator_configure(e, p);
+}
+
+static float clamp1(float c)
+{
+    return c < -1.0f ? -1.0f : (c > 1.0f ? 1.0f : c);
+}
+
+void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
+{
+    e->lpq = p->l_pq_m;
+    e->lpr = p->l_pr_m;
+    e->l20 = p->l20_m;
+    e->s20 = p->stroke_at_l20_m;
+    e->a_pp = e->lpq * e->lpq + e->lpr * e->lpr;
+    e->two_a = 2.0f * e->lpq * e->lpr; /* >= 2 * 0.05^2 by the parameter ranges */
+    e->zeta0 = ob_acosf(clamp1((e->a_pp - e->l20 * e->l20) / e->two_a));
+    e->a1 = p->a1_m2;
+    e->a2 = p->a2_m2;
+    e->v01 = p->v01_m3;
+    e->v02 = p->v02_m3;
+    e->ps = p->ps_pa;
+    e->pr = p->pr_pa;
+    e->inv_ip = 1.0f / p->i_p_kgm2;
+    e->tip_off_l = p->tip_left_offset_m;
+    e->tip_off_r = p->tip_right_offset_m;
+    e->imu_off = p->imu_offset_rad;
+    e->gyro_off = p->imu_rate_offset_rad_s;
+    e->p_off_a = p->p_a_offset_pa;
+    e->p_off_b = p->p_b_offset_pa;
+    e->inv_span = 0.5f / p->half_span_m;
+    ob_svf2_init(&e->svf_l2, p->svf_rad_s);
+    e->primed = false;
+}
+
+void ob_estimator_kinematics(ob_estimator_t *e, float stroke)
+{
+    float l2 = e->l20 + (stroke - e->s20);
+    float c;
+    float ang;
+    float half_a;
+    float g1;
+    float l2g;
+    e->l2 = l2;
+    e->x_l = l2 - e->l20;
+    c = clamp1((e->a_pp - l2 * l2) / e->two_a);
+    ang = ob_acosf(c); /* zeta + zeta0 */
+    e->zeta = ang - e->zeta0;
+    half_a = 0.5f * e->two_a;
+    /* l2 > 0 inside the physical stroke; floored so a garbage stroke cannot divide by zero */
+    l2g = l2 > 1e-3f ? l2 : 1e-3f;
+    g1 = half_a * ob_sinf(ang) / l2g; /* eq. 5 */
+    e->g1 = g1;
+    e->dg1 = (half_a * ob_cosf(ang) - g1 * g1) / l2g;
+}
+
+void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
+{
+    float stroke = inp->stroke_m.value;
+    float g1;
+    float zd;
+    float th;
+    float thd;
+    float p1;
+    float p2;
+    float a1;
+    float a2;
+    float xl;
+    float v1;
+    float v2;
+    float r1v;
+    float r2v;
+    float ps;
+    float pr;
+    float dps1;
+    float dp1r;
+    float dp2r;
+    float dps2;
+    float s_ps1;
+    float s_p1r;
+    float s_p2r;
+    float s_ps2;
+    float f31p;
+    float f31n;
+    float fmin;
+    float hl;
+    float hr;
+    float ga;
+    if (!e->primed) {
+        ob_svf2_reset(&e->svf_l2, e->l20 + (stroke - e->s20));
+        ob_svf2_reset(&e->svf_roll, inp->imu_roll_rad.value - e->imu_off);
+        ob_svf2_reset(&e->svf_gyro, inp->imu_rate_rad_s.value - e->gyro_off);
+        e->primed = true;
+    }
+    ob_estimator_kinematics(e, stroke);
+    ob_svf2_step(&e->svf_l2, e->l2);
+    g1 = e->g1;
+    /* eq. 2 inverted; g1 > 0 on the usable stroke, guarded against a garbage stroke */
+    zd = e->svf_l2.yd / (ob_fabsf(g1) > 1e-6f ? g1 : 1e-6f);
+    e->zeta_dot = zd;
+    th = inp->imu_roll_rad.value - e->imu_off;
+    thd = inp->imu_rate_rad_s.value - e->gyro_off;
+    e->vartheta = th;
+    e->vartheta_dot = thd;
+    e->beta = e->zeta + th; /* eq. 3 */
+    e->beta_dot = zd + thd;
+    ob_svf2_step(&e->svf_roll, th);
+    ob_svf2_step(&e->svf_gyro, thd);
+    e->roll_rate_diff = e->svf_gyro.y - e->svf_roll.yd;
+    p1 = inp->p_a_pa.value - e->p_off_a;
+    p2 = inp->p_b_pa.value - e->p_off_b;
+    e->p1 = p1;
+    e->p2 = p2;
+    a1 = e->a1;
+    a2 = e->a2;
+    e->x3 = (a1 * p1 - a2 * p2) * e->inv_ip; /* eq. 12 */
+    xl = e->x_l;
+    v1 = e->v01 + a1 * xl;
+    v2 = e->v02 - a2 * xl;
+    if (v1 < 1e-7f) {
+        v1 = 1e-7f;
+    }
+    if (v2 < 1e-7f) {
+        v2 = 1e-7f;
+    }
+    r1v = a1 / v1;
+    r2v = a2 / v2;
+    ps = e->ps;
+    pr = e->pr;
+    dps1 = ps - p1;
+    dp1r = p1 - pr;
+    dp2r = p2 - pr;
+    dps2 = ps - p2;
+    s_ps1 = dps1 > 0.0f ? ob_sqrtf(dps1) : 0.0f;
+    s_p1r = dp1r > 0.0f ? ob_sqrtf(dp1r) : 0.0f;
+    s_p2r = dp2r > 0.0f ? ob_sqrtf(dp2r) : 0.0f;
+    s_ps2 = dps2 > 0.0f ? ob_sqrtf(dps2) : 0.0f;
+    f31p = r1v * s_ps1 + r2v * s_p2r; /* eq. 9, u >= 0 */
+    f31n = r1v * s_p1r + r2v * s_ps2; /* u < 0 */
+    fmin = 1e-3f * (r1v + r2v) * ob_sqrtf(ps);
+    e->f31_pos = f31p > fmin ? f31p : fmin;
+    e->f31_neg = f31n > fmin ? f31n : fmin;
+    e->c32 = a1 * r1v + a2 * r2v;
+    e->f33 = (r1v + r2v) * (p1 - p2);
+    hl = inp->tip_left_m.value - e->tip_off_l;
+    hr = inp->tip_right_m.value - e->tip_off_r;
+    e->tip_l = hl;
+    e->tip_r = hr;
+    ga = ob_atanf((hr - hl) * e->inv_span);
+    e->ground_angle = ga;
+    e->ground_slope = e->beta - ga;
+}

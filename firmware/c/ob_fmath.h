@@ -1,0 +1,44 @@
+/* The core's own binary32 math (no libm): the same bits on every IEEE-754 binary32 target.
+ *
+ * Built only from +, -, *, / (correctly rounded by IEEE-754) and integer bit operations, evaluated in
+ * float (FLT_EVAL_METHOD 0) with no FMA contraction (-ffp-contract=off / --fp_mode=strict): so a
+ * Cortex-M4F, a C28x FPU32 and an x86-64 host give bit-identical results. Maximum errors, measured
+ * against double-precision libm by tests/test_ccore.py (ob_fmath_selftest, exhaustive over one binade
+ * for sqrt/cbrt, dense sampling elsewhere), are stated per function in ulp of the float result or as an
+ * absolute error. Domains are what the tick needs; outside them results stay finite and bounded.
+ */
+#ifndef OB_FMATH_H
+#define OB_FMATH_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#define OB_PI_F 3.14159265358979f
+#define OB_TWO_PI_F 6.28318530717959f
+#define OB_HALF_PI_F 1.57079632679490f
+#define OB_TWO_OVER_PI_F 0.636619772367581f
+
+bool ob_isfinite(float x);
+float ob_fabsf(float x);
+/* sqrt, x >= 0 (x < 0 or NaN: 0): max error 1 ulp. */
+float ob_sqrtf(float x);
+/* cube root, any sign: max error 1 ulp. */
+float ob_cbrtf(float x);
+/* atan: max error 2 ulp (absolute 1.2e-7). */
+float ob_atanf(float x);
+/* acos, x clamped to [-1, 1]: max absolute error 2.4e-7 rad. */
+float ob_acosf(float x);
+/* sin, cos for |x| <= 1e5 rad (Cody-Waite reduction): max absolute error 1.2e-7 for |x| <= 100,
+ * growing with |x| ulp(x) beyond; never outside [-1, 1]. */
+float ob_sinf(float x);
+float ob_cosf(float x);
+/* exp(x) for |x| <= 87 (clamped beyond): max error 2 ulp; expm1 for |x| <= 0.5: max error 2 ulp. */
+float ob_expf(float x);
+float ob_expm1f(float x);
+/* natural log, x > 0 (x <= 0: -88.7): max error 2 ulp. */
+float ob_logf(float x);
+
+/* Modular microsecond-clock difference a - b as signed (|a - b| < 2^31 us, about 35 min). */
+int32_t ob_sdiff_us(uint32_t a, uint32_t b);
+
+#endif

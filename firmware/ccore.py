@@ -1,0 +1,394 @@
+"""The C99 single-precision core (``firmware/c``) behind the interface of ``firmware.core.Core``.
+
+``CCore(params, law)`` has the attributes the project uses: ``inputs`` / ``command`` / ``telemetry``
+(the Python records: the HAL writes ``inputs``, the tick copies them into the C struct and the results
+back), ``tick(now_us)``, ``arm``, ``reset``, ``disarm``, ``note_overrun``, ``set_reference``,
+``set_params``, ``arm_reason()``, ``param_error``, ``mode``, ``sup.mode/faults/latched``, ``law.set_plan``
+(bench law) and ``last_now_us``. ``make_core(params, law, core="py"|"c")`` picks one.
+
+The C is compiled on first use with the system C compiler (``$CC`` or ``cc``) into ``firmware/c/build/``
+(or ``$XDG_CACHE_HOME/openboom`` when the package directory is read-only), keyed by a hash of the sources
+and flags, and loaded with ctypes. Import has no side effect; a missing compiler raises ``CCoreError``
+naming what to install. Times go to C as the uint32 microsecond counter (``now_us & 0xFFFFFFFF``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+
+from firmware.c.gen_headers import _ctype
+from firmware.laws import BENCH_LAWS, LAW_NAMES
+from firmware.params import CONTROLLER_PARAMS, defaults
+from firmware.paramspec import ParamError, validate
+from firmware.records import Fault, Inputs, LinkHealth, Mode, Sample, Telemetry, ValveCommand
+from firmware.reference import KINDS, Reference
+
+C_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "c")
+CORE_SOURCES = ("ob_fmath.c", "ob_estimation.c", "ob_reference.c", "ob_observers.c", "ob_laws.c",
+                "ob_excitelaw.c", "ob_supervisor.c", "ob_core.c")
+HEADERS = ("ob_fmath.h", "ob_core.h", "ob_params.h", "ob_records.h")
+# strict IEEE binary32: no FMA contraction, no fast-math; the warning set of the issue (checked with
+# -Werror by tests/test_ccore.py; the lazy build does not fail on a new compiler's new warning)
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra", "-Wdouble-promotion",
+          "-Wfloat-conversion", "-Wconversion", "-Wshadow")
+MASK32 = 0xFFFFFFFF
+LAWS = LAW_NAMES + BENCH_LAWS
+_EXC_KINDS = {"prbs": 0, "chirp": 1, "ramp": 2}
+
+
+class CCoreError(RuntimeError):
+    """The C core cannot be built or loaded (no compiler, compile error); the message says what to do."""
+
+
+_CT = {"bool": ctypes.c_bool, "uint16_t": ctypes.c_uint16, "uint32_t": ctypes.c_uint32, "float": ctypes.c_float}
+
+
+def _fields(obj: object, skip: tuple[str, ...] = (), override: dict | None = None) -> list:
+    return [(f, _CT[(override or {}).get(f) or _ctype(getattr(obj, f))]) for f in type(obj).__slots__
+            if f not in skip]
+
+
+class CSample(ctypes.Structure):
+    _fields_ = _fields(Sample(), skip=("rejects",), override={"status": "uint16_t"})
+
+
+class CLink(ctypes.Structure):
+    _fields_ = _fields(LinkHealth())
+
+
+class CInputs(ctypes.Structure):
+    _fields_ = [(f, CLink if f == "link" else CSample) for f in Inputs.__slots__]
+
+
+class CCommand(ctypes.Structure):
+    _fields_ = _fields(ValveCommand())
+
+
+class CTelemetry(ctypes.Structure):
+    _fields_ = _fields(Telemetry())
+
+
+class CParams(ctypes.Structure):
+    _fields_ = [(s.name, ctypes.c_float) for s in CONTROLLER_PARAMS]
+
+
+_lib = None
+_lock = threading.Lock()
+
+
+def _cache_dir() -> str:
+    d = os.path.join(C_DIR, "build")
+    try:
+        os.makedirs(d, exist_ok=True)
+        if os.access(d, os.W_OK):
+            return d
+    except OSError:
+        pass
+    d = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "openboom")
+    os.makedirs(d, exist_ok=True)
+    return d
+
+
+def compiler() -> str:
+    cc = os.environ.get("CC") or "cc"
+    path = shutil.which(cc)
+    if path is None:
+        raise CCoreError(f"no C compiler {cc!r} on PATH: the C core is compiled on first use "
+                         "(apt-get install gcc, or set CC)")
+    return path
+
+
+def library_path() -> str:
+    """Build (if needed) and return the path of the shared library."""
+    cc = compiler()
+    srcs = CORE_SOURCES + ("ob_binding.c",)
+    h = hashlib.sha256()
+    for name in srcs + HEADERS:
+        with open(os.path.join(C_DIR, name), "rb") as fh:
+            h.update(name.encode() + b"\0" + fh.read())
+    h.update(" ".join((cc,) + CFLAGS).encode())
+    out = os.path.join(_cache_dir(), f"libobcore-{h.hexdigest()[:16]}.so")
+    if os.path.exists(out):
+        return out
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".so", dir=os.path.dirname(out))
+    os.close(fd)
+    cmd = [cc, *CFLAGS, "-fPIC", "-shared", "-o", tmp, *[os.path.join(C_DIR, s) for s in srcs]]
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise CCoreError(f"compiling the C core failed ({' '.join(cmd)}):\n{r.stderr}")
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def lib() -> ctypes.CDLL:
+    global _lib
+    with _lock:
+        if _lib is None:
+            L = ctypes.CDLL(library_path())
+            P = ctypes.c_void_p
+            sig = {
+                "ob_b_sizeof_core": (ctypes.c_uint32, []), "ob_b_sizeof": (ctypes.c_uint32, [ctypes.c_int16]),
+                "ob_b_inputs": (P, [P]), "ob_b_command": (P, [P]), "ob_b_telemetry": (P, [P]),
+                "ob_b_params": (P, [P]), "ob_b_law": (P, [P]), "ob_b_mode": (ctypes.c_uint16, [P]), "ob_b_faults": (ctypes.c_uint32, [P]),
+                "ob_b_latched": (ctypes.c_uint32, [P]), "ob_b_arm_reason": (ctypes.c_int16, [P]),
+                "ob_b_gain_min_eig": (ctypes.c_float, [P]), "ob_b_u_prev": (ctypes.c_float, [P]),
+                "ob_b_u_max": (ctypes.c_float, [P]), "ob_b_last_now_us": (ctypes.c_uint32, [P]),
+                "ob_b_excite": (ctypes.c_int32, [P, ctypes.c_int16]),
+                "ob_b_tick_n": (None, [P, P, ctypes.c_uint32, ctypes.c_uint32, P]),
+                "ob_core_init": (None, [P, ctypes.c_int16]), "ob_core_set_params": (ctypes.c_bool, [P, P]),
+                "ob_core_set_reference": (ctypes.c_int16, [P, ctypes.c_int16] + [ctypes.c_float] * 3
+                                          + [ctypes.c_uint32] + [ctypes.c_float] * 4),
+                "ob_core_arm": (ctypes.c_bool, [P]), "ob_core_reset": (ctypes.c_bool, [P]),
+                "ob_core_disarm": (None, [P]), "ob_core_note_overrun": (None, [P, ctypes.c_uint32]),
+                "ob_core_tick": (None, [P, ctypes.c_uint32]),
+                "ob_core_gain_check": (ctypes.c_float, [P, ctypes.c_bool]),
+                "ob_excite_set_plan": (ctypes.c_int16, [P, ctypes.c_int16] + [ctypes.c_float] * 4
+                                       + [P, ctypes.c_int16] + [ctypes.c_float] * 3 + [ctypes.c_int32]
+                                       + [ctypes.c_float] * 3),
+            }
+            for name, (res, args) in sig.items():
+                f = getattr(L, name)
+                f.restype = res
+                f.argtypes = args
+            for i, (what, ct) in enumerate((("inputs", CInputs), ("command", CCommand),
+                                            ("telemetry", CTelemetry), ("params", CParams))):
+                if L.ob_b_sizeof(i) != ctypes.sizeof(ct):
+                    raise CCoreError(f"ctypes layout of {what} ({ctypes.sizeof(ct)} bytes) differs from the C "
+                                     f"struct ({L.ob_b_sizeof(i)}): regenerate the headers")
+            if L.ob_b_sizeof(4) != CInputs.link.offset or L.ob_b_sizeof(5) != CTelemetry.tick_count.offset:
+                raise CCoreError("ctypes field offsets differ from the C structs: regenerate the headers")
+            _lib = L
+        return _lib
+
+
+class _SupView:
+    """``core.sup``: the supervisor fields the tools read."""
+
+    __slots__ = ("_c",)
+
+    def __init__(self, c: CCore) -> None:
+        self._c = c
+
+    @property
+    def mode(self) -> int:
+        return int(self._c._lib.ob_b_mode(self._c._ptr))
+
+    @property
+    def faults(self) -> int:
+        return int(self._c._lib.ob_b_faults(self._c._ptr))
+
+    @property
+    def latched(self) -> int:
+        return int(self._c._lib.ob_b_latched(self._c._ptr))
+
+
+class _LawView:
+    """``core.law``: the bench law's plan and progress (``set_plan``, ``k``, ``settle``, ``run``, ``done``)."""
+
+    __slots__ = ("_c",)
+
+    def __init__(self, c: CCore) -> None:
+        self._c = c
+
+    def _get(self, i: int) -> int:
+        return int(self._c._lib.ob_b_excite(self._c._ptr, i))
+
+    k = property(lambda self: self._get(0))
+    settle = property(lambda self: self._get(1))
+    run = property(lambda self: self._get(2))
+    done = property(lambda self: bool(self._get(3)))
+
+    def set_plan(self, kind: str = "prbs", kp_v_rad: float = 40.0, amplitude_v: float = 1.0,
+                 u_limit_v: float = 4.0, hold_rad: float = 0.0, steps_rad: tuple = (0.0,),
+                 settle_s: float = 2.0, duration_s: float = 60.0, bit_s: float = 0.3, seed: int = 1,
+                 f0_hz: float = 0.05, f1_hz: float = 3.0, taper_s: float = 0.5) -> None:
+        if self._c.law_name != "excite":
+            raise AttributeError(f"law {self._c.law_name!r} has no excitation plan")
+        if kind not in _EXC_KINDS:
+            raise ValueError(f"excite kind must be prbs, chirp or ramp, got {kind!r}")
+        steps = tuple(float(s) for s in steps_rad)
+        if not 1 <= len(steps) <= 4:
+            raise ValueError(f"steps_rad needs 1..4 offsets, got {len(steps)}")
+        arr = (ctypes.c_float * 4)(*(steps + (steps[-1],) * (4 - len(steps))))
+        self._c._lib.ob_excite_set_plan(self._c._lawp, _EXC_KINDS[kind], kp_v_rad, amplitude_v, u_limit_v,
+                                        hold_rad, arr, len(steps), settle_s, duration_s, bit_s, int(seed),
+                                        f0_hz, f1_hz, taper_s)
+
+
+class CCore:
+    """The C core with ``firmware.core.Core``'s interface (see the module doc)."""
+
+    def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = True) -> None:
+        if law not in LAWS:
+            raise ValueError(f"unknown law {law!r}; known: {', '.join(LAWS)}")
+        self._lib = lib()
+        self.law_name = law
+        self.float32 = True  # always: the C core is binary32
+        self._buf = ctypes.create_string_buffer(self._lib.ob_b_sizeof_core() + 16)
+        self._ptr = ctypes.cast(self._buf, ctypes.c_void_p)
+        self._lib.ob_core_init(self._ptr, LAWS.index(law))
+        self._cin = CInputs.from_address(self._lib.ob_b_inputs(self._ptr))
+        self._ccmd = CCommand.from_address(self._lib.ob_b_command(self._ptr))
+        self._ctm = CTelemetry.from_address(self._lib.ob_b_telemetry(self._ptr))
+        self._lawp = ctypes.c_void_p(self._lib.ob_b_law(self._ptr))
+        self.inputs = Inputs()
+        self.command = ValveCommand()
+        self.telemetry = Telemetry()
+        self.sup = _SupView(self)
+        self.law = _LawView(self)
+        self._refcheck = Reference(defaults())
+        self.param_error = ""
+        self.p: dict[str, float] = defaults()
+        self._last_now = 0
+        self._samples = tuple((getattr(self.inputs, n), getattr(self._cin, n)) for n in Inputs.__slots__
+                              if n != "link")
+        self._link_names = tuple(f for f, _ in CLink._fields_)
+        self.set_params(params if params is not None else {})
+
+    # -- configuration ---------------------------------------------------------------------------------
+    def set_params(self, params: dict[str, float]) -> bool:
+        m = self.mode
+        if m == Mode.ACTIVE or m == Mode.DEGRADED:
+            raise RuntimeError("set_params refused while ACTIVE/DEGRADED")
+        cp = CParams()
+        try:
+            p = validate(CONTROLLER_PARAMS, dict(params), source="core params")
+            self.param_error = ""
+            for k, v in p.items():
+                setattr(cp, k, v)
+        except ParamError as e:
+            p = defaults()
+            self.param_error = str(e)
+            for k, v in p.items():
+                setattr(cp, k, v)
+            cp.theta1 = float("nan")  # the C core refuses the set: defaults kept, ACTIVE refused
+        self.p = p
+        self._refcheck = Reference(p)
+        return bool(self._lib.ob_core_set_params(self._ptr, ctypes.byref(cp)))
+
+    @property
+    def gain_min_eig(self) -> float:
+        return float(self._lib.ob_b_gain_min_eig(self._ptr))
+
+    def gain_check(self, paper_form: bool = False) -> float:
+        return float(self._lib.ob_core_gain_check(self._ptr, paper_form))
+
+    def gain_report(self) -> str:
+        g = self.gain_min_eig
+        if g > 0.0:
+            return f"eq. 29 Lambda positive definite (smallest eigenvalue {g:.4g})"
+        return (f"eq. 29 Lambda not positive definite: smallest eigenvalue {g:.4g} "
+                f"(k1={self.p['k1']}, k2={self.p['k2']}, k3={self.p['k3']})")
+
+    def set_reference(self, kind: str, **args: float) -> None:
+        self._refcheck.set(kind, **args)  # the Python checks and messages (ValueError)
+        r = self._refcheck
+        rc = self._lib.ob_core_set_reference(self._ptr, KINDS[kind], r.amp, r.w, r.phase, r.t0_us & MASK32,
+                                             r.offset, r.f0, r.f1, r.dur)
+        if rc != 0:
+            raise ValueError(f"C core refused reference {kind!r} {args!r} (code {rc})")
+
+    # -- operator requests ----------------------------------------------------------------------------
+    def arm(self) -> bool:
+        return bool(self._lib.ob_core_arm(self._ptr))
+
+    def reset(self) -> bool:
+        return bool(self._lib.ob_core_reset(self._ptr))
+
+    def disarm(self) -> None:
+        self._lib.ob_core_disarm(self._ptr)
+
+    def note_overrun(self, missed_cycles: int = 1) -> None:
+        self._lib.ob_core_note_overrun(self._ptr, int(missed_cycles) & MASK32)
+
+    def arm_reason(self) -> str:
+        why = int(self._lib.ob_b_arm_reason(self._ptr))
+        if why == 1:
+            return f"arm refused: mode is {Mode(self.sup.mode).name}"
+        if why == 2:
+            return f"arm refused: faults {Fault(self.sup.faults)!r}"
+        if why == 3:
+            return f"reset refused: faults {Fault(self.sup.faults)!r}"
+        if why == 4:
+            return f"arm refused: invalid parameters: {self.param_error}"
+        if why == 5:
+            return "arm refused: " + self.gain_report()
+        return ""
+
+    @property
+    def mode(self) -> Mode:
+        return Mode(self._lib.ob_b_mode(self._ptr))
+
+    @property
+    def u_max(self) -> float:
+        return float(self._lib.ob_b_u_max(self._ptr))
+
+    @property
+    def u_prev(self) -> float:
+        return float(self._lib.ob_b_u_prev(self._ptr))
+
+    @property
+    def last_now_us(self) -> int:
+        return self._last_now
+
+    # -- the tick -----------------------------------------------------------------------------------------
+    def tick(self, now_us: int) -> ValveCommand:
+        for s, cs in self._samples:
+            cs.value = s.value
+            cs.t_us = s.t_us & MASK32
+            cs.status = s.status
+            cs.count = s.count & MASK32
+        lk = self.inputs.link
+        cl = self._cin.link
+        cl.bus_off = lk.bus_off
+        cl.error_frames = lk.error_frames & MASK32
+        cl.send_failures = lk.send_failures & MASK32
+        cl.e2e_errors = lk.e2e_errors & MASK32
+        cl.serial_crc_errors = lk.serial_crc_errors & MASK32
+        cl.valve_fault = lk.valve_fault
+        self._lib.ob_core_tick(self._ptr, now_us & MASK32)
+        c = self._ccmd
+        cmd = self.command
+        cmd.u_v = c.u_v
+        cmd.enable = c.enable
+        cmd.t_us = now_us
+        t = self._ctm
+        tm = self.telemetry
+        tm.t_us = now_us
+        tm.mode = Mode(t.mode)
+        tm.faults = t.faults
+        tm.beta_rad = t.beta_rad
+        tm.vartheta_rad = t.vartheta_rad
+        tm.zeta_rad = t.zeta_rad
+        tm.zeta_dot_rad_s = t.zeta_dot_rad_s
+        tm.x1d_rad = t.x1d_rad
+        tm.x3 = t.x3
+        tm.d1_hat = t.d1_hat
+        tm.d2_hat = t.d2_hat
+        tm.u_v = t.u_v
+        tm.saturated = t.saturated
+        tm.ground_angle_rad = t.ground_angle_rad
+        tm.tick_count = t.tick_count
+        self._last_now = now_us
+        return cmd
+
+
+def make_core(params: dict[str, float] | None = None, law: str = "nrcdc", core: str = "py",
+              float32: bool = False):
+    """``Core`` (core="py") or ``CCore`` (core="c") with the same interface."""
+    if core == "c":
+        return CCore(params, law=law)
+    if core == "py":
+        from firmware.core import Core
+        return Core(params, law=law, float32=float32)
+    raise ValueError(f"--core must be py or c, got {core!r}")
