@@ -43,13 +43,15 @@
 #define OB_WHY_GAIN 5         /* arm refused: eq. 29 Lambda not positive definite */
 
 /* ---- estimation.py ---------------------------------------------------------------------------- */
+/* SVF2 state kept as the tracking error e = u - y (small) and yd, not y itself: the same filter, but
+ * float32 keeps the derivative's precision where y + h yd on a large y would round the increment away */
 typedef struct {
-    float w2h, den, h, y, yd;
+    float w2h, den, h, e, yd, u_last;
 } ob_svf2_t;
 
 typedef struct {
     /* parameters (derived once in configure) */
-    float lpq, lpr, l20, s20, a_pp, two_a, zeta0, a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r,
+    float lpq, lpr, l20, s20, a_pp, two_a, zeta0, c0, s0, a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r,
         imu_off, gyro_off, p_off_a, p_off_b, inv_span;
     ob_svf2_t svf_l2, svf_roll, svf_gyro;
     /* outputs */
@@ -182,6 +184,7 @@ extern const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS];
 void ob_svf2_init(ob_svf2_t *s, float w);
 void ob_svf2_reset(ob_svf2_t *s, float y);
 void ob_svf2_step(ob_svf2_t *s, float u);
+float ob_svf2_y(const ob_svf2_t *s);
 void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p);
 void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p);
 void ob_estimator_kinematics(ob_estimator_t *e, float stroke);

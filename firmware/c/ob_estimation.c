@@ -7,21 +7,31 @@ void ob_svf2_init(ob_svf2_t *s, float w)
     s->h = h;
     s->w2h = w * w * h;
     s->den = 1.0f + 2.0f * w * h + w * w * h * h;
-    s->y = 0.0f;
+    s->e = 0.0f;
     s->yd = 0.0f;
+    s->u_last = 0.0f;
 }
 
 void ob_svf2_reset(ob_svf2_t *s, float y)
 {
-    s->y = y;
+    s->u_last = y;
+    s->e = 0.0f;
     s->yd = 0.0f;
 }
 
+/* Python: yd = (yd + w2h (u - y)) / den; y += h yd. Here e = u - y before and after the step. */
 void ob_svf2_step(ob_svf2_t *s, float u)
 {
-    float yd = (s->yd + s->w2h * (u - s->y)) / s->den; /* den >= 1 */
+    float e = s->e + (u - s->u_last);
+    float yd = (s->yd + s->w2h * e) / s->den; /* den >= 1 */
+    s->u_last = u;
     s->yd = yd;
-    s->y += s->h * yd;
+    s->e = e - s->h * yd;
+}
+
+float ob_svf2_y(const ob_svf2_t *s)
+{
+    return s->u_last - s->e;
 }
 
 void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p)
@@ -55,7 +65,9 @@ void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
     e->s20 = p->stroke_at_l20_m;
     e->a_pp = e->lpq * e->lpq + e->lpr * e->lpr;
     e->two_a = 2.0f * e->lpq * e->lpr; /* >= 2 * 0.05^2 by the parameter ranges */
-    e->zeta0 = ob_acosf(clamp1((e->a_pp - e->l20 * e->l20) / e->two_a));
+    e->c0 = clamp1((e->a_pp - e->l20 * e->l20) / e->two_a); /* cos zeta0 */
+    e->zeta0 = ob_acosf(e->c0);
+    e->s0 = ob_sqrtf(1.0f - e->c0 * e->c0); /* sin zeta0 */
     e->a1 = p->a1_m2;
     e->a2 = p->a2_m2;
     e->v01 = p->v01_m3;
@@ -74,25 +86,52 @@ void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
     e->primed = false;
 }
 
+/* eq. 1 (corrected #1) and eq. 5 with dg1/dzeta. Python evaluates zeta = acos(c) - zeta0; in binary32
+ * that difference of two ~0.8 rad angles loses 2.7e-7 rad (x 2500 V/rad in NRCDC: 7e-4 V). The same
+ * relation is evaluated here from dc = c - c0 = -x_L (l2 + l20) / (2 lPQ lPR), formed without
+ * cancellation: sin zeta = -dc (c0 (c0 + c) / (s + s0) + s0), cos zeta = c c0 + s s0, zeta = atan2;
+ * sin(zeta + zeta0) = s = sqrt(1 - c^2), cos(zeta + zeta0) = c. */
 void ob_estimator_kinematics(ob_estimator_t *e, float stroke)
 {
-    float l2 = e->l20 + (stroke - e->s20);
+    float x_l = stroke - e->s20;
+    float l2 = e->l20 + x_l;
+    float dc;
     float c;
-    float ang;
+    float s;
+    float sz;
+    float cz;
+    float ss;
+    float zeta;
     float half_a;
     float g1;
     float l2g;
     e->l2 = l2;
-    e->x_l = l2 - e->l20;
-    c = clamp1((e->a_pp - l2 * l2) / e->two_a);
-    ang = ob_acosf(c); /* zeta + zeta0 */
-    e->zeta = ang - e->zeta0;
+    e->x_l = x_l;
+    dc = -x_l * (l2 + e->l20) / e->two_a;
+    c = e->c0 + dc;
+    if (c < -1.0f || c > 1.0f) { /* beyond the linkage's reach (garbage stroke): clamp like Python */
+        c = clamp1(c);
+        dc = c - e->c0;
+    }
+    s = ob_sqrtf(1.0f - c * c);
+    ss = s + e->s0;
+    ss = ss > 1e-6f ? ss : 1e-6f;
+    sz = -dc * (e->c0 * (e->c0 + c) / ss + e->s0);
+    cz = c * e->c0 + s * e->s0;
+    if (cz > 0.0f) {
+        zeta = ob_atanf(sz / cz);
+    } else if (cz < 0.0f) {
+        zeta = ob_atanf(sz / cz) + (sz >= 0.0f ? OB_PI_F : -OB_PI_F);
+    } else {
+        zeta = sz >= 0.0f ? OB_HALF_PI_F : -OB_HALF_PI_F;
+    }
+    e->zeta = zeta;
     half_a = 0.5f * e->two_a;
     /* l2 > 0 inside the physical stroke; floored so a garbage stroke cannot divide by zero */
     l2g = l2 > 1e-3f ? l2 : 1e-3f;
-    g1 = half_a * ob_sinf(ang) / l2g; /* eq. 5 */
+    g1 = half_a * s / l2g; /* eq. 5 */
     e->g1 = g1;
-    e->dg1 = (half_a * ob_cosf(ang) - g1 * g1) / l2g;
+    e->dg1 = (half_a * c - g1 * g1) / l2g;
 }
 
 void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
@@ -128,13 +167,13 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     float hr;
     float ga;
     if (!e->primed) {
-        ob_svf2_reset(&e->svf_l2, e->l20 + (stroke - e->s20));
+        ob_svf2_reset(&e->svf_l2, stroke - e->s20); /* filters x_L = l2 - l20: the same derivative */
         ob_svf2_reset(&e->svf_roll, inp->imu_roll_rad.value - e->imu_off);
         ob_svf2_reset(&e->svf_gyro, inp->imu_rate_rad_s.value - e->gyro_off);
         e->primed = true;
     }
     ob_estimator_kinematics(e, stroke);
-    ob_svf2_step(&e->svf_l2, e->l2);
+    ob_svf2_step(&e->svf_l2, e->x_l);
     g1 = e->g1;
     /* eq. 2 inverted; g1 > 0 on the usable stroke, guarded against a garbage stroke */
     zd = e->svf_l2.yd / (ob_fabsf(g1) > 1e-6f ? g1 : 1e-6f);
@@ -147,7 +186,7 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     e->beta_dot = zd + thd;
     ob_svf2_step(&e->svf_roll, th);
     ob_svf2_step(&e->svf_gyro, thd);
-    e->roll_rate_diff = e->svf_gyro.y - e->svf_roll.yd;
+    e->roll_rate_diff = ob_svf2_y(&e->svf_gyro) - e->svf_roll.yd;
     p1 = inp->p_a_pa.value - e->p_off_a;
     p2 = inp->p_b_pa.value - e->p_off_b;
     e->p1 = p1;
