@@ -74,8 +74,9 @@ class Hal:
 
     def dispatch(self, msg: can.Message, now_us: int) -> None:
         """Route one received frame (no python-can transport involved: the bench feeds this directly)."""
-        if not msg.is_rx:
-            return  # our own echo (receive_own_messages)
+        # No is_rx filter: python-can delivers a bus's own frames only with receive_own_messages (never
+        # set here), and its socketcan backend marks every frame from another local socket is_rx=False
+        # (the kernel flags local traffic MSG_DONTROUTE), so on vcan such a filter drops everything.
         st = self.stats
         st.frames += 1
         if msg.is_error_frame:
