@@ -252,9 +252,8 @@ def run(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.cmd == "run":
-        return run(args)
-    return 2
+    from hal.cliutil import run_cli
+    return run_cli("boomctl", lambda: run(args) if args.cmd == "run" else 2)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,8 @@ converted. An empty string uses python-can's own configuration (``~/.canrc``, ``
 
 from __future__ import annotations
 
+import inspect
+
 import can
 
 
@@ -52,9 +54,72 @@ def parse_config(config: str) -> dict:
     return out
 
 
+# Keys python-can itself takes for every interface (can.Bus, util.load_config, BusABC), whatever the backend.
+_COMMON_KEYS = frozenset({
+    "interface", "channel", "config_context", "ignore_config", "bitrate", "data_bitrate", "fd", "timing",
+    "can_filters", "receive_own_messages", "state", "auto_reset",
+})
+# Backends whose empty channel means "every interface" or "a default": a typo there must not go unnoticed.
+_CHANNEL_REQUIRED = frozenset({"socketcan", "remote", "virtual"})
+_EAFNOSUPPORT = 97
+
+
+def _backend_keys(interface: str) -> frozenset[str] | None:
+    """The keyword arguments the backend's bus class names (over its MRO); None if it cannot be imported."""
+    from can.interfaces import BACKENDS
+    try:
+        module_name, class_name = BACKENDS[interface]
+    except KeyError:
+        raise BusConfigError(f"unknown CAN interface {interface!r}; python-can knows: "
+                             f"{', '.join(sorted(BACKENDS))}") from None
+    try:
+        import importlib
+        cls = getattr(importlib.import_module(module_name), class_name)
+    except Exception:  # optional dependency of that backend missing: python-can reports it on open
+        return None
+    keys: set[str] = set()
+    for klass in getattr(cls, "__mro__", (cls,)):
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        try:
+            params = inspect.signature(init).parameters.values()
+        except (TypeError, ValueError):
+            continue
+        keys.update(p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+    keys.discard("self")
+    return frozenset(keys)
+
+
+def check_config(kwargs: dict, config: str) -> None:
+    """Refuse keys the chosen python-can backend would silently ignore (``chanel=sil``), naming them."""
+    interface = kwargs.get("interface")
+    if interface is None:  # python-can's own configuration decides (~/.canrc, CAN_INTERFACE ...)
+        return
+    if not isinstance(interface, str):
+        raise BusConfigError(f"bad CAN interface {interface!r} in {config!r}")
+    accepted = _backend_keys(interface)
+    if accepted is not None:
+        unknown = sorted(set(kwargs) - _COMMON_KEYS - accepted)
+        if unknown:
+            raise BusConfigError(
+                f"CAN bus config {config!r}: {', '.join(unknown)} not accepted by python-can's "
+                f"{interface!r} interface (it takes: {', '.join(sorted((accepted | _COMMON_KEYS) - {'self'}))})")
+    if interface in _CHANNEL_REQUIRED and not str(kwargs.get("channel") or ""):
+        raise BusConfigError(f"CAN bus config {config!r}: interface {interface!r} needs a channel "
+                             f"(e.g. channel=vcan0 or channel=sil); an empty one would mean every/default channel")
+
+
 def open_bus(config: str = "") -> can.BusABC:
+    """Open a python-can bus from a config string; any failure is a BusConfigError with a one-line reason."""
     kwargs = parse_config(config)
+    check_config(kwargs, config)
     try:
         return can.Bus(**kwargs)
-    except (can.CanError, ValueError, TypeError, ImportError, OSError) as exc:
-        raise BusConfigError(f"cannot open CAN bus {config!r}: {exc}") from exc
+    except Exception as exc:  # a backend may raise anything (a kvaser bug raises NameError): one error type
+        if isinstance(exc, OSError) and exc.errno == _EAFNOSUPPORT:
+            raise BusConfigError(
+                f"cannot open CAN bus {config!r}: this kernel has no SocketCAN (AF_CAN, errno 97). On a Linux "
+                f"box with CAN run `sudo make vcan`; without kernel CAN run the SocketCAN tests inside "
+                f"user-mode Linux with `make test-vcan`, or use interface=virtual / interface=remote") from exc
+        raise BusConfigError(f"cannot open CAN bus {config!r}: {type(exc).__name__}: {exc}") from exc

@@ -123,7 +123,7 @@ def recording_from_seam(path: str) -> tuple[ident.Recording, dict]:
 def _load_signals(d: str) -> ident.Recording:
     path = os.path.join(d, "signals.npz")
     if not os.path.isdir(d):
-        raise ident.IdentificationError(f"--log {d}: not a directory")
+        raise NotADirectoryError(f"--log {d}: not a directory")  # bad input: exit 2, not 3
     if not os.path.exists(path):
         raise ident.IdentificationError(f"--log {d}: neither seam.bin nor signals.npz in it")
     try:

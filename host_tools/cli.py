@@ -210,7 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    from hal.cliutil import run_cli
+    return run_cli("boom-bench", lambda: args.func(args))
 
 
 if __name__ == "__main__":

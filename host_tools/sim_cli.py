@@ -79,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from hal.cliutil import run_cli
+    return run_cli("boom-sim", lambda: _dispatch(args))
+
+
+def _dispatch(args) -> int:
     if args.cmd == "compare":
         from host_tools import compare as cmp
         keep = args.report is not None

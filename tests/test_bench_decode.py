@@ -15,7 +15,7 @@ from hal import protocol as P
 from hal.e2e import E2ESender
 from host_tools.cli import decode_file, main
 
-SBG = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sbg"
+SBG = Path(__file__).resolve().parent / "data" / "sbg"  # real captures, see its README
 
 
 def _frames():

@@ -12,7 +12,7 @@ import serial
 from firmware.records import Inputs, SampleStatus
 from hal import sbg as S
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sbg"
+DATA = Path(__file__).resolve().parent / "data" / "sbg"  # real captures, see its README
 CAPTURES = ("ulysse_EULER.raw", "ulysse_NAV.raw", "ulysse_UTC.raw")
 
 EULER_V3 = bytes.fromhex(
