@@ -233,7 +233,7 @@ class Core:
         cmd.enable = active
         cmd.t_us = now_us
         tm = self.telemetry
-        self.tick_count += 1
+        self.tick_count = (self.tick_count + 1) & 0xFFFFFFFF  # uint32, as on a target
         tm.t_us = now_us
         tm.mode = mode
         tm.faults = sup.faults | sup.latched

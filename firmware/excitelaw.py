@@ -81,7 +81,8 @@ class Excite(Law):
 
     def update(self, est, ref, obs) -> float:
         k = self.k
-        self.k = k + 1
+        if k <= self.settle + self.run:  # saturating tick counter (bounded; j stays >= run once over)
+            self.k = k + 1
         j = k - self.settle
         off = self.s0
         exc = 0.0

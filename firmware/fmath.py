@@ -10,6 +10,13 @@ from array import array
 
 _F32 = array("f", [0.0])
 TWO_OVER_PI = 2.0 / math.pi
+U32 = 0xFFFFFFFF  # the core's clock and counters are uint32 (the C core's types): differences are modular
+AGE_CAP_US = 1_000_000_000  # monitors hold an age at this (~17 min), so no age ever wraps the 32-bit clock
+
+
+def sdiff_us(a: int, b: int) -> int:
+    """a - b on the uint32 microsecond clock, as a signed difference (|a - b| < 2^31 us, ~35 min)."""
+    return ((a - b + 0x80000000) & U32) - 0x80000000
 
 
 def f32(x: float) -> float:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from firmware.fmath import f32
+from firmware.fmath import f32, sdiff_us
 
 H_S = 1e-3
 
@@ -112,7 +112,7 @@ class Reference:
             self.reset_to(beta, ground_slope)
         k = self.kind
         if k == REF_SINE:
-            t = (now_us - self.t0_us) * 1e-6
+            t = sdiff_us(now_us, self.t0_us) * 1e-6  # modular uint32 clock
             w = self.w
             a = self.amp
             ph = w * t + self.phase
@@ -126,7 +126,7 @@ class Reference:
         if k == REF_STEP:
             r = self.offset + self.amp
         elif k == REF_CHIRP:
-            t = (now_us - self.t0_us) * 1e-6
+            t = sdiff_us(now_us, self.t0_us) * 1e-6  # modular uint32 clock
             if t < 0.0:
                 t = 0.0
             tt = t if t < self.dur else self.dur

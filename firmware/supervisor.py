@@ -13,8 +13,10 @@ held); both tips lost -> SAFE when following terrain, else DEGRADED. Safe state:
 from __future__ import annotations
 
 import math
+from array import array
 
 from firmware.estimation import Estimator
+from firmware.fmath import AGE_CAP_US, U32
 from firmware.records import Fault, Inputs, Mode, Sample, SampleStatus
 
 H_S = 1e-3
@@ -76,7 +78,42 @@ class StuckMonitor:
             self.last_count = c
         elif not commanded:
             self.since_us = now_us
-        return now_us - self.since_us
+        age = (now_us - self.since_us) & U32
+        if age > AGE_CAP_US:  # held, so the modular age never wraps
+            self.since_us = (now_us - AGE_CAP_US) & U32
+            age = AGE_CAP_US
+        return age
+
+
+class Freshness:
+    """Staleness of one sample, held until a new sample arrives (count or t_us changes): a sample that
+    went stale stays stale however long the 32-bit clock runs (its modular age would wrap after ~71 min).
+    The last count and t_us are kept as raw values in an array (holding the int objects would keep the
+    HAL's previous ones alive across its update: a per-tick allocation peak)."""
+
+    __slots__ = ("seen", "stale")
+
+    def __init__(self) -> None:
+        self.seen = array("q", [-1, -1])
+        self.stale = False
+
+    def bits(self, s: Sample, now_us: int, timeout_us: int, stale_bit: int) -> int:
+        """Fault bits of one sample: ``stale_bit`` if never received or older than its timeout, else the bit
+        of a bad status (range, E2E, device), else 0."""
+        seen = self.seen
+        if s.count != seen[0] or s.t_us != seen[1]:
+            seen[0] = s.count
+            seen[1] = s.t_us
+            self.stale = False
+        # signed modular age (a sample stamped ahead of now is not stale), without a call in the tick
+        if not self.stale and timeout_us < ((now_us - s.t_us) & U32) < 0x80000000:
+            self.stale = True
+        st = s.status
+        if st == _ST_NO or self.stale:
+            return stale_bit
+        if st != _ST_OK:
+            return _status_bit(st)
+        return 0
 
 
 class RateMonitor:
@@ -93,7 +130,7 @@ class RateMonitor:
     def update(self, count: int) -> bool:
         if self.last < 0:
             self.last = count
-        inc = count - self.last
+        inc = (count - self.last) & U32  # the counters are uint32 on a target: modular
         self.last = count
         self.score = self.score * self.decay + inc
         return self.score >= self.limit
@@ -106,6 +143,7 @@ class Supervisor:
         "zeta_max", "beta_max", "tip_min", "zd_max", "pl_rate_tol", "pl_tips_tol", "pl_window",
         "stuck_window", "stuck_u", "p_max", "pl_rate_since", "pl_tips_since", "slope_slow", "slope_a",
         "st_stroke", "st_rate", "st_roll", "st_pa", "st_pb",
+        "fr_stroke", "fr_roll", "fr_rate", "fr_spool", "fr_pa", "fr_pb", "fr_tipl", "fr_tipr",
         "rm_send", "rm_err", "rm_crc", "rm_e2e", "rm_over", "overrun_max", "overrun_flag", "overrun_cycles",
         "u_prev", "terrain", "press_bad", "tipl_bad", "tipr_bad", "seen_all", "trip_us", "arm_reason",
     )
@@ -154,6 +192,14 @@ class Supervisor:
         self.st_roll = StuckMonitor()
         self.st_pa = StuckMonitor()
         self.st_pb = StuckMonitor()
+        self.fr_stroke = Freshness()
+        self.fr_roll = Freshness()
+        self.fr_rate = Freshness()
+        self.fr_spool = Freshness()
+        self.fr_pa = Freshness()
+        self.fr_pb = Freshness()
+        self.fr_tipl = Freshness()
+        self.fr_tipr = Freshness()
         self.rm_send = RateMonitor(0.05, p["send_fail_max"])
         self.rm_err = RateMonitor(0.1, p["error_frames_max"])
         self.rm_crc = RateMonitor(0.1, p["serial_crc_max"])
@@ -163,7 +209,7 @@ class Supervisor:
 
     def note_overrun(self, missed_cycles: int = 1) -> None:
         """Called by the app when a tick deadline was missed by missed_cycles periods."""
-        self.overrun_cycles += missed_cycles
+        self.overrun_cycles = (self.overrun_cycles + missed_cycles) & U32
         if missed_cycles >= self.overrun_max:
             self.overrun_flag = True
 
@@ -173,28 +219,28 @@ class Supervisor:
         crit = False
         degr = False
         # critical signals: stroke, IMU (angle + rate), valve status
-        c = (_sample_bits(inp.stroke_m, now_us, self.to_stroke, F_STROKE)
-             | _sample_bits(inp.imu_roll_rad, now_us, self.to_imu, F_IMU)
-             | _sample_bits(inp.imu_rate_rad_s, now_us, self.to_imu, F_IMU)
-             | _sample_bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST))
+        c = (self.fr_stroke.bits(inp.stroke_m, now_us, self.to_stroke, F_STROKE)
+             | self.fr_roll.bits(inp.imu_roll_rad, now_us, self.to_imu, F_IMU)
+             | self.fr_rate.bits(inp.imu_rate_rad_s, now_us, self.to_imu, F_IMU)
+             | self.fr_spool.bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST))
         if c:
             f |= c
             crit = True
         # pressures (degrading); a reading above p_max is out of range even inside the DBC's span
         # (on the raw reading, not offset-corrected: p_max = 2 Ps is far beyond any transducer offset)
-        pa = _sample_bits(inp.p_a_pa, now_us, self.to_press, F_PRESS)
+        pa = self.fr_pa.bits(inp.p_a_pa, now_us, self.to_press, F_PRESS)
         if not pa and inp.p_a_pa.value > self.p_max:
             pa = F_RANGE
-        pbb = _sample_bits(inp.p_b_pa, now_us, self.to_press, F_PRESS)
+        pbb = self.fr_pb.bits(inp.p_b_pa, now_us, self.to_press, F_PRESS)
         if not pbb and inp.p_b_pa.value > self.p_max:
             pbb = F_RANGE
         f |= pa | pbb
         pb = (pa | pbb) != 0
         # tips (degrading)
-        b = _sample_bits(inp.tip_left_m, now_us, self.to_tip, F_TIPL)
+        b = self.fr_tipl.bits(inp.tip_left_m, now_us, self.to_tip, F_TIPL)
         tl = b != 0
         f |= b
-        b = _sample_bits(inp.tip_right_m, now_us, self.to_tip, F_TIPR)
+        b = self.fr_tipr.bits(inp.tip_right_m, now_us, self.to_tip, F_TIPR)
         tr = b != 0
         f |= b
         # stuck (identical fresh values while the valve is commanded)
@@ -277,8 +323,11 @@ class Supervisor:
             # gyro vs differentiated IMU roll, persisting for the window
             if abs(est.roll_rate_diff) > self.pl_rate_tol:
                 if self.pl_rate_since < 0:
-                    self.pl_rate_since = now_us
-                if now_us - self.pl_rate_since >= self.pl_window:
+                    self.pl_rate_since = now_us & U32
+                age = (now_us - self.pl_rate_since) & U32
+                if age > AGE_CAP_US:
+                    self.pl_rate_since = (now_us - AGE_CAP_US) & U32
+                if age >= self.pl_window:
                     f |= F_PL_RATE
                     crit = True
             else:
@@ -291,8 +340,11 @@ class Supervisor:
                 self.slope_slow += self.slope_a * (gs - self.slope_slow)
                 if abs(gs - self.slope_slow) > self.pl_tips_tol:
                     if self.pl_tips_since < 0:
-                        self.pl_tips_since = now_us
-                    if now_us - self.pl_tips_since >= self.pl_window:
+                        self.pl_tips_since = now_us & U32
+                    age = (now_us - self.pl_tips_since) & U32
+                    if age > AGE_CAP_US:
+                        self.pl_tips_since = (now_us - AGE_CAP_US) & U32
+                    if age >= self.pl_window:
                         f |= F_PL_TIPS
                         self.degr = True
                 else:
@@ -361,17 +413,6 @@ class Supervisor:
     def disarm(self) -> None:
         if self.mode == M_ACTIVE or self.mode == M_DEGRADED:
             self.mode = M_STANDBY
-
-
-def _sample_bits(s: Sample, now_us: int, timeout_us: int, stale_bit: int) -> int:
-    """Fault bits of one sample: ``stale_bit`` if never received or older than its timeout, else the bit
-    of a bad status (range, E2E, device), else 0."""
-    st = s.status
-    if st == _ST_NO or now_us - s.t_us > timeout_us:
-        return stale_bit
-    if st != _ST_OK:
-        return _status_bit(st)
-    return 0
 
 
 def _status_bit(st: int) -> int:

@@ -63,7 +63,7 @@ static uint32_t sample_bits(ob_fresh_t *fr, const ob_sample_t *s, uint32_t now_u
         fr->stale = false;
         fr->primed = true;
     }
-    if (!fr->stale && now_us - s->t_us > timeout_us) {
+    if (!fr->stale && ob_sdiff_us(now_us, s->t_us) > (int32_t)timeout_us) {
         fr->stale = true;
     }
     if (st == OB_ST_NO_DATA || fr->stale) {
