@@ -33,6 +33,7 @@ from typing import Any
 
 from firmware.app import App
 from firmware.calibration import CalibrationError, load
+from firmware.ccore import make_core
 from firmware.core import Core
 from firmware.laws import LAW_NAMES
 from firmware.records import Mode, ValveCommand
@@ -150,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(socket://127.0.0.1:PORT: `boom-sim serve --imu-tcp PORT`)")
     r.add_argument("--baud", type=int, default=115200)
     r.add_argument("--law", choices=LAW_NAMES, default="nrcdc")
+    r.add_argument("--core", choices=("py", "c"), default="py",
+                   help="controller core: py (firmware.core) or c (the C99 core, firmware/c, built on first use)")
     r.add_argument("--calibration", metavar="FILE", help="calibration TOML (default: the built-in defaults)")
     r.add_argument("--scenario", choices=tuple(REFERENCES), default="lab",
                    help="reference: lab = 0.05 sin(t) rad bench trajectory, field = terrain following")
@@ -193,7 +196,7 @@ def run(args) -> int:
         except (serial.SerialException, OSError, ValueError) as exc:
             print(f"boomctl: cannot open serial port {args.serial!r}: {exc}", file=sys.stderr)
             return 2
-        core = Core(params, law=args.law)
+        core = make_core(params, law=args.law, core=args.core)
         if core.param_error:
             print(f"boomctl: calibration refused: {core.param_error}", file=sys.stderr)
         kind, ref_args = REFERENCES[args.scenario]

@@ -60,7 +60,7 @@ class _Bar:
 
 def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s: float | None = None,
             seed: int = 1, param_error: float = 0.0, jobs: int | None = None,
-            progress: bool | None = None, keep_series: bool = False) -> dict:
+            progress: bool | None = None, keep_series: bool = False, core: str = "py") -> dict:
     """Run every controller on ``scenario``; return the design.md JSON document (plus series if asked)."""
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
@@ -74,7 +74,7 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
     sc = SCENARIOS[scenario]
     duration = sc.duration_s if duration_s is None else duration_s
     cfgs = [lockstep.RunConfig(scenario=scenario, controller=c, seed=seed, duration_s=duration,
-                               param_error=param_error, keep_series=keep_series) for c in controllers]
+                               param_error=param_error, keep_series=keep_series, core=core) for c in controllers]
     if progress is None:
         progress = sys.stderr.isatty()
     bar = _Bar(list(controllers), f"{scenario:5s}", progress)
@@ -110,7 +110,9 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
             if mgr is not None:
                 mgr.shutdown()
     bar.close()
-    return assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers])
+    doc = assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers])
+    doc["core"] = core
+    return doc
 
 
 def assemble(scenario: str, seed: int, duration: float, param_error: float,

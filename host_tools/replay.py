@@ -31,9 +31,9 @@ def seam_path(path: str) -> str:
     return path
 
 
-def make_core(header: dict):
-    from firmware.core import Core
-    core = Core(header["params"], law=header["law"], float32=bool(header.get("float32", False)))
+def make_core(header: dict, core: str = "py"):
+    from firmware.ccore import make_core as make
+    core = make(header["params"], law=header["law"], core=core, float32=bool(header.get("float32", False)))
     ref = header["reference"]
     core.set_reference(ref["kind"], **ref.get("args", {}))
     return core
@@ -56,8 +56,11 @@ def apply_event(core, ev: dict):
     return None
 
 
-def replay(log: seamlog.SeamLog, keep: int = 10, progress=None) -> dict:
-    core = make_core(log.header)
+def replay(log: seamlog.SeamLog, keep: int = 10, progress=None, core: str = "py", tolerance_v: float = 0.0) -> dict:
+    """Re-run a core over the log. ``tolerance_v`` 0: u_v bit-identical; > 0: |u_v - recorded| <= it
+    (a log recorded with the other core: the C core is binary32)."""
+    kind = core
+    core = make_core(log.header, kind)
     inputs = core.inputs
     mism = 0
     first: list[dict] = []
@@ -78,7 +81,8 @@ def replay(log: seamlog.SeamLog, keep: int = 10, progress=None) -> dict:
         now = seamlog.load_inputs(inputs, v)
         cmd = core.tick(now)
         tm = core.telemetry
-        if (_D.pack(cmd.u_v) != _D.pack(v[iu]) or bool(cmd.enable) != bool(v[ie]) or int(tm.mode) != v[im]
+        u_bad = (_D.pack(cmd.u_v) != _D.pack(v[iu])) if tolerance_v <= 0.0 else not abs(cmd.u_v - v[iu]) <= tolerance_v
+        if (u_bad or bool(cmd.enable) != bool(v[ie]) or int(tm.mode) != v[im]
                 or (int(tm.faults) & 0xFFFFFFFFFFFFFFFF) != v[ifl]):
             mism += 1
             if len(first) < keep:
@@ -89,7 +93,8 @@ def replay(log: seamlog.SeamLog, keep: int = 10, progress=None) -> dict:
         if progress is not None and i % every == 0:
             progress(i / n_items)
     return {"source": log.source, "ticks": ticks, "events": events, "truncated": log.truncated,
-            "mismatches": mism, "first_mismatches": first, "exact": mism == 0 and ticks > 0}
+            "mismatches": mism, "first_mismatches": first, "exact": mism == 0 and ticks > 0,
+            "core": kind, "tolerance_v": tolerance_v}
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -100,10 +105,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"boom-bench replay: {e}", file=sys.stderr)
         return 2
     with Progress("replay") as bar:
-        res = replay(log, progress=bar)
+        res = replay(log, progress=bar, core=args.core, tolerance_v=args.tolerance_v)
     note = " (last record truncated, ignored)" if res["truncated"] else ""
     print(f"replayed {res['ticks']} ticks, {res['events']} operator events from {res['source']}{note}: "
-          + ("every valve command identical (bit-for-bit)" if res["exact"] else f"{res['mismatches']} mismatches"))
+          + (("every valve command identical (bit-for-bit)" if args.tolerance_v <= 0.0 else
+              f"every mode, enable and fault word identical, valve commands within {args.tolerance_v} V")
+             if res["exact"] else f"{res['mismatches']} mismatches"))
     for m in res["first_mismatches"]:
         print(f"  mismatch: {m}")
     if args.json:
@@ -116,4 +123,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("replay", help="re-run the firmware core over a seam log; check every command")
     p.add_argument("log", metavar="LOG", help="seam.bin, or a log directory holding one")
     p.add_argument("--json", metavar="PATH")
+    p.add_argument("--core", choices=("py", "c"), default="py", help="core to replay with: py or c (firmware/c)")
+    p.add_argument("--tolerance-v", type=float, default=0.0, metavar="V",
+                   help="accept valve commands within V of the recorded ones (default 0: bit-identical); "
+                        "for a log recorded with the other core")
     p.set_defaults(func=cmd_replay)

@@ -56,10 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", metavar="PATH")
     c.add_argument("--report", metavar="DIR", help="write a Markdown report with PNG plots into DIR")
     c.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPU count)")
+    c.add_argument("--core", choices=("py", "c"), default="py",
+                   help="controller core: py (firmware.core) or c (the C99 core, firmware/c)")
     f = sub.add_parser("faults", help="the closed-loop fault-injection matrix")
     f.add_argument("--json", metavar="PATH")
     f.add_argument("--only", default=None, help="comma-separated case names")
     f.add_argument("--jobs", type=int, default=None)
+    f.add_argument("--core", choices=("py", "c"), default="py", help="controller core: py or c (firmware/c)")
     s = sub.add_parser("serve", help="the plant and device emulators in real time on a CAN bus and a pty")
     s.add_argument("--can", required=True, help="python-can config string, e.g. interface=virtual,channel=sil")
     s.add_argument("--scenario", choices=("lab", "field"), default="lab")
@@ -88,7 +91,7 @@ def _dispatch(args) -> int:
         from host_tools import compare as cmp
         keep = args.report is not None
         doc = cmp.compare(args.scenario, args.controllers, args.duration, args.seed, args.param_error,
-                          jobs=args.jobs, keep_series=keep)
+                          jobs=args.jobs, keep_series=keep, core=args.core)
         series = doc.pop("series", None)
         print(cmp.table(doc))
         if args.json:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import serial
 
 from firmware.app import App
-from firmware.core import Core
+from firmware.ccore import make_core
 from firmware.records import Mode
 from hal.bus import open_bus
 from hal.hal import Hal
@@ -73,6 +73,7 @@ class RunConfig:
     log_dir: str | None = None  # record the run (hal.logdir.LogDir: can.log, imu.sbg, seam.bin, meta.json)
     log_can_name: str = "can.log"  # the CAN log's name; its extension picks the writer (.log, .asc, .blf)
     pump_off: bool = False  # pump off, chambers vented (Plant.depressurise): zeroing the pressure transducers
+    core: str = "py"  # "py": firmware.core.Core; "c": the C99 core through firmware.ccore
 
 
 def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
@@ -156,7 +157,7 @@ class Rig:
                                   cfg.plant_file, cfg.faults, cfg.still, cfg.pump_off)
             law = cfg.controller if cfg.controller in LAWS + BENCH else "nrcdc"
             params = controller_params(self.side.ps, cfg)
-            self.core = Core(params, law=law)
+            self.core = make_core(params, law=law, core=cfg.core)
             sc = self.scenario
             self.core.set_reference(sc.reference, **sc.reference_args)
             self.hal = Hal(self.bus_ctrl, self.serial, self.core.inputs)

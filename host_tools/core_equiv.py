@@ -1,0 +1,95 @@
+"""Equivalence of the C core and the Python core over a recorded seam log (issue 14's replay proof).
+
+Three cores replay the same log (``boom-bench replay``'s event and tick handling): ``py`` (the reference,
+double), ``py32`` (the same Python core fed the inputs and parameters rounded to binary32: what any
+binary32 implementation starts from) and ``c`` (firmware/c through the ctypes binding).
+
+The agreement asked for: mode, enable and fault word equal on every tick; valve commands within
+
+    bound_v = max(FLOOR_V, 2 * max_k |u_py32(k) - u_py(k)|)
+
+i.e. twice the reference model's own response to rounding its inputs and parameters to binary32 (the
+C core cannot do better than the seam it is handed), and never looser than it need be when that
+sensitivity is tiny (FLOOR_V = 1e-4 V). The measured sensitivity is part of the result, so the bound is
+justified per log, not chosen.
+
+    python -m host_tools.core_equiv LOG [LOG...]     # prints one line per log, exit 1 on disagreement
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from firmware import seamlog
+from firmware.fmath import f32
+from host_tools.replay import apply_event, make_core, seam_path
+
+FLOOR_V = 1e-4
+
+
+def _round_inputs(inputs) -> None:
+    for name in seamlog.SAMPLES:
+        s = getattr(inputs, name)
+        s.value = f32(s.value)
+
+
+def equivalence(log: seamlog.SeamLog, keep: int = 5) -> dict:
+    h32 = dict(log.header)
+    h32["params"] = {k: f32(v) for k, v in log.header["params"].items()}
+    cores = {"py": make_core(log.header, "py"), "py32": make_core(h32, "py"), "c": make_core(log.header, "c")}
+    d_c = d_32 = d_c32 = 0.0
+    state_mism = 0
+    first: list[dict] = []
+    ticks = 0
+    for kind, v in log.items:
+        if kind == "event":
+            got = {n: apply_event(c, v) for n, c in cores.items()}
+            if v["op"] in ("arm", "reset") and len({bool(g) for g in got.values()}) != 1:
+                state_mism += 1
+                if len(first) < keep:
+                    first.append({"event": v["op"], "results": got})
+            continue
+        ticks += 1
+        out = {}
+        for n, c in cores.items():
+            now = seamlog.load_inputs(c.inputs, v)
+            if n != "py":
+                _round_inputs(c.inputs)
+            cmd = c.tick(now)
+            out[n] = (cmd.u_v, bool(cmd.enable), int(c.telemetry.mode), int(c.telemetry.faults))
+        up = out["py"][0]
+        dc = abs(out["c"][0] - up)
+        d32 = abs(out["py32"][0] - up)
+        if not math.isfinite(dc):
+            dc = math.inf
+        d_c = max(d_c, dc)
+        d_32 = max(d_32, d32)
+        d_c32 = max(d_c32, abs(out["c"][0] - out["py32"][0]))
+        if out["c"][1:] != out["py"][1:]:
+            state_mism += 1
+            if len(first) < keep:
+                first.append({"tick": ticks, "now_us": v[0], "py": out["py"], "c": out["c"]})
+    bound = max(FLOOR_V, 2.0 * d_32)
+    return {"source": log.source, "law": log.header["law"], "ticks": ticks, "state_mismatches": state_mism,
+            "first_mismatches": first, "max_du_c_v": d_c, "max_du_f32_inputs_v": d_32, "max_du_c_vs_py32_v": d_c32, "bound_v": bound,
+            "ok": ticks > 0 and state_mism == 0 and d_c <= bound}
+
+
+def main(argv: list[str] | None = None) -> int:
+    paths = sys.argv[1:] if argv is None else argv
+    ok = True
+    for p in paths:
+        r = equivalence(seamlog.read(seam_path(p)))
+        ok &= r["ok"]
+        print(f"{r['source']}: {r['law']} {r['ticks']} ticks, mode/enable/faults "
+              f"{'equal' if not r['state_mismatches'] else str(r['state_mismatches']) + ' mismatches'}, "
+              f"max |du| C {r['max_du_c_v']:.3g} V, binary32 inputs {r['max_du_f32_inputs_v']:.3g} V, "
+              f"C vs py32 {r['max_du_c_vs_py32_v']:.3g} V, bound {r['bound_v']:.3g} V: {'ok' if r['ok'] else 'FAIL'}")
+        for m in r["first_mismatches"]:
+            print(f"  {m}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
