@@ -118,7 +118,7 @@ def library_path() -> str:
         return out
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".so", dir=os.path.dirname(out))
     os.close(fd)
-    cmd = [cc, *CFLAGS, "-fPIC", "-shared", "-o", tmp, *[os.path.join(C_DIR, s) for s in srcs]]
+    cmd = [cc, *CFLAGS, "-fPIC", "-shared", "-o", tmp, *[os.path.join(C_DIR, s) for s in srcs], "-lm"]
     try:
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:

@@ -93,3 +93,29 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def run_shifted(log: seamlog.SeamLog, core: str, offset_us: int) -> list[tuple]:
+    """Replay with every time (now_us, sample t_us, the reference's t0_us) moved by ``offset_us`` on the
+    uint32 clock; returns (u_v, enable, mode, faults) per tick. A core whose time differences are all
+    modular gives the same list for any offset, e.g. one that starts 5 s before the clock wraps."""
+    hdr = dict(log.header)
+    ref = dict(hdr["reference"])
+    args = dict(ref.get("args", {}))
+    if ref["kind"] in ("sine", "chirp"):
+        args["t0_us"] = (int(args.get("t0_us", 0)) + offset_us) & 0xFFFFFFFF
+    ref["args"] = args
+    hdr["reference"] = ref
+    c = make_core(hdr, core)
+    out = []
+    for kind, v in log.items:
+        if kind == "event":
+            apply_event(c, v)
+            continue
+        now = seamlog.load_inputs(c.inputs, v)
+        for name in seamlog.SAMPLES:
+            s = getattr(c.inputs, name)
+            s.t_us = (s.t_us + offset_us) & 0xFFFFFFFF
+        cmd = c.tick((now + offset_us) & 0xFFFFFFFF)
+        out.append((cmd.u_v, bool(cmd.enable), int(c.telemetry.mode), int(c.telemetry.faults)))
+    return out

@@ -139,3 +139,68 @@ void ob_b_tick_n(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t n
         u_out[i] = c->command.u_v;
     }
 }
+
+/* ---- accuracy of ob_fmath against the host's double libm (tests/test_ccore.py) ------------------- */
+#include <math.h>
+
+double ob_b_fmath_maxerr(int16_t which, float lo, float hi, uint32_t n, int16_t ulps);
+
+static double ref_of(int16_t which, float x)
+{
+    switch (which) {
+    case 0: return sqrt((double)x);
+    case 1: return cbrt((double)x);
+    case 2: return atan((double)x);
+    case 3: return acos((double)x);
+    case 4: return sin((double)x);
+    case 5: return cos((double)x);
+    case 6: return exp((double)x);
+    case 7: return expm1((double)x);
+    default: return log((double)x);
+    }
+}
+
+static float fun_of(int16_t which, float x)
+{
+    switch (which) {
+    case 0: return ob_sqrtf(x);
+    case 1: return ob_cbrtf(x);
+    case 2: return ob_atanf(x);
+    case 3: return ob_acosf(x);
+    case 4: return ob_sinf(x);
+    case 5: return ob_cosf(x);
+    case 6: return ob_expf(x);
+    case 7: return ob_expm1f(x);
+    default: return ob_logf(x);
+    }
+}
+
+/* n = 0: every float in [lo, hi); else n points evenly spaced. Error in ulp of the correctly rounded
+ * result (ulps != 0) or absolute. */
+double ob_b_fmath_maxerr(int16_t which, float lo, float hi, uint32_t n, int16_t ulps)
+{
+    double worst = 0.0;
+    uint32_t i;
+    float x = lo;
+    for (i = 0; n == 0 ? x < hi : i < n; i++) {
+        double r;
+        double err;
+        if (n != 0) {
+            x = lo + (hi - lo) * ((float)i / (float)n);
+        }
+        r = ref_of(which, x);
+        err = fabs((double)fun_of(which, x) - r);
+        if (ulps != 0) {
+            float rf = (float)r;
+            double u = (double)nextafterf(fabsf(rf), INFINITY) - (double)fabsf(rf);
+            err = err / u;
+        }
+        if (err > worst) {
+            worst = err;
+        }
+        if (n == 0) {
+            x = nextafterf(x, INFINITY);
+        }
+    }
+    return worst;
+}

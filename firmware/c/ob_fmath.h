@@ -20,19 +20,19 @@
 
 bool ob_isfinite(float x);
 float ob_fabsf(float x);
-/* sqrt, x >= 0 (x < 0 or NaN: 0): max error 1 ulp. */
+/* sqrt, x >= 0 (x < 0 or NaN: 0): max error 0.75 ulp (exhaustive over [1, 4), so every binade). */
 float ob_sqrtf(float x);
-/* cube root, any sign: max error 1 ulp. */
+/* cube root, any sign: max error 1.75 ulp (exhaustive over [1, 8)). */
 float ob_cbrtf(float x);
-/* atan: max error 2 ulp (absolute 1.2e-7). */
+/* atan: max error 2.6 ulp, absolute 1.4e-7 rad. */
 float ob_atanf(float x);
-/* acos, x clamped to [-1, 1]: max absolute error 2.4e-7 rad. */
+/* acos, x clamped to [-1, 1]: max absolute error 4e-7 rad. */
 float ob_acosf(float x);
-/* sin, cos for |x| <= 1e5 rad (Cody-Waite reduction): max absolute error 1.2e-7 for |x| <= 100,
- * growing with |x| ulp(x) beyond; never outside [-1, 1]. */
+/* sin, cos for |x| <= 1e5 rad (Cody-Waite reduction): max absolute error 1e-7 for |x| <= 100,
+ * 1e-6 at |x| = 1e5 (the reduction's ulp(x)); never outside [-1, 1]. */
 float ob_sinf(float x);
 float ob_cosf(float x);
-/* exp(x) for |x| <= 87 (clamped beyond): max error 2 ulp; expm1 for |x| <= 0.5: max error 2 ulp. */
+/* exp(x) for -87 <= x <= 88 (clamped beyond): max error 1 ulp; expm1 on |x| <= 0.5: max error 1 ulp. */
 float ob_expf(float x);
 float ob_expm1f(float x);
 /* natural log, x > 0 (x <= 0: -88.7): max error 2 ulp. */

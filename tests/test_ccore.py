@@ -1,0 +1,194 @@
+"""The C99 core (firmware/c) against the Python core: generated headers, strict build, own math, replay
+equivalence on recorded runs, the uint32 clock wrap, closed loop through the real drivers (issue 14)."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from firmware import ccore, seamlog
+from firmware.c import gen_headers
+from host_tools import core_equiv
+from sim_target import lockstep
+
+C_DIR = ccore.C_DIR
+STRICT = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wfloat-conversion",
+          "-Wconversion", "-Wshadow", "-Werror", "-ffp-contract=off")
+WRAP_OFFSET_US = (1 << 32) - 5_000_000  # the run starts 5 s before the uint32 microsecond clock wraps
+
+
+def test_generated_headers_are_fresh():
+    assert gen_headers.stale() == [], "run python -m firmware.c.gen_headers"
+
+
+def test_stale_check_fails_on_an_edited_header(tmp_path, monkeypatch):
+    for name in gen_headers.FILES:
+        shutil.copy(os.path.join(C_DIR, name), tmp_path / name)
+    monkeypatch.setattr(gen_headers, "HERE", str(tmp_path))
+    assert gen_headers.stale() == []
+    p = tmp_path / "ob_params.h"
+    p.write_text(p.read_text().replace("float theta1;", "float theta1x;"))
+    assert gen_headers.stale() == [str(p)]
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+def test_core_builds_warning_free(cc, tmp_path):
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} not installed (apt-get install {cc})")
+    objs = []
+    for src in ccore.CORE_SOURCES:
+        o = tmp_path / (src + ".o")
+        r = subprocess.run([cc, *STRICT, "-c", os.path.join(C_DIR, src), "-o", str(o)], capture_output=True,
+                           text=True)
+        assert r.returncode == 0, r.stderr
+        objs.append(str(o))
+    # no static mutable data: no symbol in .data or .bss (two cores side by side share nothing; the
+    # const parameter table holds string pointers, so it sits in .data.rel.ro)
+    sym = subprocess.run(["objdump", "-t", *objs], capture_output=True, text=True, check=True).stdout
+    mutable = [ln for ln in sym.splitlines() if re.search(r"\s\.(data|bss)\s", ln) and " O " in ln]
+    assert mutable == []
+    nm = subprocess.run(["nm", *objs], capture_output=True, text=True, check=True).stdout
+    # no libm, no malloc: every undefined symbol is the core's own
+    undef = {ln.split()[-1] for ln in nm.splitlines() if ln.strip().startswith("U ")}
+    assert {u for u in undef if not u.startswith("ob_")} <= {"memcpy", "memset"}, undef
+
+
+def test_core_sources_use_no_double_or_banned_constructs():
+    for src in ccore.CORE_SOURCES + ccore.HEADERS:
+        text = open(os.path.join(C_DIR, src)).read()
+        code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+        assert not re.search(r"\bdouble\b", code), src
+        assert not re.search(r"\b(malloc|free|calloc|realloc|uint8_t|int8_t|goto)\b", code), src
+        assert "#include <math.h>" not in code, src
+
+
+def _maxerr(which, lo, hi, n, ulps):
+    f = ccore.lib().ob_b_fmath_maxerr
+    f.restype = ctypes.c_double
+    f.argtypes = [ctypes.c_int16, ctypes.c_float, ctypes.c_float, ctypes.c_uint32, ctypes.c_int16]
+    return f(which, lo, hi, n, ulps)
+
+
+# (function index, lo, hi, points (0: every float), in ulp?, documented bound in ob_fmath.h)
+FMATH = {
+    "sqrt": (0, 1.0, 4.0, 0, 1, 0.75), "sqrt_wide": (0, 1e-30, 1e30, 200_000, 1, 0.75),
+    "cbrt": (1, 1.0, 8.0, 0, 1, 1.75), "cbrt_neg": (1, -1e6, -1e-6, 200_000, 1, 1.75),
+    "atan": (2, -10.0, 10.0, 400_000, 1, 2.6), "atan_abs": (2, -1e4, 1e4, 200_000, 0, 1.4e-7),
+    "acos": (3, -1.0, 1.0, 400_000, 0, 4e-7), "sin": (4, -100.0, 100.0, 400_000, 0, 1e-7),
+    "cos": (5, -100.0, 100.0, 400_000, 0, 1e-7), "sin_far": (4, -1e5, 1e5, 200_000, 0, 1e-6),
+    "exp": (6, -87.0, 88.0, 200_000, 1, 1.0), "expm1": (7, -0.5, 0.5, 200_000, 1, 1.0),
+    "log": (8, 1e-30, 1e30, 200_000, 1, 2.0),
+}
+
+
+@pytest.mark.parametrize("name", list(FMATH))
+def test_fmath_error_within_documented_bound(name):
+    which, lo, hi, n, ulps, bound = FMATH[name]
+    err = _maxerr(which, lo, hi, n, ulps)
+    assert 0.0 < err <= bound, (name, err)
+
+
+def test_two_cores_side_by_side_are_independent():
+    a, b = ccore.CCore({}, "vfpi"), ccore.CCore({"vfpi_kp": 10.0}, "vfpi")
+    for c in (a, b):
+        c.set_reference("step", amplitude_rad=0.05)
+    for k in range(1, 300):
+        for c in (a, b):
+            i = c.inputs
+            for s, v in ((i.stroke_m, 0.09), (i.p_a_pa, 3e6), (i.p_b_pa, 4e6), (i.tip_left_m, 1.0),
+                         (i.tip_right_m, 1.0), (i.imu_roll_rad, 0.0), (i.imu_rate_rad_s, 0.0), (i.valve_spool, 0.0)):
+                s.update(v + 1e-6 * (k % 7), k * 1000)
+            c.tick(k * 1000)
+            if k == 20:
+                assert c.arm(), c.arm_reason()
+    assert a.command.enable and b.command.enable
+    assert a.command.u_v != b.command.u_v  # different gains, different commands: no shared state
+
+
+def test_binding_interface_matches_core():
+    from firmware.core import Core
+    py, c = Core({"k3": 1.0}), ccore.CCore({"k3": 1.0})  # eq. 29 fails: both refuse ACTIVE the same way
+    for core in (py, c):
+        core.tick(1000)
+    assert py.gain_min_eig == pytest.approx(c.gain_min_eig, rel=1e-5)
+    assert (py.arm(), py.arm_reason()[:40]) == (c.arm(), c.arm_reason()[:40])
+    py, c = Core({"theta1": -1.0}), ccore.CCore({"theta1": -1.0})
+    assert py.param_error == c.param_error and not c.arm() and "invalid parameters" in c.arm_reason()
+    with pytest.raises(ValueError, match="unknown reference kind"):
+        c.set_reference("square")
+    with pytest.raises(ValueError, match="unknown law"):
+        ccore.CCore({}, "pid")
+
+
+def test_missing_compiler_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv("CC", "no-such-cc-xyz")
+    with pytest.raises(ccore.CCoreError, match="no C compiler 'no-such-cc-xyz'.*apt-get install gcc"):
+        ccore.compiler()
+
+
+# ---- replay equivalence on recorded runs ------------------------------------------------------------
+
+def _record_lockstep(tmp_path, scenario, law, dur):
+    d = tmp_path / f"{scenario}_{law}"
+    lockstep.run(lockstep.RunConfig(scenario, law, duration_s=dur, log_dir=str(d)))
+    return seamlog.read(os.path.join(d, "seam.bin"))
+
+
+def _record_fault(tmp_path, case):
+    from host_tools import faults
+    d = tmp_path / case
+    r = faults.run_case(case, log_dir=str(d))
+    assert r["passed"], r["detail"]
+    return seamlog.read(os.path.join(d, "seam.bin"))
+
+
+def _check(log, wrap=True):
+    r = core_equiv.equivalence(log)
+    assert r["ticks"] > 1000
+    assert r["state_mismatches"] == 0, r["first_mismatches"]
+    assert r["max_du_c_v"] <= r["bound_v"], r
+    if wrap:
+        for core in ("py", "c"):
+            assert core_equiv.run_shifted(log, core, WRAP_OFFSET_US) == core_equiv.run_shifted(log, core, 0), core
+    return r
+
+
+@pytest.mark.parametrize("scenario,law", [("lab", "nrcdc"), ("lab", "flc"), ("lab", "rfc"), ("lab", "vfpi"),
+                                          ("field", "nrcdc"), ("field", "vfpi")])
+def test_replay_equivalence_lockstep(tmp_path, scenario, law):
+    """Recorded through the real drivers; 6 s: the clock-shifted replay crosses the wrap at 5 s."""
+    r = _check(_record_lockstep(tmp_path, scenario, law, 6.0), wrap=law in ("nrcdc", "vfpi"))
+    if scenario == "field" or law == "vfpi":
+        assert r["max_du_c_v"] <= 1e-4  # the issue's aim holds where the law is not the FTDO's sliding mode
+
+
+# a fault of every kind of reaction: stale critical, degrading pressure (VFPI fallback), both tips,
+# IMU garbage, E2E, CAN link, overrun, valve status
+FAULT_CASES = ("stroke_stuck", "press_a_off", "tips_both_off", "imu_garbage", "e2e_bad_crc", "can_send_fail",
+               "loop_overrun", "valve_status_off")
+
+
+@pytest.mark.parametrize("case", FAULT_CASES)
+def test_replay_equivalence_fault_run(tmp_path, case):
+    """Fault at 3 s; with the clock shifted the wrap falls at 5 s, while the fault's reaction holds."""
+    _check(_record_fault(tmp_path, case))
+
+
+# ---- closed loop through the real drivers -------------------------------------------------------------
+
+@pytest.mark.parametrize("scenario", ["lab", "field"])
+def test_closed_loop_metrics_within_one_percent(scenario):
+    from host_tools.compare import compare
+    laws = ["nrcdc", "flc", "rfc", "vfpi"]
+    docs = {core: compare(scenario, laws, duration_s=4.0, jobs=1, progress=False, core=core) for core in ("py", "c")}
+    assert docs["c"]["core"] == "c"
+    for law in laws:
+        mp, mc = (docs[k]["controllers"][law] for k in ("py", "c"))
+        for key in ("Me_deg", "mu_deg", "sigma_deg"):
+            assert mc[key] == pytest.approx(mp[key], rel=0.01), (scenario, law, key, mp[key], mc[key])
+        assert mc["modes"] == mp["modes"]
