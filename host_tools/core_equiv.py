@@ -42,6 +42,7 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5) -> dict:
     state_mism = 0
     first: list[dict] = []
     ticks = 0
+    outputs: dict[str, list] = {"py": [], "c": []}
     for kind, v in log.items:
         if kind == "event":
             got = {n: apply_event(c, v) for n, c in cores.items()}
@@ -58,6 +59,8 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5) -> dict:
                 _round_inputs(c.inputs)
             cmd = c.tick(now)
             out[n] = (cmd.u_v, bool(cmd.enable), int(c.telemetry.mode), int(c.telemetry.faults))
+        outputs["py"].append(out["py"])
+        outputs["c"].append(out["c"])
         up = out["py"][0]
         dc = abs(out["c"][0] - up)
         d32 = abs(out["py32"][0] - up)
@@ -73,7 +76,7 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5) -> dict:
     bound = max(FLOOR_V, 2.0 * d_32)
     return {"source": log.source, "law": log.header["law"], "ticks": ticks, "state_mismatches": state_mism,
             "first_mismatches": first, "max_du_c_v": d_c, "max_du_f32_inputs_v": d_32, "max_du_c_vs_py32_v": d_c32, "bound_v": bound,
-            "ok": ticks > 0 and state_mism == 0 and d_c <= bound}
+            "ok": ticks > 0 and state_mism == 0 and d_c <= bound, "outputs": outputs}
 
 
 def main(argv: list[str] | None = None) -> int:

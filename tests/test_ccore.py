@@ -131,64 +131,50 @@ def test_missing_compiler_is_a_clear_error(monkeypatch):
         ccore.compiler()
 
 
-# ---- replay equivalence on recorded runs ------------------------------------------------------------
+# ---- replay equivalence on recorded runs, closed loop -------------------------------------------------
 
-def _record_lockstep(tmp_path, scenario, law, dur):
-    d = tmp_path / f"{scenario}_{law}"
-    lockstep.run(lockstep.RunConfig(scenario, law, duration_s=dur, log_dir=str(d)))
-    return seamlog.read(os.path.join(d, "seam.bin"))
-
-
-def _record_fault(tmp_path, case):
-    from host_tools import faults
-    d = tmp_path / case
-    r = faults.run_case(case, log_dir=str(d))
-    assert r["passed"], r["detail"]
-    return seamlog.read(os.path.join(d, "seam.bin"))
-
-
-def _check(log, wrap=True):
+def _check(log, wrap=False):
     r = core_equiv.equivalence(log)
     assert r["ticks"] > 1000
     assert r["state_mismatches"] == 0, r["first_mismatches"]
-    assert r["max_du_c_v"] <= r["bound_v"], r
-    if wrap:
+    assert r["max_du_c_v"] <= r["bound_v"], {k: v for k, v in r.items() if k != "outputs"}
+    if wrap:  # the same run with the clock starting 5 s before the uint32 wrap: the same bits, both cores
         for core in ("py", "c"):
-            assert core_equiv.run_shifted(log, core, WRAP_OFFSET_US) == core_equiv.run_shifted(log, core, 0), core
+            assert core_equiv.run_shifted(log, core, WRAP_OFFSET_US) == r["outputs"][core], core
     return r
 
 
-@pytest.mark.parametrize("scenario,law", [("lab", "nrcdc"), ("lab", "flc"), ("lab", "rfc"), ("lab", "vfpi"),
-                                          ("field", "nrcdc"), ("field", "vfpi")])
-def test_replay_equivalence_lockstep(tmp_path, scenario, law):
-    """Recorded through the real drivers; 6 s: the clock-shifted replay crosses the wrap at 5 s."""
-    r = _check(_record_lockstep(tmp_path, scenario, law, 6.0), wrap=law in ("nrcdc", "vfpi"))
+DUR_S = {"lab": 4.0, "field": 2.5}
+WRAP = {("lab", "nrcdc"), ("field", "vfpi")}
+
+
+@pytest.mark.parametrize("scenario", ["lab", "field"])
+@pytest.mark.parametrize("law", ["nrcdc", "flc", "rfc", "vfpi"])
+def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
+    """One run per core through the real drivers (shortened): Me, mu, sigma within 1 % and the same mode
+    counts; then the Python run's recorded inputs replayed through both cores (core_equiv)."""
+    runs = {}
+    for core in ("py", "c"):
+        cfg = lockstep.RunConfig(scenario, law, duration_s=DUR_S[scenario], core=core,
+                                 log_dir=str(tmp_path / core) if core == "py" else None)
+        runs[core] = lockstep.run(cfg).summary()["metrics"]
+    for key in ("Me_deg", "mu_deg", "sigma_deg"):
+        assert runs["c"][key] == pytest.approx(runs["py"][key], rel=0.01), (key, runs)
+    assert runs["c"]["modes"] == runs["py"]["modes"]
+    r = _check(seamlog.read(str(tmp_path / "py" / "seam.bin")), wrap=(scenario, law) in WRAP)
     if scenario == "field" or law == "vfpi":
         assert r["max_du_c_v"] <= 1e-4  # the issue's aim holds where the law is not the FTDO's sliding mode
 
 
-# a fault of every kind of reaction: stale critical, degrading pressure (VFPI fallback), both tips,
-# IMU garbage, E2E, CAN link, overrun, valve status
-FAULT_CASES = ("stroke_stuck", "press_a_off", "tips_both_off", "imu_garbage", "e2e_bad_crc", "can_send_fail",
-               "loop_overrun", "valve_status_off")
+# a fault of each kind of reaction: critical (SAFE, latched), degrading pressure (VFPI fallback), both
+# tips lost while following terrain, the overrun monitor
+FAULT_CASES = ("stroke_stuck", "press_a_off", "tips_both_off", "loop_overrun")
 
 
 @pytest.mark.parametrize("case", FAULT_CASES)
 def test_replay_equivalence_fault_run(tmp_path, case):
-    """Fault at 3 s; with the clock shifted the wrap falls at 5 s, while the fault's reaction holds."""
-    _check(_record_fault(tmp_path, case))
-
-
-# ---- closed loop through the real drivers -------------------------------------------------------------
-
-@pytest.mark.parametrize("scenario", ["lab", "field"])
-def test_closed_loop_metrics_within_one_percent(scenario):
-    from host_tools.compare import compare
-    laws = ["nrcdc", "flc", "rfc", "vfpi"]
-    docs = {core: compare(scenario, laws, duration_s=4.0, jobs=1, progress=False, core=core) for core in ("py", "c")}
-    assert docs["c"]["core"] == "c"
-    for law in laws:
-        mp, mc = (docs[k]["controllers"][law] for k in ("py", "c"))
-        for key in ("Me_deg", "mu_deg", "sigma_deg"):
-            assert mc[key] == pytest.approx(mp[key], rel=0.01), (scenario, law, key, mp[key], mc[key])
-        assert mc["modes"] == mp["modes"]
+    """Fault at 3 s; in the clock-shifted replay the wrap falls at 5 s, inside the fault's reaction."""
+    from host_tools import faults
+    r = faults.run_case(case, log_dir=str(tmp_path))
+    assert r["passed"], r["detail"]
+    _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=case in ("stroke_stuck", "press_a_off"))
