@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup test sim bench lint vcan soak robust faults clean
+.PHONY: setup test sim bench lint vcan soak robust faults clean arm equiv
 
 setup: $(STAMP)
 
@@ -39,6 +39,16 @@ vcan:
 
 robust: setup
 	$(VPY) -m host_tools.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+
+# processor in the loop: the C core on a Cortex-M4F under QEMU vs the host build, bit for bit
+# (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
+arm: setup
+	$(VPY) -m host_tools.pil --record out/pil --json out/pil.json
+
+# the whole fault matrix with the C core, and every fault run's recorded inputs through both cores
+equiv: setup
+	$(VENV)/bin/boom-sim faults --core c --json out/faults_c.json
+	$(VPY) -m host_tools.core_equiv --faults out/equiv --json out/equiv.json
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json

@@ -79,18 +79,42 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5) -> dict:
             "ok": ticks > 0 and state_mism == 0 and d_c <= bound, "outputs": outputs}
 
 
+def _line(r: dict) -> str:
+    return (f"{r['source']}: {r['law']} {r['ticks']} ticks, mode/enable/faults "
+            f"{'equal' if not r['state_mismatches'] else str(r['state_mismatches']) + ' mismatches'}, "
+            f"max |du| C {r['max_du_c_v']:.3g} V, binary32 inputs {r['max_du_f32_inputs_v']:.3g} V, "
+            f"C vs py32 {r['max_du_c_vs_py32_v']:.3g} V, bound {r['bound_v']:.3g} V: {'ok' if r['ok'] else 'FAIL'}")
+
+
 def main(argv: list[str] | None = None) -> int:
-    paths = sys.argv[1:] if argv is None else argv
+    import argparse
+    ap = argparse.ArgumentParser(description="replay seam logs through the Python and the C core")
+    ap.add_argument("logs", nargs="*", metavar="LOG")
+    ap.add_argument("--faults", metavar="DIR", help="first record every fault-matrix case into DIR/<case>")
+    ap.add_argument("--json", metavar="PATH")
+    a = ap.parse_args(argv)
+    logs = list(a.logs)
+    if a.faults:
+        import os
+
+        from host_tools import faults
+        for name in faults.CASES:
+            d = os.path.join(a.faults, name)
+            faults.run_case(name, log_dir=d)
+            logs.append(d)
     ok = True
-    for p in paths:
+    results = []
+    for p in logs:
         r = equivalence(seamlog.read(seam_path(p)))
+        r.pop("outputs")
+        results.append(r)
         ok &= r["ok"]
-        print(f"{r['source']}: {r['law']} {r['ticks']} ticks, mode/enable/faults "
-              f"{'equal' if not r['state_mismatches'] else str(r['state_mismatches']) + ' mismatches'}, "
-              f"max |du| C {r['max_du_c_v']:.3g} V, binary32 inputs {r['max_du_f32_inputs_v']:.3g} V, "
-              f"C vs py32 {r['max_du_c_vs_py32_v']:.3g} V, bound {r['bound_v']:.3g} V: {'ok' if r['ok'] else 'FAIL'}")
+        print(_line(r), flush=True)
         for m in r["first_mismatches"]:
             print(f"  {m}")
+    if a.json:
+        from firmware.files import atomic_write_json
+        atomic_write_json(a.json, {"logs": results, "ok": ok})
     return 0 if ok else 1
 
 
