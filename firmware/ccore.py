@@ -145,6 +145,7 @@ def lib() -> ctypes.CDLL:
                 "ob_b_u_max": (ctypes.c_float, [P]), "ob_b_last_now_us": (ctypes.c_uint32, [P]),
                 "ob_b_excite": (ctypes.c_int32, [P, ctypes.c_int16]),
                 "ob_b_tick_n": (None, [P, P, ctypes.c_uint32, ctypes.c_uint32, P]),
+                "ob_b_tick_times": (None, [P, P, ctypes.c_uint32, ctypes.c_uint32, P]),
                 "ob_core_init": (None, [P, ctypes.c_int16]), "ob_core_set_params": (ctypes.c_bool, [P, P]),
                 "ob_core_set_reference": (ctypes.c_int16, [P, ctypes.c_int16] + [ctypes.c_float] * 3
                                           + [ctypes.c_uint32] + [ctypes.c_float] * 4),

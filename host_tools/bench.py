@@ -10,7 +10,11 @@ Keys (design.md, "Command-line contracts"):
 - ``plant_realtime_factor``: simulated / wall seconds for the plant alone (field set, RK4 sub-steps);
 - ``sil_realtime_factor``: the lockstep lab run with NRCDC (plant, sensor models, emulators, python-can
   virtual bus, pty, the real drivers and the core), simulated / wall seconds including rig set-up, best
-  of two runs; ``sil_cpu_realtime_factor`` is the same per CPU second of this process.
+  of two runs; ``sil_cpu_realtime_factor`` is the same per CPU second of this process;
+- the C core (firmware/c, issue 14): ``c_tick_us`` {LAW: {median, p99, max}} (``ob_core_tick`` timed in a
+  C loop), ``c_binding_tick_us`` (``CCore.tick`` through ctypes), ``sil_realtime_factor_c`` (the lockstep
+  run with ``--core c``), ``m4`` (Cortex-M4F build: core text/data/bss bytes, worst-case stack of the
+  tick call tree, QEMU instructions per tick; absent without gcc-arm-none-eabi / qemu-system-arm).
 
 Plus ``targets`` and ``missed`` (the names of figures outside their target) and ``host``. The figures
 are from a shared machine: they vary with its load; ``--strict`` turns a missed target into exit 1.
@@ -35,6 +39,7 @@ TARGETS = {
     "hal_poll_us": (20.0, "<="),
     "plant_realtime_factor": (20.0, ">="),
     "sil_realtime_factor": (5.0, ">="),
+    "c_tick_us.nrcdc.median": (2.0, "<="),
 }
 
 
@@ -49,7 +54,7 @@ def _get(doc: dict, path: str):
 
 
 def measure_sil_realtime_factor(seconds: float = 20.0, scenario: str = "lab", controller: str = "nrcdc",
-                                seed: int = 1, repeats: int = 2) -> tuple[float, float]:
+                                seed: int = 1, repeats: int = 2, core: str = "py") -> tuple[float, float]:
     """(wall, cpu) simulated seconds per second of one lockstep run, rig set-up included; best of repeats.
 
     Wall is the contract figure; CPU (this process's time) shows what the code costs when the shared
@@ -60,7 +65,7 @@ def measure_sil_realtime_factor(seconds: float = 20.0, scenario: str = "lab", co
     best_wall = best_cpu = 0.0
     for _ in range(max(1, repeats)):
         t0, c0 = time.perf_counter(), time.process_time()
-        lockstep.run(lockstep.RunConfig(scenario, controller, seed=seed, duration_s=seconds))
+        lockstep.run(lockstep.RunConfig(scenario, controller, seed=seed, duration_s=seconds, core=core))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         best_wall = max(best_wall, seconds / wall)
         best_cpu = max(best_cpu, seconds / cpu)
@@ -86,6 +91,7 @@ def run(sil_seconds: float = 20.0, laws=LAW_NAMES) -> dict:
     wall, cpu = measure_sil_realtime_factor(sil_seconds)
     doc["sil_realtime_factor"] = round(wall, 2)
     doc["sil_cpu_realtime_factor"] = round(cpu, 2)
+    c_core(doc, sil_seconds, laws)
     doc["targets"] = {k: f"{op} {bound:g}" for k, (bound, op) in TARGETS.items()}
     missed = []
     for k, (bound, op) in TARGETS.items():
@@ -99,6 +105,34 @@ def run(sil_seconds: float = 20.0, laws=LAW_NAMES) -> dict:
     return doc
 
 
+def c_core(doc: dict, sil_seconds: float, laws) -> None:
+    """The C core's figures (issue 14) into doc."""
+    import tempfile
+
+    from host_tools import bench_ccore, pil
+    doc["c_tick_us"] = {}
+    doc["c_binding_tick_us"] = {}
+    for law in laws:
+        _log(f"C core tick {law} ...")
+        doc["c_tick_us"][law] = {k: round(v, 3) for k, v in bench_ccore.measure_c_tick(law).items()}
+        doc["c_binding_tick_us"][law] = {k: round(v, 3) for k, v in bench_ccore.measure_binding_tick(law).items()}
+    _log(f"lockstep SIL with the C core (lab, nrcdc, {sil_seconds:g} s simulated) ...")
+    wall, cpu = measure_sil_realtime_factor(sil_seconds, core="c")
+    doc["sil_realtime_factor_c"] = round(wall, 2)
+    doc["sil_cpu_realtime_factor_c"] = round(cpu, 2)
+    miss = pil.missing()
+    if miss:
+        doc["m4"] = {"skipped": f"needs {', '.join(miss)}: {pil.APT}"}
+        return
+    _log("Cortex-M4F build and a 2 s PIL run under QEMU ...")
+    from sim_target import lockstep
+    with tempfile.TemporaryDirectory(prefix="obbench-") as tmp:
+        lockstep.run(lockstep.RunConfig("lab", "nrcdc", duration_s=2.0, log_dir=tmp + "/lab"))
+        r = pil.run(tmp + "/lab/seam.bin", work=tmp + "/pil")
+    doc["m4"] = {**r["m4_core"], "instructions_per_tick": {k: round(v) for k, v in r["m4_instructions_per_tick"].items()},
+                 "pil_bit_identical": r["identical"]}
+
+
 def summary(doc: dict) -> str:
     lines = ["law     tick median   p99      max      alloc/tick"]
     for law, t in doc["tick_us"].items():
@@ -108,6 +142,19 @@ def summary(doc: dict) -> str:
     lines.append(f"plant realtime factor {doc['plant_realtime_factor']:.1f}x")
     lines.append(f"SIL realtime factor   {doc['sil_realtime_factor']:.1f}x wall, {doc['sil_cpu_realtime_factor']:.1f}x "
                  f"CPU  (lockstep lab, nrcdc; load {doc['host']['loadavg_1m']})")
+    for law, t in doc.get("c_tick_us", {}).items():
+        b = doc["c_binding_tick_us"][law]
+        lines.append(f"C core {law:6s} tick median {t['median']:.3f} us (p99 {t['p99']:.3f}); through ctypes "
+                     f"{b['median']:.2f} us")
+    if "sil_realtime_factor_c" in doc:
+        lines.append(f"SIL realtime factor, C core {doc['sil_realtime_factor_c']:.1f}x wall")
+    m4 = doc.get("m4", {})
+    if "text" in m4:
+        lines.append(f"Cortex-M4F core: text {m4['text']} B, data {m4['data']} B, bss {m4['bss']} B, tick stack "
+                     f"{m4['tick_stack_bytes']} B, ~{m4['instructions_per_tick'].get('median', 0)} instructions/tick "
+                     f"(QEMU), PIL bit-identical: {m4['pil_bit_identical']}")
+    elif m4:
+        lines.append(f"Cortex-M4F: {m4['skipped']}")
     miss = doc.get("missed") or []
     lines.append("all targets met" if not miss else "MISSED: " + ", ".join(
         f"{k} = {_get(doc, k)} (target {doc['targets'][k]})" for k in miss))

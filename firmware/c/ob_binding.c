@@ -1,6 +1,8 @@
 /* Host-side accessors for the Python binding (firmware/ccore.py); not part of a target build.
  * The core struct stays opaque to Python: it is allocated by size and read through these. */
+#define _POSIX_C_SOURCE 199309L
 #include <stddef.h>
+#include <time.h>
 
 #include "ob_core.h"
 
@@ -21,6 +23,7 @@ float ob_b_u_max(const ob_core_t *c);
 uint32_t ob_b_last_now_us(const ob_core_t *c);
 int32_t ob_b_excite(const ob_core_t *c, int16_t what);
 void ob_b_tick_n(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, float *u_out);
+void ob_b_tick_times(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, uint32_t *ns_out);
 
 uint32_t ob_b_sizeof_core(void)
 {
@@ -203,4 +206,19 @@ double ob_b_fmath_maxerr(int16_t which, float lo, float hi, uint32_t n, int16_t 
         }
     }
     return worst;
+}
+
+/* the raw C tick time: n ticks, each timed with CLOCK_MONOTONIC (ns), inputs copied outside the timing */
+void ob_b_tick_times(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, uint32_t *ns_out)
+{
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        struct timespec t0;
+        struct timespec t1;
+        c->inputs = inputs[i];
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        ob_core_tick(c, now0_us + 1000u * i);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        ns_out[i] = (uint32_t)((t1.tv_sec - t0.tv_sec) * 1000000000L + (t1.tv_nsec - t0.tv_nsec));
+    }
 }
