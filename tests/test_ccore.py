@@ -178,3 +178,24 @@ def test_replay_equivalence_fault_run(tmp_path, case):
     r = faults.run_case(case, log_dir=str(tmp_path))
     assert r["passed"], r["detail"]
     _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=case in ("stroke_stuck", "press_a_off"))
+
+
+def test_boomctl_runs_the_c_core_and_its_log_replays(tmp_path):
+    """`boomctl run --core c` on a pty (no devices: stays out of ACTIVE), recording; the log replays
+    bit for bit through the C core and within the bound through the Python core."""
+    import pty
+    import sys
+
+    from host_tools import replay
+    m, s = pty.openpty()
+    try:
+        r = subprocess.run([sys.executable, "-m", "hal.boomctl", "run", "--can", "interface=virtual,channel=cc",
+                            "--serial", os.ttyname(s), "--duration", "0.4", "--quiet", "--core", "c", "--log",
+                            str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
+    finally:
+        os.close(m)
+        os.close(s)
+    assert r.returncode == 0, r.stderr
+    log = seamlog.read(str(tmp_path / "run" / "seam.bin"))
+    assert replay.replay(log, core="c")["exact"]
+    assert replay.replay(log, core="py", tolerance_v=1e-4)["exact"]
