@@ -2,13 +2,40 @@
 
 Temp file in the same directory, fsync, ``os.replace``, then fsync of the directory: a crash or SIGKILL
 leaves either the old file or the new one, never a mix. Off the tick only.
+
+Permissions are those ``open(path, "w")`` would give: an existing file keeps its mode, a new one gets
+0666 minus the umask (``mkstemp`` alone would make every output 0600, unreadable to the group the other
+logs are shared with).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import stat
 import tempfile
+
+
+def current_umask() -> int:
+    """The process umask, read without changing it where Linux shows it (``/proc/self/status``); elsewhere
+    by setting and restoring it (for that instant another thread's new file would get umask 022)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+def _mode_for(path: str) -> int:
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~current_umask()
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -18,6 +45,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(p)[-16:], dir=d)
     try:
         with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), _mode_for(p))
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())

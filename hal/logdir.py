@@ -1,11 +1,22 @@
 """LogDir: the recording of one run in one directory (what ``boom-bench excite`` and the SIL leave behind).
 
     DIR/can.log     every CAN frame received and sent, python-can writer chosen by extension (default
-                    candump text ``.log``; ``.asc``/``.blf`` also work); timestamps are controller-clock
-                    seconds (``now_us * 1e-6``), the same clock as seam.bin
+                    candump text ``.log``; ``.asc``/``.blf`` also work); timestamps are wall-clock Unix
+                    seconds, ``(t0_unix_us + now_us) / 1e6``: candump's own convention, so can-utils
+                    (``log2asc``) and Vector tools read them, and the ASC/BLF headers carry a real date
     DIR/imu.sbg     the raw sbgECom bytes exactly as the SBG driver read them (``boom-bench decode`` reads it)
     DIR/seam.bin    the core-seam log (``firmware.seamlog``): decoded inputs, operator calls, commands
-    DIR/meta.json   what ran (written atomically at start with ``"complete": false`` and again at close)
+    DIR/meta.json   what ran (written atomically at start with ``"complete": false`` and again at close),
+                    and ``"can_clock": {"t0_unix_us": T0}``: the controller clock (seam.bin's ``now_us``,
+                    starting near 0) is ``unix_us - T0``; ``read_can`` applies it
+
+T0 is the wall clock at controller t=0, taken at the first tick or frame the LogDir sees and rounded to a
+whole millisecond: the ASC trigger-block date and the BLF header start time have 1 ms resolution, and
+both formats start their measurement at T0, so every frame reads back exact to the microsecond (ASC's
+relative times are then the controller clock itself). In a lockstep SIL run the controller clock is
+simulated time, so the stamps are the start's wall time plus simulated time. meta.json gets
+``can_clock`` at the first flush (at most a second of controller time in) and at close; a log without it
+(older runs, which stamped the controller clock directly) reads as it is.
 
 Text logs and the seam log are flushed at least once a second of controller time, so a SIGKILL leaves
 readable files (the last partial line or record is ignored by the readers). Attach with
@@ -21,8 +32,11 @@ By hand::
 
 from __future__ import annotations
 
+import json
 import os
 import time
+from collections.abc import Callable, Iterator
+from datetime import datetime
 
 import can
 
@@ -35,6 +49,24 @@ SEAM_NAME = "seam.bin"
 META_NAME = "meta.json"
 TEXT_CAN = (".log", ".asc")
 CAN_FORMATS = {"log": "can.log", "asc": "can.asc", "blf": "can.blf"}  # --can-format -> file name
+CLOCK_KEY = "can_clock"  # meta.json: {"t0_unix_us": wall clock at controller t=0, whole ms}
+
+
+class _AscWriter(can.ASCWriter):
+    """python-can's ASC writer, with the measurement started at a given instant (controller t=0) rather
+    than at the first frame: the trigger-block date is then that whole-millisecond origin and every
+    relative time is the controller clock. Uses ASCWriter's python-can 4.x attributes (pinned < 5)."""
+
+    def start_at(self, t_s: float) -> None:
+        if self.header_written:
+            return
+        self.started = self.last_timestamp = t_s
+        self.file.write(f"Begin Triggerblock {self._format_header_datetime(datetime.fromtimestamp(t_s))}\n")
+        self.header_written = True
+        self.log_event("Start of measurement")
+
+
+_WRITERS = {".log": can.CanutilsLogWriter, ".asc": _AscWriter, ".blf": can.BLFWriter}
 
 
 def can_name(fmt: str) -> str:
@@ -42,6 +74,37 @@ def can_name(fmt: str) -> str:
     if fmt not in CAN_FORMATS:
         raise ValueError(f"CAN log format {fmt!r}: choose one of {', '.join(CAN_FORMATS)}")
     return CAN_FORMATS[fmt]
+
+
+def can_clock(can_path: str) -> int | None:
+    """T0 (``t0_unix_us``) of a CAN log a LogDir wrote, from the meta.json beside it; None without that
+    mapping (a foreign log, one recorded before the mapping existed, or a run killed in its first second)."""
+    meta_path = os.path.join(os.path.dirname(os.path.abspath(can_path)), META_NAME)
+    try:
+        with open(meta_path, encoding="utf-8") as fh:
+            meta = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(meta, dict) or not isinstance(meta.get("files"), dict):
+        return None
+    if meta["files"].get("can") != os.path.basename(can_path):
+        return None
+    clk = meta.get(CLOCK_KEY)
+    t0 = clk.get("t0_unix_us") if isinstance(clk, dict) else None
+    return t0 if isinstance(t0, int) and not isinstance(t0, bool) else None
+
+
+def read_can(path: str) -> Iterator[tuple[int, can.Message]]:
+    """(time_us, message) for each frame of a CAN log (python-can's reader by extension): the controller
+    clock when the meta.json beside it holds the mapping, else the file's own timestamps, to 1 us.
+
+    ASC is read with python-can's default relative times: a LogDir starts the ASC measurement at T0, so
+    they are the controller clock already (the trigger-block date is local time, ambiguous across zones)."""
+    t0 = can_clock(path)
+    off = 0 if t0 is None or path.lower().endswith(".asc") else t0
+    with can.LogReader(path) as reader:
+        for msg in reader:
+            yield round(msg.timestamp * 1e6) - off, msg
 
 
 def write_json_atomic(path: str, obj) -> None:
@@ -53,7 +116,7 @@ class LogDir:
     """Recorder for one run; a context manager. ``can_name`` picks the python-can writer by extension."""
 
     def __init__(self, path: str, can_name: str = CAN_DEFAULT, meta: dict | None = None,
-                 flush_us: int = 1_000_000) -> None:
+                 flush_us: int = 1_000_000, wall_ns: Callable[[], int] = time.time_ns) -> None:
         ext = os.path.splitext(can_name)[1].lower()
         if ext not in (".log", ".asc", ".blf"):
             raise ValueError(f"CAN log name {can_name!r}: extension must be .log (candump), .asc or .blf")
@@ -69,7 +132,10 @@ class LogDir:
         self._flush_us = flush_us
         self._last_flush_us = 0
         self._can_text = ext in TEXT_CAN
-        self.can_writer = can.Logger(self.can_path)
+        self.can_writer = _WRITERS[ext](self.can_path)
+        self._wall_ns = wall_ns
+        self.t0_unix_us: int | None = None  # wall clock at controller t=0 (see the module docstring)
+        self._meta_dirty = False
         self.sbg_fh = open(self.sbg_path, "wb")
         self.seam_fh = open(self.seam_path, "wb")
         self.seam: SeamWriter | None = None
@@ -80,8 +146,25 @@ class LogDir:
         write_json_atomic(self.meta_path, self.meta)
 
     # -- taps (called from the drivers) ----------------------------------------------------------------
+    def _set_origin(self, now_us: int) -> int:
+        t0 = self._wall_ns() // 1000 - now_us
+        t0 = (t0 + 500) // 1000 * 1000  # whole ms: what the ASC and BLF headers can hold
+        self.t0_unix_us = t0
+        w = self.can_writer
+        if isinstance(w, can.BLFWriter):
+            w.start_timestamp = t0 / 1e6
+        elif isinstance(w, _AscWriter):
+            w.start_at(t0 / 1e6)
+        self.meta[CLOCK_KEY] = {"t0_unix_us": t0}
+        self._meta_dirty = True  # written at the next flush, off the tick
+        return t0
+
     def can_tap(self, msg: can.Message, now_us: int, tx: bool) -> None:
-        copy = can.Message(timestamp=now_us * 1e-6, arbitration_id=msg.arbitration_id,
+        t0 = self.t0_unix_us
+        if t0 is None:
+            t0 = self._set_origin(now_us)
+        # division, not * 1e-6: the correctly rounded quotient, exact to well under 1 us at 1.8e9 s
+        copy = can.Message(timestamp=(t0 + now_us) / 1e6, arbitration_id=msg.arbitration_id,
                            is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                            is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
                            is_rx=not tx, channel="can0", is_fd=msg.is_fd)
@@ -111,6 +194,8 @@ class LogDir:
         return self.seam
 
     def on_tick(self, now_us: int) -> None:
+        if self.t0_unix_us is None:
+            self._set_origin(now_us)
         if self._prev_on_tick is not None:
             self._prev_on_tick(now_us)
         if self.seam is not None:
@@ -128,6 +213,9 @@ class LogDir:
         self.sbg_fh.flush()
         if self.seam is not None:
             self.seam.flush()
+        if self._meta_dirty:
+            self._meta_dirty = False
+            write_json_atomic(self.meta_path, self.meta)
 
     def close(self, **extra) -> None:
         if self._closed:

@@ -1,8 +1,9 @@
 """``boom-bench``: bench tool entry point (argparse subcommands).
 
-Built in here: ``decode FILE [--json PATH]`` (CAN logs .log/.asc/.blf/... through python-can's readers, raw
-sbgECom captures) and ``busload [--json PATH]``. Other modules add subcommands with
-``register(subparsers)`` (each sets ``func`` via ``set_defaults``); list them in ``PLUGINS``.
+Built in here: ``decode FILE [--json PATH]`` (CAN logs .log/.asc/.blf/... through python-can's readers, a
+LogDir's on the controller clock via its meta.json; raw sbgECom captures) and ``busload [--json PATH]``.
+Other modules add subcommands with ``register(subparsers)`` (each sets ``func`` via ``set_defaults``); list
+them in ``PLUGINS``.
 """
 
 from __future__ import annotations
@@ -33,29 +34,29 @@ def snake(name: str, unit: str = "") -> str:
 # ---- decode ----------------------------------------------------------------------------------------
 
 def decode_can_log(path: str):
-    """Yield (record, kind) for each frame of a python-can readable log; kind is ok/unknown/error."""
-    import can
+    """Yield (record, kind) for each frame of a python-can readable log; kind is ok/unknown/error.
 
+    ``ts_us`` is the controller clock for a LogDir's log (``hal.logdir.read_can``: meta.json's mapping
+    from the wall-clock stamps in the file), else the file's own timestamps."""
     from hal import protocol as P
+    from hal.logdir import read_can
 
     names = {c.frame_id: {s.name: snake(s.name, s.unit) for s in c.signals} for c in P.CODECS.values()}
-    with can.LogReader(path) as reader:
-        for msg in reader:
-            ts_us = int(round(msg.timestamp * 1e6))
-            if msg.is_error_frame:
-                yield {"source": "can", "name": "ERROR_FRAME",
-                       "fields": {"ts_us": ts_us, "error_flags": msg.arbitration_id}}, "error"
-                continue
-            codec = None if msg.is_extended_id else P.BY_ID.get(msg.arbitration_id)
-            if codec is None or len(msg.data) != codec.length:
-                yield {"source": "can", "name": f"ID_{msg.arbitration_id:X}",
-                       "fields": {"ts_us": ts_us, "dlc": msg.dlc, "data_hex": bytes(msg.data).hex()}}, "unknown"
-                continue
-            fields = {"ts_us": ts_us}
-            nm = names[codec.frame_id]
-            for sig, v in zip(codec.names, codec.decode(bytes(msg.data))):
-                fields[nm[sig]] = v
-            yield {"source": "can", "name": codec.name, "fields": fields}, "ok"
+    for ts_us, msg in read_can(path):
+        if msg.is_error_frame:
+            yield {"source": "can", "name": "ERROR_FRAME",
+                   "fields": {"ts_us": ts_us, "error_flags": msg.arbitration_id}}, "error"
+            continue
+        codec = None if msg.is_extended_id else P.BY_ID.get(msg.arbitration_id)
+        if codec is None or len(msg.data) != codec.length:
+            yield {"source": "can", "name": f"ID_{msg.arbitration_id:X}",
+                   "fields": {"ts_us": ts_us, "dlc": msg.dlc, "data_hex": bytes(msg.data).hex()}}, "unknown"
+            continue
+        fields = {"ts_us": ts_us}
+        nm = names[codec.frame_id]
+        for sig, v in zip(codec.names, codec.decode(bytes(msg.data))):
+            fields[nm[sig]] = v
+        yield {"source": "can", "name": codec.name, "fields": fields}, "ok"
 
 
 def decode_sbg_file(path: str, stats: dict):
@@ -97,8 +98,11 @@ def decode_file(path: str) -> dict:
         for rec, kind in decode_can_log(path):
             frames.append(rec)
             kinds[kind] += 1
+        from hal.logdir import can_clock
+        t0 = can_clock(path)
         stats.update({"can_frames": len(frames), "decoded": kinds["ok"], "unknown": kinds["unknown"],
-                      "error_frames": kinds["error"]})
+                      "error_frames": kinds["error"], "clock": "file" if t0 is None else "controller",
+                      "t0_unix_us": t0})
     else:
         frames = decode_sbg_file(path, stats)
     by_name: dict[str, int] = {}
@@ -154,7 +158,9 @@ def cmd_decode(args) -> int:
     else:
         write_csv(result, sys.stdout)
     st = result["stats"]
-    print(f"boom-bench decode: {st['frames']} frames from {args.file}", file=sys.stderr)
+    clock = {"controller": " (ts_us: controller clock, from meta.json's can_clock)",
+             "file": " (ts_us: the file's timestamps)"}.get(st.get("clock"), "")
+    print(f"boom-bench decode: {st['frames']} frames from {args.file}{clock}", file=sys.stderr)
     return 0
 
 
