@@ -53,6 +53,11 @@ MODE_1HZ = 200
 MODE_PERIOD_MS = {1: 5_000, 2: 10_000, 4: 20_000, 5: 25_000, 8: 40_000, 10: 50_000, 20: 100_000,
                   40: 200_000, 100: 500_000, 200: 1_000_000}  # mode -> period, us
 
+# STATUS COM_STATUS bits (section 3.1): a clear RX_OK/TX_OK means saturation (an error) on that port
+COM_PORTA_VALID = 1 << 0
+COM_PORTA_RX_OK = 1 << 5
+COM_PORTA_TX_OK = 1 << 6
+
 # solution status (section 3.5)
 SOL_MODE_MASK = 0xF
 SOL_ATTITUDE_VALID = 1 << 4
@@ -82,7 +87,8 @@ STATUS_CPU = struct.Struct("<B")  # +1 -> 27
 UTC_V1 = struct.Struct("<IHHBBBBBiI")  # 21 bytes
 UTC_CLOCK = struct.Struct("<3f")  # +12 -> 33
 EKF_NAV = struct.Struct("<I3f3f3df3fI")  # 72 bytes
-EKF_QUAT_V2 = struct.Struct("<I4f3fI")  # 36 bytes
+EKF_QUAT_V2 = struct.Struct("<I4f3fI")  # 36 bytes, fw <= 2.x
+EKF_QUAT_MAG = EKF_EULER_MAG  # MAG_DECL, MAG_INCL: +8 -> 44 bytes, fw v3 (section 3.7)
 ACK = struct.Struct("<BBH")
 OUTPUT_CONF_SET = struct.Struct("<BBBH")
 OUTPUT_CONF_GET = struct.Struct("<BBB")
@@ -343,8 +349,11 @@ def decode_payload(msg: int, cls: int, payload) -> tuple[str, dict] | None:
                                "longitude_std_m": v[12], "altitude_std_m": v[13], **_sol(v[14])}
         if msg == LOG_EKF_QUAT and n >= EKF_QUAT_V2.size:
             v = EKF_QUAT_V2.unpack_from(payload)
-            return "EKF_QUAT", {"ts_us": v[0], "q0": v[1], "q1": v[2], "q2": v[3], "q3": v[4],
-                                "roll_acc_rad": v[5], "pitch_acc_rad": v[6], "yaw_acc_rad": v[7], **_sol(v[8])}
+            f = {"ts_us": v[0], "q0": v[1], "q1": v[2], "q2": v[3], "q3": v[4],
+                 "roll_acc_rad": v[5], "pitch_acc_rad": v[6], "yaw_acc_rad": v[7], **_sol(v[8])}
+            if n >= EKF_QUAT_V2.size + EKF_QUAT_MAG.size:
+                f["mag_decl_rad"], f["mag_incl_rad"] = EKF_QUAT_MAG.unpack_from(payload, EKF_QUAT_V2.size)
+            return "EKF_QUAT", f
     elif cls == CLASS_CMD_0:
         if msg == CMD_ACK and n >= ACK.size:
             m, c, e = ACK.unpack_from(payload)
@@ -423,6 +432,7 @@ class SbgDriver:
         self.gps_tow_ms = -1
         self.last_ack: tuple[int, int, int] | None = None
         self.acks = 0
+        self.last_output_conf: tuple[int, int, int, int] | None = None  # (port, msg, class, mode) answered
         self.tap = None  # optional callable(bytes): a recorder's copy of every byte read (hal.logdir)
         self._handlers = {
             (CLASS_LOG_ECOM_0 << 8) | LOG_EKF_EULER: self._on_euler,
@@ -430,6 +440,7 @@ class SbgDriver:
             (CLASS_LOG_ECOM_0 << 8) | LOG_STATUS: self._on_status,
             (CLASS_LOG_ECOM_0 << 8) | LOG_UTC_TIME: self._on_utc,
             (CLASS_CMD_0 << 8) | CMD_ACK: self._on_ack,
+            (CLASS_CMD_0 << 8) | CMD_OUTPUT_CONF: self._on_output_conf,
         }
 
     # -- tick path --
@@ -541,6 +552,12 @@ class SbgDriver:
         self.acks += 1
         self.last_ack = ACK.unpack_from(buf, off)
 
+    def _on_output_conf(self, buf, off: int, length: int) -> None:
+        if length < OUTPUT_CONF_SET.size:  # the answer to a get carries the 5-byte set form
+            self.stats.too_short += 1
+            return
+        self.last_output_conf = OUTPUT_CONF_SET.unpack_from(buf, off)
+
     # -- set-up path (off the tick) --
     def send_command(self, frame: bytes, ack_of: tuple[int, int], *, timeout_s: float = 0.5, retries: int = 3,
                      on_wait=None) -> None:
@@ -567,6 +584,34 @@ class SbgDriver:
                 if on_wait is None:
                     time.sleep(0.001)
         raise SbgCommandError(f"no ACK for command {ack_of} after {retries} tries of {timeout_s} s")
+
+    def output_conf(self, msg: int, cls: int = CLASS_LOG_ECOM_0, *, port: int = 0, timeout_s: float = 0.5,
+                    retries: int = 3, on_wait=None) -> int:
+        """OUTPUT_CONF get (section 4.3): the output mode of log (msg, cls) on ``port``; the device answers
+        with the 5-byte OUTPUT_CONF form. Raises SbgCommandError on a NACK or when no answer arrives."""
+        frame = build_output_conf_get(port, msg, cls)
+        for _attempt in range(retries):
+            self.last_ack = None
+            self.last_output_conf = None
+            self.port.write(frame)
+            if hasattr(self.port, "flush"):
+                self.port.flush()
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                if on_wait is not None:
+                    on_wait()
+                self.poll(self._now)
+                conf = self.last_output_conf
+                if conf is not None and conf[:3] == (port, msg, cls):
+                    return conf[3]
+                ack = self.last_ack
+                if ack is not None and (ack[0], ack[1]) == (CMD_OUTPUT_CONF, CLASS_CMD_0) and ack[2] != 0:
+                    raise SbgCommandError(f"device refused OUTPUT_CONF get of log {msg} class {cls} on port {port}: "
+                                          f"error code {ack[2]}")
+                if on_wait is None:
+                    time.sleep(0.001)
+        raise SbgCommandError(f"no OUTPUT_CONF answer for log {msg} class {cls} after {retries} tries of "
+                              f"{timeout_s} s")
 
     def configure(self, outputs=DEFAULT_OUTPUTS, *, port: int = 0, timeout_s: float = 0.5, retries: int = 3,
                   on_wait=None) -> None:

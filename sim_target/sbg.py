@@ -3,7 +3,14 @@
 Frames are built with ``hal.sbg`` (the driver's own definitions). Roll from ``sensors.imu_roll``, roll rate
 (gyro X) from ``sensors.imu_rate``; each knob's wire faults act on its log (``off``: not written;
 ``intermittent``: dropped with probability ``magnitude``; ``garbage``: random bytes of the frame's length).
-Commands written by the driver are answered: OUTPUT_CONF set changes that log's rate and is ACKed.
+Commands written by the driver are answered: OUTPUT_CONF set changes that log's rate and is ACKed;
+OUTPUT_CONF get is answered with the 5-byte configuration [port, msg, class, mode]; a log the emulator
+does not produce, or any other command, gets a NACK (INVALID_PARAMETER).
+
+``legacy=True`` is an ELLIPSE on firmware <= 2.x (sbgECom <= 3.2): EKF_EULER without the magnetic fields
+(32 bytes) and STATUS with UP_TIME but no CPU_USAGE (26 bytes; UP_TIME exists since sbgECom 1.7). Otherwise
+fw v3: 40 and 27 bytes. COM_STATUS says port A valid with RX and TX OK (a clear TX_OK is a port A output
+error, ``shared/docs/sbgecom_protocol.md`` section 3.1).
 
 Injection hooks for the fault matrix: ``crc_error_frames = N`` (the next N frames carry a bad CRC),
 ``byte_loss = p`` (each frame loses one random byte with probability p), ``inject_garbage(n)`` (n random
@@ -25,6 +32,7 @@ from sim_target.can_device import DROP, GARBAGE, Schedule, wire_action
 
 SOLUTION_AHRS_OK = 2 | S.SOL_ATTITUDE_VALID | (1 << 27)  # AHRS, attitude valid, alignment valid
 GENERAL_OK = 0x7F
+COM_OK = S.COM_PORTA_VALID | S.COM_PORTA_RX_OK | S.COM_PORTA_TX_OK  # 0x61: port A in use, no saturation
 
 
 class Pty:
@@ -56,7 +64,7 @@ class SbgEmulator:
         self.out = out  # an int fd (pty master) or a file-like with write()
         self.sensors = sensors
         self.rng = random.Random(seed)
-        self.legacy = legacy  # fw <= 2.x: 32-byte EKF_EULER without the magnetic fields
+        self.legacy = legacy  # fw <= 2.x: 32-byte EKF_EULER, 26-byte STATUS (see the module docstring)
         self.ts_offset_us = ts_offset_us
         self.roll_acc_rad = roll_acc_rad
         self.solution_status = SOLUTION_AHRS_OK
@@ -76,7 +84,9 @@ class SbgEmulator:
             S.LOG_IMU_SHORT: Schedule(S.MODE_PERIOD_MS[S.MODE_200HZ]),
             S.LOG_STATUS: Schedule(S.MODE_PERIOD_MS[S.MODE_1HZ]),
         }
+        self._mode = {S.LOG_EKF_EULER: S.MODE_200HZ, S.LOG_IMU_SHORT: S.MODE_200HZ, S.LOG_STATUS: S.MODE_1HZ}
         self._enabled = {k: True for k in self._sched}
+        self.com_status = COM_OK
         self._rx = S.SbgParser(self._on_command)
         self._batch: list[bytes] = []  # the frames of one step, written with one syscall at its end
 
@@ -92,11 +102,18 @@ class SbgEmulator:
             _port, log, log_cls, mode = S.OUTPUT_CONF_SET.unpack_from(buf, off)
             if log_cls == S.CLASS_LOG_ECOM_0 and log in self._sched and (mode == 0 or mode in S.MODE_PERIOD_MS):
                 self._enabled[log] = mode != 0
+                self._mode[log] = mode
                 if mode:
                     self._sched[log].period_us = S.MODE_PERIOD_MS[mode]
                 self._write(S.build_ack(msg, cls, 0))
             else:
                 self._write(S.build_ack(msg, cls, 9))  # INVALID_PARAMETER
+        elif msg == S.CMD_OUTPUT_CONF and length >= S.OUTPUT_CONF_GET.size:
+            port, log, log_cls = S.OUTPUT_CONF_GET.unpack_from(buf, off)
+            if log_cls == S.CLASS_LOG_ECOM_0 and log in self._mode:
+                self._write(S.build_output_conf(port, log, log_cls, self._mode[log]))  # same id, 5-byte form
+            else:
+                self._write(S.build_ack(msg, cls, 9))
         else:
             self._write(S.build_ack(msg, cls, 9))
 
@@ -202,8 +219,7 @@ class SbgEmulator:
             self._emit(S.build_frame(S.LOG_IMU_SHORT, S.CLASS_LOG_ECOM_0, p), s.imu_rate.knob, now_us)
         if self._enabled[S.LOG_STATUS] and sch[S.LOG_STATUS].due(now_us):
             up = (now_us - self._start_us) // 1_000_000
-            p = S.encode_status(ts, GENERAL_OK, 0, 0x3F, 0, None if self.legacy else up,
-                                None if self.legacy else 5)
+            p = S.encode_status(ts, GENERAL_OK, 0, self.com_status, 0, up, None if self.legacy else 5)
             self._emit(S.build_frame(S.LOG_STATUS, S.CLASS_LOG_ECOM_0, p), None, now_us)
         batch = self._batch
         if batch:  # one write per step: same bytes in the same millisecond, half the pty wake-ups

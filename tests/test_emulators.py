@@ -9,6 +9,7 @@ import serial
 
 from firmware.records import Inputs, SampleStatus, Telemetry, ValveCommand
 from hal import protocol as P
+from hal import sbg as S
 from hal.bus import open_bus
 from hal.hal import Hal
 from sim_target.faults import FaultKnob
@@ -226,3 +227,84 @@ def test_sbg_output_conf_over_pty(rig):
 
     with pytest.raises(SbgCommandError):
         rig.hal.sbg.configure(((99, 0, 1),), timeout_s=0.05, on_wait=lambda: rig.sbg.step(rig.now))
+
+
+# ---- sbgECom byte vectors (shared/docs/sbgecom_protocol.md sections 3.1, 4.3, 7.1) ----------------------
+# STATUS at ts 1 000 000 us (the second one, 1 s up): GENERAL 0x7F, COM_STATUS 0x61 (port A valid, RX_OK,
+# TX_OK), UP_TIME 1 s; fw v3 adds CPU_USAGE 5 %. CRCs from an independent bitwise CRC.
+STATUS_LEGACY = "ff5a01001a0040420f007f0000006100000000000000000000000000010000009b4333"  # 26 bytes
+STATUS_V3 = "ff5a01001b0040420f007f00000061000000000000000000000000000100000005858433"  # 27 bytes
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.data = bytearray()
+
+    def write(self, b) -> None:
+        self.data += b
+
+
+def _frames(data: bytes):
+    """(msg, class, payload, whole frame bytes) of each valid frame."""
+    out = []
+    S.SbgParser(lambda m, c, b, o, n: out.append((m, c, bytes(b[o:o + n]), bytes(b[o - 6:o + n + 3])))).feed(data)
+    return out
+
+
+@pytest.mark.parametrize("legacy, vector", [(True, STATUS_LEGACY), (False, STATUS_V3)])
+def test_sbg_status_bytes(legacy, vector):
+    sink = _Sink()
+    emu = SbgEmulator(sink, FakeSuite(), legacy=legacy)
+    for now in range(0, 1_001_000, 1000):
+        emu.step(now)
+    status = [f for f in _frames(bytes(sink.data)) if f[:2] == (S.LOG_STATUS, S.CLASS_LOG_ECOM_0)]
+    assert len(status) == 2 and status[1][3].hex() == vector
+    f = S.decode_payload(S.LOG_STATUS, 0, status[1][2])[1]
+    assert f["com_status"] & S.COM_PORTA_TX_OK and f["com_status"] & S.COM_PORTA_RX_OK and f["up_time_s"] == 1
+    assert ("cpu_usage_pct" in f) is not legacy
+    euler = [f for f in _frames(bytes(sink.data)) if f[0] == S.LOG_EKF_EULER]
+    assert {len(f[2]) for f in euler} == {32 if legacy else 40}
+
+
+def _exchange(rig, request: str) -> list[str]:
+    """Write command bytes to the emulator through the pty, step it, return the class-0x10 frames it sent
+    (stepping on for 20 ms after the first answer, so a second answer would be seen too)."""
+    import time
+    rig.port.reset_input_buffer()
+    rig.port.write(bytes.fromhex(request))
+    rig.port.flush()
+    got = bytearray()
+    deadline, extra = time.monotonic() + 2.0, None
+    while time.monotonic() < deadline and (extra is None or extra > 0):
+        rig.now += 1000
+        rig.sbg.step(rig.now)
+        time.sleep(0.0005)
+        got += rig.port.read(4096)
+        cmds = [f[3].hex() for f in _frames(bytes(got)) if f[1] == S.CLASS_CMD_0]
+        if cmds:
+            extra = 20 if extra is None else extra - 1
+    return cmds
+
+
+def test_sbg_output_conf_get_answers_the_configuration(rig):
+    # doc 7.1 vectors: the get of port A / EKF_EULER is answered with the set form, mode 1 (200 Hz)
+    assert _exchange(rig, "ff5a1e100300000600443833") == ["ff5a1e1005000006000100d8dd33"]
+    # set EKF_EULER to mode 2 (100 Hz): ACKed; the get then answers mode 2
+    set2 = S.build_output_conf(0, S.LOG_EKF_EULER, 0, 2).hex()
+    assert _exchange(rig, set2) == ["ff5a001004001e100000134d33"]
+    assert _exchange(rig, "ff5a1e100300000600443833") == ["ff5a1e1005000006000200b0f733"]
+    # a log the emulator does not produce (EKF_NAV): NACK, INVALID_PARAMETER (9)
+    assert _exchange(rig, "ff5a1e10030000080054a233") == ["ff5a001004001e1009000b9a33"]
+
+
+def test_sbg_driver_reads_the_output_configuration(rig):
+    d = rig.hal.sbg
+    step = lambda: rig.sbg.step(rig.now)  # noqa: E731
+    assert d.output_conf(S.LOG_STATUS, on_wait=step) == S.MODE_1HZ
+    d.configure(((S.LOG_IMU_SHORT, 0, S.MODE_100HZ),), on_wait=step)
+    assert d.output_conf(S.LOG_IMU_SHORT, on_wait=step) == S.MODE_100HZ
+    d.configure(((S.LOG_IMU_SHORT, 0, S.MODE_DISABLED),), on_wait=step)
+    assert d.output_conf(S.LOG_IMU_SHORT, on_wait=step) == S.MODE_DISABLED
+    from hal.sbg import SbgCommandError
+    with pytest.raises(SbgCommandError, match="refused OUTPUT_CONF get of log 8"):
+        d.output_conf(S.LOG_EKF_NAV, timeout_s=0.2, on_wait=step)

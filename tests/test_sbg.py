@@ -252,3 +252,31 @@ def test_configure_raises_without_ack():
     with pytest.raises(S.SbgCommandError):
         d.configure(((6, 0, 1),), timeout_s=0.01, retries=2)
     port.close()
+
+
+# EKF_QUAT (section 3.7): q = (0.5, -0.5, 0.5, 0.5), sigmas 2^-10, 2^-10, 2^-7 rad, status 0x08002CF4; the
+# fw v3 payload adds MAG_DECL 2^-6 rad and MAG_INCL 1.0 rad (44 bytes). CRCs from an independent bitwise CRC.
+QUAT_V2 = bytes.fromhex("ff5a0700240015cd5b070000003f000000bf0000003f0000003f0000803a0000803a0000003cf42c0008d81533")
+QUAT_V3 = bytes.fromhex("ff5a07002c0015cd5b070000003f000000bf0000003f0000003f0000803a0000803a0000003cf42c0008"
+                        "0000803c0000803f322533")
+
+
+def test_ekf_quat_decodes_the_magnetic_fields_of_a_44_byte_payload():
+    (m, c, p), = frames_of(QUAT_V3)
+    assert len(p) == 44
+    name, f = S.decode_payload(m, c, p)
+    assert name == "EKF_QUAT" and f["ts_us"] == 123456789 and (f["q0"], f["q1"], f["q2"], f["q3"]) == (0.5, -0.5, 0.5, 0.5)
+    assert (f["roll_acc_rad"], f["yaw_acc_rad"], f["solution_mode"]) == (2.0**-10, 2.0**-7, 4)
+    assert (f["mag_decl_rad"], f["mag_incl_rad"]) == (2.0**-6, 1.0)
+    (m, c, p), = frames_of(QUAT_V2)
+    name, f2 = S.decode_payload(m, c, p)
+    assert len(p) == 36 and "mag_decl_rad" not in f2 and f2["q1"] == -0.5
+    assert S.decode_payload(m, c, p[:35]) is None  # below the minimum length
+
+
+def test_output_conf_answer_decodes_as_the_configuration():
+    # the answer to a get has the set's 5-byte form: port A, EKF_EULER (6, class 0), mode 1 (200 Hz)
+    (m, c, p), = frames_of(bytes.fromhex("ff5a1e1005000006000100d8dd33"))
+    assert S.decode_payload(m, c, p) == ("OUTPUT_CONF", {"port": 0, "msg": 6, "class": 0, "mode": 1})
+    (m, c, p), = frames_of(bytes.fromhex("ff5a1e100300000600443833"))
+    assert S.decode_payload(m, c, p) == ("OUTPUT_CONF_GET", {"port": 0, "msg": 6, "class": 0})
