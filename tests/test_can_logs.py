@@ -167,3 +167,37 @@ def test_atomic_writes_honour_the_umask(tmp_path):
         assert modes == {0o664}
     finally:
         os.umask(old)
+
+
+def test_real_time_run_stamps_frames_with_the_wall_clock(tmp_path):
+    """App.run_realtime with a LogDir: each logged frame's stamp is the wall clock at which the HAL sent it
+    (python-can's virtual bus stamps the receiver's copy with time.time()), to within the tick's own run
+    time; far from it if the log kept the controller clock (near 0) or a T0 from another instant."""
+    from firmware.app import App
+    from firmware.core import Core
+    from hal.bus import open_bus
+    from hal.hal import Hal
+    ch = f"rt-{os.getpid()}"
+    bus, spy = open_bus(f"interface=virtual,channel={ch}"), open_bus(f"interface=virtual,channel={ch}")
+    try:
+        core = Core()
+        hal = Hal(bus, None, core.inputs)
+        app = App(hal, core)
+        d = tmp_path / "rt"
+        with LogDir(str(d)) as ld:
+            ld.attach(app, hal, core, law="nrcdc", params={})
+            app.run_realtime(duration_s=0.3, spin_us=0)
+        seen = []
+        while (m := spy.recv(0)) is not None:
+            seen.append((m.arbitration_id, bytes(m.data), m.timestamp))
+    finally:
+        bus.shutdown()
+        spy.shutdown()
+    logged = [(m.arbitration_id, bytes(m.data), m.timestamp) for m in can.LogReader(str(d / "can.log"))
+              if not m.is_rx]
+    assert len(logged) >= 100 and [x[:2] for x in logged] == [x[:2] for x in seen]
+    diffs = sorted(abs(a[2] - b[2]) for a, b in zip(logged, seen))
+    assert diffs[len(diffs) // 2] < 0.02, diffs[len(diffs) // 2]
+    # and back onto the controller clock: the stamps are ticks of the run (now_us from 0, 1 ms apart)
+    log_us = [t for t, m in read_can(str(d / "can.log"))]
+    assert 0 <= log_us[0] < 50_000 and log_us[-1] < 400_000
