@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup test sim bench lint vcan soak robust faults clean
+.PHONY: setup test test-vcan sim bench lint vcan soak robust faults clean
 
 setup: $(STAMP)
 
@@ -14,9 +14,21 @@ $(STAMP): pyproject.toml
 	$(VPY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
 
+# Two workers (this box has 2 cores); every test is deterministic, so the split does not change results.
 test: setup
 	$(VENV)/bin/ruff check .
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q -n $${JOBS:-2}
+
+# The SocketCAN tests (marked vcan) on a real kernel: directly where vcan0 exists, otherwise inside
+# user-mode Linux (tools/uml/run-in-uml.sh boots a kernel with can, can-raw, can-bcm and vcan0).
+test-vcan: setup
+	@if [ -e /sys/class/net/vcan0 ]; then \
+	  $(VPY) -m pytest -q -m vcan -p no:cacheprovider; \
+	elif [ -x /usr/bin/linux.uml ]; then \
+	  tools/uml/run-in-uml.sh -v $(VPY) -m pytest -q -m vcan -p no:cacheprovider; \
+	else \
+	  echo "make test-vcan: no vcan0 here and no user-mode Linux to make one:"; \
+	  echo "  apt-get install user-mode-linux   (or, on a kernel with CAN: sudo make vcan)"; exit 2; fi
 
 sim: setup
 	$(VENV)/bin/boom-sim compare --scenario lab --report out/lab --json out/lab.json

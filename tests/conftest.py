@@ -74,7 +74,8 @@ def have_vcan0() -> bool:
 def pytest_collection_modifyitems(config, items):
     if have_vcan0():
         return
-    skip = pytest.mark.skip(reason="no SocketCAN vcan0 here (this kernel has no CAN; run `make vcan` on a Linux box)")
+    skip = pytest.mark.skip(reason="no SocketCAN vcan0 here: `make test-vcan` runs these inside user-mode Linux "
+                            "(apt-get install user-mode-linux), or `sudo make vcan` on a kernel with CAN")
     for item in items:
         if "vcan" in item.keywords:
             item.add_marker(skip)

@@ -95,7 +95,7 @@ def procs():
                 f.close()
 
 
-def _closed_loop(start, can_config: str, tmp_path) -> tuple[dict, dict, str]:
+def _closed_loop(start, can_config: str, tmp_path, during=None) -> tuple[dict, dict, str]:
     cal = nominal_calibration(load_plant("lab").nominal)
     cal.update(LOOSE)
     cal_path = tmp_path / "cal.toml"
@@ -108,10 +108,13 @@ def _closed_loop(start, can_config: str, tmp_path) -> tuple[dict, dict, str]:
     ctl = start([PY, "-m", "hal.boomctl", "run", "--can", can_config, "--serial", link, "--law", "nrcdc",
                  "--calibration", str(cal_path), "--scenario", "lab", "--arm", "--stats-json", str(stats_path),
                  "--spin-us", "0", "--log", str(tmp_path / "log")])
+    extra = during(ctl) if during is not None else None  # e.g. a third node flooding the bus
     try:
         ctl.wait(RUN_S)
     except subprocess.TimeoutExpired:
         pass
+    if extra is not None:
+        extra.send_signal(signal.SIGINT)
     assert ctl.poll() is None, f"boomctl exited early (rc {ctl.returncode}):\n{ctl.communicate()}"
     ctl.send_signal(signal.SIGTERM)  # the operator's stop: safe state, then exit
     c_out, c_err = ctl.communicate(timeout=30)
@@ -170,3 +173,53 @@ def test_two_process_closed_loop(procs, tmp_path, transport):
     _check(ctl, plant, log)
     if server is not None:
         _stop(server)
+
+
+# A babbling third node on the kernel bus: a standard ID no device of the DBC uses, paced at FLOOD_HZ.
+# At 500 kbit/s an 8-byte standard frame takes 111-135 bit times, so 4000 frames/s is 89-108 % of the
+# bus: a real bus would be saturated. Inside UML all three processes share one host CPU, so the flooder
+# is paced rather than unbounded (an unbounded loop would starve the controller's CPU, not its bus).
+FLOOD_ID = 0x7F0
+FLOOD_HZ = 4000
+_FLOODER = """
+import signal, sys, time
+import can
+stop = []
+signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+bus = can.Bus(interface="socketcan", channel="vcan0")
+msg = can.Message(arbitration_id=int(sys.argv[1]), data=bytes(8), is_extended_id=False)
+rate, n, t0 = float(sys.argv[2]), 0, time.monotonic()
+while not stop:
+    due = int((time.monotonic() - t0) * rate)
+    while n < due and not stop:
+        try:
+            bus.send(msg, timeout=0.01)
+            n += 1
+        except can.CanError:
+            break  # the tx queue is full: the kernel is the bottleneck, keep pacing
+    time.sleep(0.002)
+bus.shutdown()
+print(n, time.monotonic() - t0, flush=True)
+"""
+
+
+@pytest.mark.sil
+@pytest.mark.slow
+@pytest.mark.vcan
+def test_two_process_survives_a_flooding_node_on_vcan(procs, tmp_path):
+    flooder = {}
+
+    def start_flood(_ctl):
+        time.sleep(2.0)  # flood once the controller is armed and tracking
+        flooder["p"] = procs([PY, "-c", _FLOODER, str(FLOOD_ID), str(FLOOD_HZ)])
+        return flooder["p"]
+
+    ctl, plant, log = _closed_loop(procs, "interface=socketcan,channel=vcan0", tmp_path, during=start_flood)
+    _check(ctl, plant, log)  # still ACTIVE, tracking, never SAFE, safe state on the wire at the end
+    out, err = flooder["p"].communicate(timeout=15)
+    sent, secs = (float(x) for x in out.split())
+    assert sent > 0.5 * FLOOD_HZ * secs, f"the flooder sent only {sent:.0f} frames in {secs:.1f} s: {err}"
+    # every flood frame the controller drained was counted as unknown, none reached a driver
+    unknown = ctl["hal"]["bus"]["unknown_ids"]
+    assert unknown > 0.5 * sent, f"controller counted {unknown} unknown frames of {sent:.0f} sent"
+    assert ctl["hal"]["ionode"]["ok"] > 1000, ctl["hal"]

@@ -1,0 +1,162 @@
+"""Real kernel SocketCAN (vcan0): the listen-only monitor, CAN FD frames, and a bench excitation logged and
+decoded. The two-process closed loop and the flooding node are in test_two_process.py.
+
+These run where vcan0 exists: on a Linux box after `make vcan`, and here (a kernel without CAN) inside
+user-mode Linux through `make test-vcan` (tools/uml/run-in-uml.sh), which CI runs on every submission.
+Timing inside UML is about 10x worse in the tail than on the host, so the real-time parts use the relaxed
+freshness timeouts of test_two_process.py (LOOSE).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import pytest
+
+from firmware.calibration import save
+from firmware.records import Inputs, SampleStatus
+from hal import protocol as P
+from hal.bus import open_bus
+from hal.hal import Hal
+from sim_target.params import load_plant, nominal_calibration
+
+pytestmark = [pytest.mark.vcan]
+PY = sys.executable
+VCAN = "interface=socketcan,channel=vcan0"
+
+
+def _us_frame(codec, distance_m: float, counter: int) -> can.Message:
+    v = [0] * len(codec.names)
+    v[codec.index("Distance")] = distance_m
+    v[codec.index("EchoStatus")] = P.ECHO_OK
+    v[codec.index("Counter")] = counter
+    return can.Message(arbitration_id=codec.frame_id, data=bytes(codec.encode(v)), is_extended_id=False)
+
+
+def _drain(bus) -> list[can.Message]:
+    out = []
+    while (m := bus.recv(timeout=0.2)) is not None:
+        out.append(m)
+    return out
+
+
+def test_monitor_is_listen_only_on_vcan(tmp_path):
+    """Every frame a separate socket sees on vcan0 while `boom-bench monitor` runs is one this test sent."""
+    listener = open_bus(VCAN)
+    sender = open_bus(VCAN)
+    out = tmp_path / "m.json"
+    mon = subprocess.Popen([PY, "-m", "host_tools.cli", "monitor", "--can", VCAN, "--once", "--duration", "3",
+                            "--nominal-height", "1.0", "--json", str(out)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sent: list[tuple[int, bytes]] = []
+    seen: list[tuple[int, bytes]] = []
+    try:
+        k = 0
+        while mon.poll() is None and k < 3000:  # 50 Hz per tip, as the sensors send
+            for codec, d in ((P.US_LEFT, 1.0 + 0.01 * (k % 10)), (P.US_RIGHT, 0.9)):
+                m = _us_frame(codec, d, k % 16)
+                sender.send(m)
+                sent.append((m.arbitration_id, bytes(m.data)))
+            k += 1
+            time.sleep(0.02)
+            while (m := listener.recv(timeout=0)) is not None:  # drain as we go: a socket buffer is finite
+                seen.append((m.arbitration_id, bytes(m.data)))
+        o, e = mon.communicate(timeout=60)
+        assert mon.returncode == 0, o + e
+        seen += [(m.arbitration_id, bytes(m.data)) for m in _drain(listener)]
+    finally:
+        if mon.poll() is None:
+            mon.kill()
+            mon.communicate()
+        listener.shutdown()
+        sender.shutdown()
+    assert seen == sent, f"the monitor put {len(seen) - len(sent)} frame(s) on the bus"
+    snap = json.loads(out.read_text())
+    left = snap["tips"]["left"]
+    assert left["n"] > 10 and 1.0 - 1e-3 <= left["distance_m"] <= 1.09 + 1e-3, left
+    assert snap["tips"]["right"]["distance_m"] == pytest.approx(0.9, abs=1e-3)
+    assert snap["per_frame"]["US_LEFT"]["bad_length"] == 0
+
+
+@pytest.mark.parametrize("hal_fd", [False, True], ids=["classic-socket", "fd-socket"])
+def test_can_fd_frames_are_refused_cleanly(hal_fd):
+    """An FD frame with a known ID never reaches a driver: the kernel withholds it from a classic socket,
+    and the HAL counts it as unknown on an FD-enabled one; the classic frames around it still count."""
+    bus = open_bus(VCAN + (",fd=true" if hal_fd else ""))
+    fd_sender = open_bus(VCAN + ",fd=true")
+    inputs = Inputs()
+    hal = Hal(bus, None, inputs)
+    try:
+        good = _us_frame(P.US_LEFT, 1.23, 1)
+        fd = can.Message(arbitration_id=P.US_LEFT.frame_id, is_extended_id=False, is_fd=True, bitrate_switch=True,
+                         data=bytes(_us_frame(P.US_LEFT, 0.42, 2).data) + bytes(60))
+        fd_sender.send(good)
+        fd_sender.send(fd)
+        fd_sender.send(_us_frame(P.US_LEFT, 1.25, 3))
+        time.sleep(0.2)
+        n = 0
+        for i in range(20):
+            n += hal.poll(10_000 + 1000 * i)
+        tip = inputs.tip_left_m
+        assert tip.status == SampleStatus.OK and tip.value == pytest.approx(1.25, abs=1e-3)
+        assert tip.count == 2, "the FD frame's 0.42 m reading must not have been taken"
+        st = hal.stats.as_dict()
+        assert n == (3 if hal_fd else 2), st
+        assert st["unknown_ids"] == (1 if hal_fd else 0), st
+    finally:
+        bus.shutdown()
+        fd_sender.shutdown()
+
+
+LOOSE = {"timeout_stroke_us": 200_000.0, "timeout_pressure_us": 200_000.0, "timeout_imu_us": 250_000.0,
+         "timeout_valve_us": 300_000.0, "timeout_tip_us": 1_000_000.0, "overrun_max_cycles": 100.0,
+         "stuck_window_us": 500_000.0, "plaus_window_us": 300_000.0}
+
+
+@pytest.mark.sil
+@pytest.mark.slow
+def test_excite_on_vcan_logs_and_decodes(tmp_path):
+    """`boom-bench excite` against `boom-sim serve` on vcan0, with --log-dir; `decode` reads the CAN log back."""
+    cal = nominal_calibration(load_plant("lab").nominal)
+    cal.update(LOOSE)
+    cal_path = tmp_path / "cal.toml"
+    save(cal_path, cal, comment="lab nominal set, loose timing for vcan inside UML")
+    link = str(tmp_path / "imu")
+    plant = subprocess.Popen([PY, "-m", "host_tools.sim_cli", "serve", "--can", VCAN, "--scenario", "lab",
+                              "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 60
+        import os
+        while not os.path.islink(link):
+            assert plant.poll() is None and time.monotonic() < end, "serve did not start"
+            time.sleep(0.05)
+        logd = tmp_path / "log"
+        ex = subprocess.run([PY, "-m", "host_tools.cli", "excite", "--can", VCAN, "--serial", link, "--arm",
+                             "--calibration", str(cal_path), "--duration", "2", "--log-dir", str(logd)],
+                            capture_output=True, text=True, timeout=180)
+        assert ex.returncode == 0, ex.stdout[-2000:] + ex.stderr[-2000:]
+    finally:
+        plant.send_signal(signal.SIGINT)
+        try:
+            plant.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            plant.kill()
+            plant.communicate()
+    logs = sorted(p for p in logd.iterdir() if p.name.startswith("can."))
+    assert logs, list(logd.iterdir())
+    dec = subprocess.run([PY, "-m", "host_tools.cli", "decode", str(logs[0]), "--json", str(tmp_path / "d.json")],
+                         capture_output=True, text=True, timeout=120)
+    assert dec.returncode == 0, dec.stderr[-2000:]
+    frames = json.loads((tmp_path / "d.json").read_text())["frames"]
+    names = {f["name"] for f in frames}
+    assert {"VALVE_CMD", "CYL_POS", "PRESS", "VALVE_STATUS"} <= names, names
+    cmds = [f for f in frames if f["name"] == "VALVE_CMD"]
+    assert len(cmds) > 500  # 2 s of excitation at 500 Hz, plus settle
+    assert any(abs(next(v for k, v in f["fields"].items() if k.startswith("spool_cmd") or k.endswith("_v"))) > 0.1
+               for f in cmds), cmds[:3]
