@@ -8,7 +8,9 @@ One millisecond (docs/architecture.md):
     emulators.step(now_us)                         # frames and IMU bytes due now
     hal.poll(now_us); core.tick(now_us); hal.send(...)
 
-Nothing reads a wall clock, so the same seed gives the same result, byte for byte.
+Nothing in the loop reads a wall clock, so the same seed gives the same result, byte for byte (with
+``log_dir``, seam.bin and imu.sbg too; the CAN log's stamps are the start's wall time plus simulated
+time, ``hal.logdir``).
 
 By hand::
 
