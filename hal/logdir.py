@@ -15,8 +15,9 @@ whole millisecond: the ASC trigger-block date and the BLF header start time have
 both formats start their measurement at T0, so every frame reads back exact to the microsecond (ASC's
 relative times are then the controller clock itself). In a lockstep SIL run the controller clock is
 simulated time, so the stamps are the start's wall time plus simulated time. meta.json gets
-``can_clock`` at the first flush (at most a second of controller time in) and at close; a log without it
-(older runs, which stamped the controller clock directly) reads as it is.
+``can_clock`` at the first flush (at most a second of controller time in; from a thread, as an fsync'ed
+write takes ~10 ms, ten ticks) and at close; a log without it (older runs, which stamped the controller
+clock directly, or a run killed in its first second) reads as it is.
 
 Text logs and the seam log are flushed at least once a second of controller time, so a SIGKILL leaves
 readable files (the last partial line or record is ignored by the readers). Attach with
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from collections.abc import Callable, Iterator
 from datetime import datetime
@@ -136,6 +138,8 @@ class LogDir:
         self._wall_ns = wall_ns
         self.t0_unix_us: int | None = None  # wall clock at controller t=0 (see the module docstring)
         self._meta_dirty = False
+        self._meta_thread: threading.Thread | None = None
+        self.meta_error: OSError | None = None  # a failed background meta.json write (close writes again)
         self.sbg_fh = open(self.sbg_path, "wb")
         self.seam_fh = open(self.seam_path, "wb")
         self.seam: SeamWriter | None = None
@@ -156,7 +160,7 @@ class LogDir:
         elif isinstance(w, _AscWriter):
             w.start_at(t0 / 1e6)
         self.meta[CLOCK_KEY] = {"t0_unix_us": t0}
-        self._meta_dirty = True  # written at the next flush, off the tick
+        self._meta_dirty = True  # written at the next flush, by a thread: an fsync'ed write takes ~10 ms
         return t0
 
     def can_tap(self, msg: can.Message, now_us: int, tx: bool) -> None:
@@ -213,9 +217,17 @@ class LogDir:
         self.sbg_fh.flush()
         if self.seam is not None:
             self.seam.flush()
-        if self._meta_dirty:
+        if self._meta_dirty and self._meta_thread is None:
             self._meta_dirty = False
-            write_json_atomic(self.meta_path, self.meta)
+            self._meta_thread = threading.Thread(target=self._write_meta, args=(dict(self.meta),),
+                                                 name="logdir-meta", daemon=True)
+            self._meta_thread.start()
+
+    def _write_meta(self, meta: dict) -> None:
+        try:
+            write_json_atomic(self.meta_path, meta)
+        except OSError as e:
+            self.meta_error = e
 
     def close(self, **extra) -> None:
         if self._closed:
@@ -229,6 +241,8 @@ class LogDir:
         app = getattr(self, "_app", None)
         if app is not None:
             app.on_tick = self._prev_on_tick
+        if self._meta_thread is not None:
+            self._meta_thread.join()  # before the final write, so that one is the last
         if self.seam is not None:
             self.seam.close()
         self.can_writer.stop()

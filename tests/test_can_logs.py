@@ -201,3 +201,20 @@ def test_real_time_run_stamps_frames_with_the_wall_clock(tmp_path):
     # and back onto the controller clock: the stamps are ticks of the run (now_us from 0, 1 ms apart)
     log_us = [t for t, m in read_can(str(d / "can.log"))]
     assert 0 <= log_us[0] < 50_000 and log_us[-1] < 400_000
+
+
+def test_mapping_reaches_meta_json_within_a_second_before_close(tmp_path):
+    """What a SIGKILL leaves: after the first second's flush meta.json already maps the stamps."""
+    ld = LogDir(str(tmp_path), wall_ns=lambda: WALL_NS)
+    msg = can.Message(arbitration_id=P.VALVE_CMD.frame_id, data=bytes(P.VALVE_CMD.length), is_extended_id=False)
+    for now in range(1000, 1_002_000, 1000):
+        ld.can_tap(msg, now, True)
+        ld.on_tick(now)
+    assert ld._meta_thread is not None
+    ld._meta_thread.join()
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["complete"] is False and meta[CLOCK_KEY] == {"t0_unix_us": _t0(1000)}
+    got = [t for t, _m in read_can(str(tmp_path / "can.log"))]  # the text flushed so far
+    assert got and got == list(range(1000, 1000 + 1000 * len(got), 1000)) and got[-1] >= 1_000_000
+    ld.close()
+    assert json.loads((tmp_path / "meta.json").read_text())["complete"] is True

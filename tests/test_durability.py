@@ -99,7 +99,8 @@ def test_sigkill_leaves_logs_that_decode_to_the_last_second(procs, tmp_path):  #
     assert int(Mode.ACTIVE) in modes  # a real run, not just start-up
     # CAN log (candump text): decodes with python-can's reader up to the same second
     frames = [rec for rec, kind in decode_can_log(str(log / "can.log")) if kind == "ok"]
-    assert frames and frames[-1]["fields"]["ts_us"] * 1e-6 >= t_seen - 1.0 - 0.01
+    # (ts_us on the controller clock: the file holds wall-clock stamps, meta.json's can_clock maps them back)
+    assert frames and t_seen - 1.0 - 0.01 <= frames[-1]["fields"]["ts_us"] * 1e-6 <= t_seen + 1.0
     assert {"VALVE_CMD", "CYL_POS", "VALVE_STATUS"} <= {f["name"] for f in frames}
     # raw IMU bytes: the sbgECom parser finds about 200 frames per second of the run up to there
     st: dict = {}
@@ -108,6 +109,7 @@ def test_sigkill_leaves_logs_that_decode_to_the_last_second(procs, tmp_path):  #
     # meta.json was written atomically at start and says the run did not complete
     meta = json.loads((log / "meta.json").read_text())
     assert meta["complete"] is False and meta["source"] == "boomctl"
+    assert abs(meta["can_clock"]["t0_unix_us"] * 1e-6 - meta["started_unix_s"]) < 30
 
 
 # ---- calibration files ------------------------------------------------------------------------------
