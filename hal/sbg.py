@@ -13,7 +13,8 @@ fields only if present, section 1.5).
 The driver ``SbgDriver(serial_port, inputs)`` reads what the port has (pyserial, any URL, a pty
 included) in ``poll(now_us)`` and writes ``inputs.imu_roll_rad`` (EKF_EULER roll, pendulum vartheta) and
 ``inputs.imu_rate_rad_s`` (IMU_SHORT gyro X, the roll axis). ``configure(...)`` sends OUTPUT_CONF
-commands and waits for their ACKs: call it at start-up, never from the tick.
+commands and waits for their ACKs, ``output_conf(msg)`` reads one log's mode back (OUTPUT_CONF get): call
+them at start-up, never from the tick.
 
 By hand: ``port = serial.serial_for_url("/dev/ttyUSB0", 921600, timeout=0)``;
 ``d = SbgDriver(port, Inputs()); d.configure(DEFAULT_OUTPUTS); d.poll(0)``.
