@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup test test-vcan sim bench lint vcan soak robust faults clean arm equiv
+.PHONY: setup test test-vcan sim bench lint vcan soak robust faults clean arm equiv ranges
 
 setup: $(STAMP)
 
@@ -61,6 +61,10 @@ arm: setup
 equiv: setup
 	$(VENV)/bin/boom-sim faults --core c --json out/faults_c.json
 	$(VPY) -m host_tools.core_equiv --faults out/equiv --json out/equiv.json
+
+# docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
+ranges: setup
+	$(VPY) -m host_tools.ranges --seconds $${SECONDS_PER_RUN:-20} --faults out/equiv --out docs/ranges.md
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
