@@ -60,7 +60,9 @@ arm: setup
 # the whole fault matrix with the C core, and every fault run's recorded inputs through both cores
 equiv: setup
 	$(VENV)/bin/boom-sim faults --core c --json out/faults_c.json
-	$(VPY) -m host_tools.core_equiv --faults out/equiv --json out/equiv.json
+	$(VENV)/bin/boom-sim faults --core py --json out/faults_py.json
+	$(VPY) -m host_tools.core_equiv --reactions out/faults_py.json out/faults_c.json \
+	    --faults out/equiv --json out/equiv.json
 
 # docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
 ranges: setup

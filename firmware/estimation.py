@@ -11,6 +11,7 @@ from firmware.fmath import f32
 from firmware.records import Inputs
 
 H_S = 1e-3  # the core's fixed period
+G1_MIN_M = 1e-3  # floor of g1 = dl2/dzeta (eq. 5); the linkage gives 0.5 .. 0.55 m
 
 
 class SVF2:
@@ -111,9 +112,14 @@ class Estimator:
         ang = math.acos(c)  # zeta + zeta0
         self.zeta = ang - self.zeta0
         half_a = 0.5 * self.two_a  # lPQ lPR
-        g1 = half_a * math.sin(ang) / l2  # eq. 5 (= dl2/dzeta)
+        # floors (never reached on the linkage's stroke, g1 ~ 0.53 m there): a garbage stroke or parameter set
+        # cannot divide by zero here, in zeta_dot or in the laws' 1/g1 (the C core has the same floors)
+        l2g = l2 if l2 > 1e-3 else 1e-3
+        g1 = half_a * math.sin(ang) / l2g  # eq. 5 (= dl2/dzeta)
+        if g1 < G1_MIN_M:
+            g1 = G1_MIN_M
         self.g1 = g1
-        self.dg1 = (half_a * math.cos(ang) - g1 * g1) / l2  # d g1 / d zeta
+        self.dg1 = (half_a * math.cos(ang) - g1 * g1) / l2g  # d g1 / d zeta
 
     def update(self, inp: Inputs) -> None:
         """One estimation step from the latest samples (eq. 1-3, 5, 12, 13)."""

@@ -92,8 +92,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("logs", nargs="*", metavar="LOG")
     ap.add_argument("--faults", metavar="DIR", help="first record every fault-matrix case into DIR/<case>")
     ap.add_argument("--json", metavar="PATH")
+    ap.add_argument("--reactions", nargs=2, metavar=("PY_JSON", "C_JSON"),
+                    help="compare two `boom-sim faults --json` results: every case passed, same mode and reaction")
     a = ap.parse_args(argv)
     logs = list(a.logs)
+    ok = True
+    if a.reactions:
+        import json
+        docs = []
+        for path in a.reactions:
+            with open(path) as fh:
+                docs.append({c["name"]: c for c in json.load(fh)["cases"]})
+        for name, cp in docs[0].items():
+            cc = docs[1].get(name)
+            same = cc is not None and cc["passed"] and cp["passed"] and cc["mode"] == cp["mode"] and \
+                cc["reaction_ms"] == cp["reaction_ms"]
+            ok &= same
+            print(f"faults {name:24s} py {cp['mode']:8s} {cp['reaction_ms']} ms | c "
+                  f"{cc['mode'] if cc else '-':8s} {cc['reaction_ms'] if cc else '-'} ms: {'same' if same else 'DIFFERENT'}")
     if a.faults:
         import os
 
@@ -102,7 +118,6 @@ def main(argv: list[str] | None = None) -> int:
             d = os.path.join(a.faults, name)
             faults.run_case(name, log_dir=d)
             logs.append(d)
-    ok = True
     results = []
     for p in logs:
         r = equivalence(seamlog.read(seam_path(p)))

@@ -19,6 +19,7 @@
 
 #define OB_H_S 1e-3f         /* the core's fixed period, s (firmware/core.py H_S) */
 #define OB_VALVE_LIN_V 0.01f /* deadband compensation linear inside |u| < this */
+#define OB_G1_MIN_M 1e-3f    /* floor of g1 (estimation.py G1_MIN_M) */
 /* monitors hold at most this age, so an age never wraps the 32-bit clock (~17 min) */
 #define OB_AGE_CAP_US ((uint32_t)1000000000UL)
 

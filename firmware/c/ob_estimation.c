@@ -130,6 +130,9 @@ void ob_estimator_kinematics(ob_estimator_t *e, float stroke)
     /* l2 > 0 inside the physical stroke; floored so a garbage stroke cannot divide by zero */
     l2g = l2 > 1e-3f ? l2 : 1e-3f;
     g1 = half_a * s / l2g; /* eq. 5 */
+    if (g1 < OB_G1_MIN_M) { /* floor: no division by zero in zeta_dot or the laws' 1/g1 */
+        g1 = OB_G1_MIN_M;
+    }
     e->g1 = g1;
     e->dg1 = (half_a * c - g1 * g1) / l2g;
 }
@@ -175,8 +178,7 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     ob_estimator_kinematics(e, stroke);
     ob_svf2_step(&e->svf_l2, e->x_l);
     g1 = e->g1;
-    /* eq. 2 inverted; g1 > 0 on the usable stroke, guarded against a garbage stroke */
-    zd = e->svf_l2.yd / (ob_fabsf(g1) > 1e-6f ? g1 : 1e-6f);
+    zd = e->svf_l2.yd / g1; /* eq. 2 inverted; g1 >= OB_G1_MIN_M */
     e->zeta_dot = zd;
     th = inp->imu_roll_rad.value - e->imu_off;
     thd = inp->imu_rate_rad_s.value - e->gyro_off;

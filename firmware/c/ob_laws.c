@@ -178,7 +178,7 @@ static float backstepping_update(ob_law_t *l, const ob_estimator_t *est, const o
     x2dot_hat = m2 + d1;
     x2eq_dot = r2 - k1 * (x2 - r1);
     n = x2eq_dot + th1 * x1 + th2 * x2 + th3 * s - d1 - k2 * z2; /* eq. 23 */
-    inv_g1 = 1.0f / g1;                                          /* g1 guarded in estimation */
+    inv_g1 = 1.0f / g1;                                          /* g1 >= OB_G1_MIN_M (estimation) */
     alpha2 = n * inv_g1;
     x2eq_ddot = ref->r3 - k1 * (x2dot_hat - r2); /* eq. 26 corrected (#25, #6) */
     ndot = x2eq_ddot + th1 * x2 + (th2 + th3 * sd) * x2dot_hat - d1dot - k2 * (x2dot_hat - x2eq_dot);
