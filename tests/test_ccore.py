@@ -199,3 +199,16 @@ def test_boomctl_runs_the_c_core_and_its_log_replays(tmp_path):
     log = seamlog.read(str(tmp_path / "run" / "seam.bin"))
     assert replay.replay(log, core="c")["exact"]
     assert replay.replay(log, core="py", tolerance_v=1e-4)["exact"]
+
+
+@pytest.mark.parametrize("scenario,kind", [("lab", "prbs"), ("field", "chirp")])
+def test_replay_equivalence_bench_excitation(tmp_path, scenario, kind):
+    """The bench law (boom-bench excite on the SIL): the plan event and the run replay through both cores."""
+    import dataclasses
+
+    from host_tools import bench_excite, sil_ident
+    plan = dataclasses.replace(sil_ident.default_plan(scenario, 1, duration_s=3.0), settle_s=0.5, kind=kind)
+    s = bench_excite.run_sil(scenario, plan, str(tmp_path), seed=1)
+    assert s["completed"], s
+    r = _check(seamlog.read(str(tmp_path / "seam.bin")))
+    assert r["max_du_c_v"] <= 1e-4

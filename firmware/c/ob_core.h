@@ -93,6 +93,7 @@ typedef struct {
     int32_t n_steps, settle, run, bit_ticks, taper;
     uint16_t lfsr, seed_state;
     float bit, f, f_mul, phase;
+    float f_lo, phase_lo, g; /* chirp: f and phase as compensated sums, f grows by g = f_mul - 1 */
     int32_t k;
     bool done;
     float u_exc, f0;

@@ -53,7 +53,8 @@ int16_t ob_excite_set_plan(ob_law_t *l, int16_t kind, float kp_v_rad, float ampl
     }
     x->seed_state = (uint16_t)(v + 1); /* nonzero 9-bit state */
     x->f0 = f0_hz;
-    x->f_mul = (f1_hz > f0_hz && f0_hz > 0.0f) ? ob_expf(ob_logf(f1_hz / f0_hz) / (float)x->run) : 1.0f;
+    x->g = (f1_hz > f0_hz && f0_hz > 0.0f) ? ob_expm1f(ob_logf(f1_hz / f0_hz) / (float)x->run) : 0.0f;
+    x->f_mul = 1.0f + x->g;
     ob_excite_reset(l);
     return 0;
 }
@@ -65,12 +66,24 @@ void ob_excite_reset(ob_law_t *l)
     x->lfsr = x->seed_state;
     x->bit = (x->lfsr & 1u) != 0u ? 1.0f : -1.0f;
     x->f = x->f0;
+    x->f_lo = 0.0f;
     x->phase = 0.0f;
+    x->phase_lo = 0.0f;
     x->done = false;
     x->u_exc = 0.0f;
 }
 
 float ob_excite_update(ob_law_t *l, const ob_estimator_t *est);
+
+/* hi + lo += x as a compensated sum (Fast2Sum, |hi| >= |x|; exact with IEEE ops, no contraction):
+ * Python accumulates the chirp's frequency and phase in double over up to 10^5 ticks */
+static void comp_add(float *hi, float *lo, float x)
+{
+    float y = x + *lo;
+    float s = *hi + y;
+    *lo = y - (s - *hi);
+    *hi = s;
+}
 
 float ob_excite_update(ob_law_t *l, const ob_estimator_t *est)
 {
@@ -98,12 +111,14 @@ float ob_excite_update(ob_law_t *l, const ob_estimator_t *est)
                 }
                 exc = x->amp * x->bit;
             } else if (x->kind == OB_EXC_CHIRP) {
-                x->phase += OB_TWO_PI_F * x->f * OB_H_S;
-                if (x->phase > OB_TWO_PI_F) {
-                    x->phase -= OB_TWO_PI_F;
+                const float c = OB_TWO_PI_F * OB_H_S;
+                comp_add(&x->phase, &x->phase_lo, c * x->f + c * x->f_lo);
+                if (x->phase + x->phase_lo > OB_TWO_PI_F) {
+                    comp_add(&x->phase, &x->phase_lo, -OB_TWO_PI_F);
+                    comp_add(&x->phase, &x->phase_lo, 1.7484556e-7f); /* OB_TWO_PI_F - 2 pi */
                 }
-                x->f *= x->f_mul;
-                exc = x->amp * ob_sinf(x->phase);
+                comp_add(&x->f, &x->f_lo, x->f * x->g + x->f_lo * x->g); /* f *= f_mul */
+                exc = x->amp * ob_sinf(x->phase + x->phase_lo);
             } else {
                 exc = x->run > 1 ? x->amp * (2.0f * (float)j / (float)(x->run - 1) - 1.0f) : 0.0f;
             }
