@@ -1,0 +1,1 @@
+"""The C99 single-precision core (sources, generated headers, PIL driver); see docs/porting.md."""

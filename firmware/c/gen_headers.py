@@ -70,7 +70,8 @@ def params_h() -> str:
             "/* every controller parameter, SI, as float (firmware/params.py CONTROLLER_PARAMS) */",
             "typedef struct {"]
     for s in P.CONTROLLER_PARAMS:
-        out.append(f"    float {s.name}; /* {s.unit}, {s.lo!r} .. {s.hi!r}: {s.doc.splitlines()[0][:70]} */")
+        doc = s.doc.splitlines()[0][:70].replace("*/", "* /")
+        out.append(f"    float {s.name}; /* {s.unit}, {s.lo!r} .. {s.hi!r}: {doc} */")
     out += ["} ob_params_t;", "", f"#define OB_N_PARAMS {len(P.CONTROLLER_PARAMS)}", "",
             "typedef struct {", "    const char *name;", "    const char *unit;", "    float def;",
             "    float lo;", "    float hi;", "} ob_param_spec_t;", "",
