@@ -124,10 +124,10 @@ def c_core(doc: dict, sil_seconds: float, laws) -> None:
     if miss:
         doc["m4"] = {"skipped": f"needs {', '.join(miss)}: {pil.APT}"}
         return
-    _log("Cortex-M4F build and a 2 s PIL run under QEMU ...")
+    _log(f"Cortex-M4F build and a {min(2.0, sil_seconds):g} s PIL run under QEMU ...")
     from sim_target import lockstep
     with tempfile.TemporaryDirectory(prefix="obbench-") as tmp:
-        lockstep.run(lockstep.RunConfig("lab", "nrcdc", duration_s=2.0, log_dir=tmp + "/lab"))
+        lockstep.run(lockstep.RunConfig("lab", "nrcdc", duration_s=min(2.0, sil_seconds), log_dir=tmp + "/lab"))
         r = pil.run(tmp + "/lab/seam.bin", work=tmp + "/pil")
     doc["m4"] = {**r["m4_core"], "instructions_per_tick": {k: round(v) for k, v in r["m4_instructions_per_tick"].items()},
                  "pil_bit_identical": r["identical"]}
