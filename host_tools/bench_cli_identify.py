@@ -284,7 +284,8 @@ def main(argv=None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     register(sub)
     args = ap.parse_args(argv)
-    return args.func(args)
+    from hal.cliutil import run_cli
+    return run_cli("boom-bench", lambda: args.func(args))
 
 
 if __name__ == "__main__":

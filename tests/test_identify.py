@@ -124,7 +124,7 @@ def test_cli_argument_errors(capsys):
         bench_main(["identify"])
     with pytest.raises(SystemExit):
         bench_main(["identify", "--sil", "--log", "x"])
-    assert bench_main(["identify", "--log", "/nonexistent-dir"]) == 3
+    assert bench_main(["identify", "--log", "/nonexistent-dir"]) == 2  # bad input: one line, exit 2
     assert "not a directory" in capsys.readouterr().err
 
 
