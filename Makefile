@@ -23,7 +23,7 @@ sim: setup
 	$(VENV)/bin/boom-sim compare --scenario field --report out/field --json out/field.json
 
 bench: setup
-	$(VPY) -m host_tools.bench --json bench.json
+	$(VPY) -m host_tools.dev.perf --json bench.json
 
 lint: setup
 	$(VENV)/bin/ruff check .
@@ -38,13 +38,13 @@ vcan:
 	@echo "vcan0 is up: use --can 'interface=socketcan,channel=vcan0'"
 
 robust: setup
-	$(VPY) -m host_tools.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+	$(VPY) -m host_tools.sim.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
 
 soak: setup
-	$(VPY) -m host_tools.soak --minutes $${MINUTES:-30} --json out/soak.json
+	$(VPY) -m host_tools.sim.soak --minutes $${MINUTES:-30} --json out/soak.json
 
 clean:
 	rm -rf out bench.json .pytest_cache .ruff_cache .mypy_cache

@@ -37,7 +37,7 @@ def plant_differences(scenario: str) -> list[tuple[str, float, float]]:
 
 def write_compare_report(doc: dict, series: dict, out_dir: str) -> str:
     """Write ``report.md`` and its PNGs into ``out_dir``; return the Markdown path."""
-    from host_tools.compare import table
+    from host_tools.sim.compare import table
     os.makedirs(out_dir, exist_ok=True)
     sc = doc["scenario"]
     figs: list[tuple[str, str]] = []
@@ -127,7 +127,7 @@ def write_identify_report(res, out_dir: str, nominal: dict | None = None, truth:
     """``boom-bench identify --report DIR``: report.md and its PNGs (fits, residual spectra, the estimates
     against the data sheet and, on the SIL, the truth; the dead-volume profile). Returns the Markdown path.
 
-    ``res`` is a host_tools.identify.Identification; ``nominal`` the starting calibration (data sheet)."""
+    ``res`` is a host_tools.bench.identify.Identification; ``nominal`` the starting calibration (data sheet)."""
     import numpy as np
 
     from host_tools import dsp

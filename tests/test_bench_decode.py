@@ -13,7 +13,7 @@ import pytest
 from firmware.records import ValveCommand
 from hal import protocol as P
 from hal.e2e import E2ESender
-from host_tools.cli import decode_file, main
+from host_tools.bench.cli import decode_file, main
 
 SBG = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sbg"
 

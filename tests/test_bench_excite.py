@@ -11,10 +11,10 @@ import can
 import pytest
 
 from firmware import seamlog
-from host_tools import bench_excite as B
-from host_tools import sil_ident
-from host_tools.cli import main
-from host_tools.replay import replay
+from host_tools.bench import excite_cli as B
+from host_tools.bench import sil_ident
+from host_tools.bench.cli import main
+from host_tools.bench.replay import replay
 
 
 def test_without_arm_nothing_runs(tmp_path, capsys):
@@ -71,7 +71,7 @@ def test_completed_run_replays_exactly(tmp_path):
 
 @pytest.mark.parametrize("fmt", ["asc", "blf"])
 def test_can_log_format_is_chosen_and_decodes(fmt, tmp_path, capsys):
-    from host_tools.cli import decode_file
+    from host_tools.bench.cli import decode_file
     d = tmp_path / "run"
     assert main(["excite", "--sil", "lab", "--arm", "--duration", "1.5", "--log-dir", str(d), "--can-format", fmt,
                  "--json", str(tmp_path / "s.json")]) == 0

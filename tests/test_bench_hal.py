@@ -1,6 +1,6 @@
 """hal_poll_us: the drivers' work for one tick's worth of traffic stays within the 20 us budget."""
 
-from host_tools.bench_hal import measure_hal_poll_us
+from host_tools.dev.perf_hal import measure_hal_poll_us
 
 
 def test_hal_poll_within_budget():

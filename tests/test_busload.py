@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from hal import protocol as P
-from host_tools.cli import main
+from host_tools.bench.cli import main
 
 
 def test_frame_lengths_match_the_kernel_table():

@@ -26,7 +26,7 @@ from firmware.core import Core
 from firmware.params import defaults
 from firmware.records import Mode
 from hal.logdir import SEAM_NAME
-from host_tools.cli import decode_can_log, decode_sbg_file
+from host_tools.bench.cli import decode_can_log, decode_sbg_file
 from sim_target.params import load_plant, nominal_calibration
 
 PY = sys.executable
@@ -68,7 +68,7 @@ def test_sigkill_leaves_logs_that_decode_to_the_last_second(procs, tmp_path):  #
     cal.update(LOOSE)
     cal_mod.save(tmp_path / "cal.toml", cal)
     link = str(tmp_path / "imu")
-    plant = procs([PY, "-m", "host_tools.sim_cli", "serve", "--can", can_cfg, "--scenario", "lab", "--seed", "1",
+    plant = procs([PY, "-m", "host_tools.sim.cli", "serve", "--can", can_cfg, "--scenario", "lab", "--seed", "1",
                    "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"])
     _wait_link(link, plant)
     log = tmp_path / "log"

@@ -1,4 +1,4 @@
-"""The fault-injection matrix (host_tools.faults), one test per case, plus the harness's own checks.
+"""The fault-injection matrix (host_tools.sim.faults), one test per case, plus the harness's own checks.
 
 Each case is a closed-loop lockstep SIL run (field scenario, NRCDC) through the real drivers with the fault
 injected on the real data path after settling; ``run_case`` asserts no escaped exception, a finite and
@@ -13,7 +13,7 @@ import json
 
 import pytest
 
-from host_tools import faults as F
+from host_tools.sim import faults as F
 
 pytestmark = pytest.mark.sil
 

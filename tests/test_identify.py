@@ -1,12 +1,12 @@
-"""Identification (host_tools.identify) on SIL plant data with sensor noise, <= 60 s of excitation."""
+"""Identification (host_tools.bench.identify) on SIL plant data with sensor noise, <= 60 s of excitation."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from host_tools import excite, identify, sil_ident
-from host_tools.bench_cli_identify import main as bench_main
+from host_tools.bench import excite, identify, sil_ident
+from host_tools.bench.identify_cli import main as bench_main
 
 _CACHE: dict = {}
 
@@ -25,7 +25,7 @@ def _one(key):
 
 def _run(scenario, seed):
     if (scenario, seed) not in _CACHE:
-        # deterministic and independent: two forked workers halve the wall time (as host_tools.compare)
+        # deterministic and independent: two forked workers halve the wall time (as host_tools.sim.compare)
         import multiprocessing as mp
         todo = [k for k in RUNS if k not in _CACHE]
         with mp.get_context("fork").Pool(2) as pool:
@@ -147,7 +147,7 @@ def test_calibration_carries_the_identified_chamber_volumes():
     """theta5 = beta_e / I_P is identified against V + dv; the law uses theta5 with the calibration's V, so
     the calibration must carry V + dv (else the dead-volume error returns in beta_e / V)."""
     from firmware.params import defaults
-    from host_tools.bench_cli_identify import calibration_from
+    from host_tools.bench.identify_cli import calibration_from
     res, truth = _run("lab", 1)
     base = {**defaults(), **sil_ident.nominal_params("lab")}
     cal, rep = calibration_from(base, res)

@@ -3,7 +3,7 @@ own sensor models, still platform), 60 s of excitation, seeds 1-3, lab and field
 
 The 1-DOF theta of eq. 14 map onto the 2-DOF plant as sil_ident.true_params says (nominal_calibration of the
 truth set, I_P = I1 + M d^2, kappa = M d l1 / I_P the pendulum coupling seen on a still platform); see the
-module doc of host_tools.identify. The sequence is the bench's: pump-off zero, then excite, then identify.
+module doc of host_tools.bench.identify. The sequence is the bench's: pump-off zero, then excite, then identify.
 Then: NRCDC on the identified calibration within 1.1x of its Me on the true parameters (compare, lockstep).
 """
 
@@ -14,9 +14,9 @@ import os
 
 import pytest
 
-from host_tools import identify as ident
-from host_tools import sil_ident
-from host_tools.bench_cli_identify import calibration_from, recording_from_seam, sil_excite
+from host_tools.bench import identify as ident
+from host_tools.bench import sil_ident
+from host_tools.bench.identify_cli import calibration_from, recording_from_seam, sil_excite
 
 _CACHE: dict = {}
 RUNS = [("lab", 1), ("lab", 2), ("lab", 3), ("field", 1), ("field", 2), ("field", 3)]
@@ -38,7 +38,7 @@ def _one(args):
 
 def _pool(fn, items):
     # the runs are deterministic and independent (own bus, pty and plant), so two cores halve the wall
-    # time; fork, not spawn (no resource tracker left behind), as host_tools.compare does
+    # time; fork, not spawn (no resource tracker left behind), as host_tools.sim.compare does
     ctx = mp.get_context("fork")
     with ctx.Pool(min(2, len(items))) as pool:
         out = pool.map(fn, items)

@@ -10,8 +10,8 @@ import pytest
 
 from firmware.records import Fault
 from hal.bus import open_bus
-from host_tools.bench_monitor import Monitor, fault_names
-from host_tools.cli import main
+from host_tools.bench.cli import main
+from host_tools.bench.monitor import Monitor, fault_names
 
 
 def test_monitor_once_on_a_live_rig(tmp_path, capsys):

@@ -9,7 +9,8 @@ import time
 import pytest
 
 from hal import boomctl
-from host_tools import bench, sim_cli
+from host_tools.dev import perf as bench
+from host_tools.sim import cli as sim_cli
 
 
 def test_boomctl_rejects_a_bad_bus_config(capsys):

@@ -10,7 +10,7 @@ import can
 import pytest
 
 from firmware import seamlog
-from host_tools import replay as R
+from host_tools.bench import replay as R
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_truncated_log_is_readable_and_replays(lab_log, tmp_path):
 
 
 def test_cli_replay_exit_status(lab_log, tmp_path, capsys):
-    from host_tools.cli import main
+    from host_tools.bench.cli import main
     assert main(["replay", lab_log, "--json", str(tmp_path / "r.json")]) == 0
     assert "bit-for-bit" in capsys.readouterr().out
     bad = tmp_path / "bad.bin"
@@ -63,7 +63,7 @@ def test_cli_replay_exit_status(lab_log, tmp_path, capsys):
 
 
 def test_logdir_can_and_sbg_are_readable(lab_log):
-    from host_tools.cli import decode_file
+    from host_tools.bench.cli import decode_file
     names = {}
     for msg in can.LogReader(os.path.join(lab_log, "can.log")):
         names[msg.arbitration_id] = names.get(msg.arbitration_id, 0) + 1
@@ -111,7 +111,7 @@ def test_header_errors_name_the_problem(tmp_path):
 
 
 def test_report_from_log(lab_log, tmp_path, capsys):
-    from host_tools.cli import main
+    from host_tools.bench.cli import main
     out = tmp_path / "rep"
     assert main(["report", lab_log, "--out", str(out)]) == 0
     import json

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from host_tools import compare as cmp
-from host_tools.sim_cli import main as boom_sim
+from host_tools.sim import compare as cmp
+from host_tools.sim.cli import main as boom_sim
 from sim_target import lockstep as L
 
 pytestmark = pytest.mark.sil

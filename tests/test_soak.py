@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from host_tools import soak
+from host_tools.sim import soak
 
 
 @pytest.mark.sil

@@ -25,7 +25,7 @@ import time
 import pytest
 
 from firmware.calibration import save
-from host_tools.soak import free_port, stop_process
+from host_tools.sim.soak import free_port, stop_process
 from sim_target.params import load_plant, nominal_calibration
 
 PY = sys.executable
@@ -102,7 +102,7 @@ def _closed_loop(start, can_config: str, tmp_path) -> tuple[dict, dict, str]:
     save(cal_path, cal, comment="lab nominal set, loose timing for the two-process test")
     link = str(tmp_path / "imu")
     stats_path = tmp_path / "ctl.json"
-    plant = start([PY, "-m", "host_tools.sim_cli", "serve", "--can", can_config, "--scenario", "lab",
+    plant = start([PY, "-m", "host_tools.sim.cli", "serve", "--can", can_config, "--scenario", "lab",
                    "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"])
     _wait_link(link, plant)
     ctl = start([PY, "-m", "hal.boomctl", "run", "--can", can_config, "--serial", link, "--law", "nrcdc",
@@ -126,7 +126,7 @@ def _closed_loop(start, can_config: str, tmp_path) -> tuple[dict, dict, str]:
     meta = json.loads((tmp_path / "log" / "meta.json").read_text())
     assert meta["complete"] and meta["ticks"] > 1000 and meta["frames"] > 1000, meta
     # the real-time run is reproducible offline: a fresh core over the seam log gives every command again
-    rp = subprocess.run([PY, "-m", "host_tools.cli", "replay", str(tmp_path / "log"), "--json",
+    rp = subprocess.run([PY, "-m", "host_tools.bench.cli", "replay", str(tmp_path / "log"), "--json",
                          str(tmp_path / "replay.json")], capture_output=True, text=True, timeout=300)
     assert rp.returncode == 0, rp.stdout[-2000:] + rp.stderr[-2000:]
     assert json.loads((tmp_path / "replay.json").read_text())["exact"]

@@ -16,8 +16,8 @@ import os
 import pytest
 
 from firmware import calibration
-from host_tools import bench_zero as Z
-from host_tools.cli import main
+from host_tools.bench import zero as Z
+from host_tools.bench.cli import main
 
 INJECT = {"stroke": 0.0005, "imu_roll": 0.01, "imu_rate": 0.002, "tip_left": 0.05, "tip_right": -0.03}
 

@@ -1,10 +1,10 @@
 """`make bench`: the performance figures of the product, into bench.json (written atomically).
 
-    python -m host_tools.bench --json bench.json [--sil-seconds 20] [--strict]
+    python -m host_tools.dev.perf --json bench.json [--sil-seconds 20] [--strict]
 
 Keys (design.md, "Command-line contracts"):
 
-- ``tick_us``: {LAW: {median, p99, max}}: ``Core.tick`` alone (host_tools.bench_core.measure_tick);
+- ``tick_us``: {LAW: {median, p99, max}}: ``Core.tick`` alone (host_tools.dev.perf_core.measure_tick);
 - ``tick_alloc_bytes``: {LAW: N}: tracemalloc peak per tick, median (measure_tick_alloc);
 - ``hal_poll_us``: the drivers' work per tick at the DBC rate plan, transport excluded (bench_hal);
 - ``plant_realtime_factor``: simulated / wall seconds for the plant alone (field set, RK4 sub-steps);
@@ -68,8 +68,8 @@ def measure_sil_realtime_factor(seconds: float = 20.0, scenario: str = "lab", co
 
 
 def run(sil_seconds: float = 20.0, laws=LAW_NAMES) -> dict:
-    from host_tools.bench_core import measure_tick, measure_tick_alloc
-    from host_tools.bench_hal import measure_hal_poll_us
+    from host_tools.dev.perf_core import measure_tick, measure_tick_alloc
+    from host_tools.dev.perf_hal import measure_hal_poll_us
     from sim_target.plant import measure_realtime_factor
 
     doc: dict = {"tick_us": {}, "tick_alloc_bytes": {}}
@@ -115,7 +115,7 @@ def summary(doc: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m host_tools.bench", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m host_tools.dev.perf", description=__doc__.split("\n")[0])
     p.add_argument("--json", metavar="PATH", default="bench.json")
     p.add_argument("--sil-seconds", type=float, default=20.0, help="simulated seconds of the lockstep run")
     p.add_argument("--laws", default=",".join(LAW_NAMES), help="comma-separated laws to time")

@@ -1,7 +1,7 @@
 """Identification runs against the SIL plant, and the "true" parameters a plant set implies.
 
 ``simulate_direct`` drives ``sim_target.plant.Plant`` (the truth set, still platform: bench identification)
-with an excitation plan (``host_tools.excite``) through the hold loop on the *measured* joint angle, and
+with an excitation plan (``host_tools.bench.excite``) through the hold loop on the *measured* joint angle, and
 records what the rig's sensors deliver, through the SIL's own sensor models (``sim_target.sensors``). It is
 the math-level path (no drivers, no bus) for the identifier's unit tests (tests/test_identify.py);
 ``boom-bench identify --sil`` runs the excitation through the lockstep runner and the real drivers
@@ -16,8 +16,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from host_tools import excite
-from host_tools.identify import Recording
+from host_tools.bench import excite
+from host_tools.bench.identify import Recording
 
 DEG = math.pi / 180.0
 

@@ -16,8 +16,8 @@ import sys
 
 from firmware.files import atomic_write_text
 
-PLUGINS = ("host_tools.bench_cli_identify", "host_tools.replay", "host_tools.bench_excite",
-           "host_tools.bench_report", "host_tools.bench_zero", "host_tools.bench_monitor")
+PLUGINS = ("host_tools.bench.identify_cli", "host_tools.bench.replay", "host_tools.bench.excite_cli",
+           "host_tools.bench.report", "host_tools.bench.zero", "host_tools.bench.monitor")
 CAN_SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
 BITRATES = (250_000, 500_000, 1_000_000)
 

@@ -3,7 +3,7 @@
 The input stream is synthetic but closed-loop-like (0.05 sin t boom motion, noisy stroke/pressures/IMU,
 20 Hz tips), precomputed before timing; each sample is written into core.inputs outside the timed region,
 then tick() alone is timed with perf_counter_ns, GC disabled, after a warm-up.
-python -m host_tools.bench_core  prints both for every law.
+python -m host_tools.dev.perf_core  prints both for every law.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Robustness sweep: `compare --param-error F` over several seeds, both scenarios; is NRCDC still best?
 
-    python -m host_tools.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+    python -m host_tools.sim.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
 """
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host_tools import compare as cmp
+from host_tools.sim import compare as cmp
 
 
 def _seeds(text: str) -> list[int]:
@@ -22,7 +22,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m host_tools.robust", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m host_tools.sim.robust", description=__doc__.split("\n")[0])
     ap.add_argument("--param-error", type=float, default=0.3)
     ap.add_argument("--seeds", type=_seeds, default=[1, 2, 3, 4, 5])
     ap.add_argument("--scenarios", default="lab,field")

@@ -93,7 +93,7 @@ def replay(log: seamlog.SeamLog, keep: int = 10, progress=None) -> dict:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from host_tools.progress import Progress
+    from host_tools.bench.progress import Progress
     try:
         log = seamlog.read(seam_path(args.log))
     except seamlog.SeamLogError as e:

@@ -236,7 +236,7 @@ def run(bus, mon: Monitor, duration_s: float | None, once: bool, refresh_hz: flo
 
 def cmd_monitor(args: argparse.Namespace) -> int:
     from hal.bus import BusConfigError, open_bus
-    from host_tools.cli import write_json
+    from host_tools.bench.cli import write_json
     params = None
     if args.calibration:
         from firmware import calibration

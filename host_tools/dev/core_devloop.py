@@ -1,6 +1,6 @@
 """Dev tuning loop (not the SIL): plant truth (+ simple sensor noise) straight into core.inputs.
 
-python -m host_tools.core_devloop --scenario lab --laws nrcdc,flc,rfc,vfpi [--duration S] [--set k3=60]
+python -m host_tools.dev.core_devloop --scenario lab --laws nrcdc,flc,rfc,vfpi [--duration S] [--set k3=60]
 Metric: Me, mu, sigma of |beta_true - target| in deg (lab: last 3 of the periods; field: after 5 s).
 """
 

@@ -387,7 +387,7 @@ def _inject(items: list[str] | None) -> dict[str, float]:
 def cmd_zero(args: argparse.Namespace) -> int:
     from firmware import calibration
     from firmware.params import check
-    from host_tools.cli import write_json
+    from host_tools.bench.cli import write_json
     try:
         heights = _heights(args.known_height)
         start = calibration.load(args.calibration) if args.calibration else None

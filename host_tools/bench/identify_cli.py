@@ -1,7 +1,7 @@
 """``boom-bench identify``: identification from a recording or a SIL run; writes a calibration file.
 
-``register(subparsers)`` adds the subcommand to the boom-bench argparse tree (host_tools/cli.py);
-``python -m host_tools.bench_cli_identify identify ...`` runs it standalone.
+``register(subparsers)`` adds the subcommand to the boom-bench argparse tree (host_tools/bench/cli.py);
+``python -m host_tools.bench.identify_cli identify ...`` runs it standalone.
 
 ``--log DIR`` reads the recording of ``boom-bench excite``: ``DIR/seam.bin`` (preferred: the core-seam
 log already holds every input exactly as the firmware decoded it from can.log and imu.sbg through the
@@ -23,7 +23,7 @@ import tempfile
 
 import numpy as np
 
-from host_tools import identify as ident
+from host_tools.bench import identify as ident
 
 
 def calibration_from(base: dict[str, float], res: ident.Identification, levant_safety: float = 2.0) -> tuple[dict, dict]:
@@ -140,7 +140,7 @@ def _load_signals(d: str) -> ident.Recording:
 def sil_zero_pressures(scenario: str, seed: int, log_dir: str, params_path: str | None = None) -> dict[str, float]:
     """``boom-bench zero --sil --pump-off``: the pressure-transducer offsets of this rig (vented, pinned)."""
     from firmware import seamlog
-    from host_tools import bench_zero
+    from host_tools.bench import zero as bench_zero
     bench_zero.record_hold_sil(log_dir, scenario, seed=seed, duration_s=3.0, pump_off=True, plant_file=params_path)
     res = bench_zero.zero(seamlog.read(os.path.join(log_dir, "seam.bin")), pump_off=True)
     return {it["param"]: float(it["value"]) for it in res["items"].values()
@@ -153,8 +153,9 @@ def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None =
     (pressure offsets into the calibration, as one does before identifying: a 0.2 MPa offset is 2 % on
     theta4 through sqrt(Ps - P)), then ``boom-bench excite`` with the identification plan into ``log_dir``."""
     from firmware.params import defaults
-    from host_tools import bench_excite, sil_ident
-    from host_tools.progress import Progress
+    from host_tools.bench import excite_cli as bench_excite
+    from host_tools.bench import sil_ident
+    from host_tools.bench.progress import Progress
     from sim_target.params import load_plant, nominal_calibration
     plan = sil_ident.default_plan(scenario, seed, duration_s=duration_s)
     cal = None
@@ -171,7 +172,7 @@ def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None =
 
 def cmd_identify(args: argparse.Namespace) -> int:
     from firmware import calibration
-    from host_tools import sil_ident
+    from host_tools.bench import sil_ident
     truth = None
     from firmware.params import defaults
     if args.sil:
@@ -215,7 +216,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         from host_tools.report import write_identify_report
         print(f"boom-bench identify: wrote {write_identify_report(res, args.report, base, truth)}", file=sys.stderr)
     if args.json:
-        from host_tools.cli import write_json
+        from host_tools.bench.cli import write_json
         write_json(doc, args.json)
     return 0
 

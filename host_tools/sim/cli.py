@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host_tools.compare import CONTROLLERS
+from host_tools.sim.compare import CONTROLLERS
 
 
 def _controllers(text: str) -> list[str]:
@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.cmd == "compare":
-        from host_tools import compare as cmp
+        from host_tools.sim import compare as cmp
         keep = args.report is not None
         doc = cmp.compare(args.scenario, args.controllers, args.duration, args.seed, args.param_error,
                           jobs=args.jobs, keep_series=keep)
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {path}")
         return 0
     if args.cmd == "faults":
-        from host_tools import faults
+        from host_tools.sim import faults
         return faults.main(args)
     if args.cmd == "serve":
         from sim_target import serve

@@ -66,7 +66,7 @@ def plots(series: dict, h: float, out: str) -> list[str]:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from hal.logdir import write_json_atomic
-    from host_tools.replay import seam_path
+    from host_tools.bench.replay import seam_path
     try:
         log = seamlog.read(seam_path(args.log))
         doc, series = compute(log, args.target_height)

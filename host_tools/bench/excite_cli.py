@@ -1,9 +1,9 @@
 """``boom-bench excite``: a safe identification run through the firmware core, recorded to a LogDir.
 
 The excitation is the core's bench law ``excite`` (firmware/excitelaw.py: hold loop on the joint angle plus
-PRBS or chirp, plan from host_tools/excite.py). The session (``ExciteSession``) configures it, waits for
+PRBS or chirp, plan from host_tools/bench/excite.py). The session (``ExciteSession``) configures it, waits for
 STANDBY, arms, and after every tick checks: the core's mode (any fault -> SAFE is an abort), the plan's
-angle and rate limits (host_tools.excite.check_limits on the core's own zeta estimate), Ctrl-C (SIGINT sets
+angle and rate limits (host_tools.bench.excite.check_limits on the core's own zeta estimate), Ctrl-C (SIGINT sets
 a flag; the handler itself touches nothing). On any stop it disarms through the seam writer (so the log
 and a replay see it) and keeps ticking ``tail`` ms so the valve receives neutral + enable off before the
 process exits. Nothing moves without ``--arm``: without it the plan is printed and the exit status is 2.
@@ -24,13 +24,13 @@ import sys
 
 from firmware.records import Mode
 from hal.logdir import CAN_FORMATS, can_name
-from host_tools import excite
+from host_tools.bench import excite
 
 DEG = math.pi / 180.0
 
 
 def plan_args(plan: excite.Plan) -> dict:
-    """The bench law's set_plan arguments for a validated host_tools.excite.Plan."""
+    """The bench law's set_plan arguments for a validated host_tools.bench.excite.Plan."""
     return {"kind": plan.kind, "kp_v_rad": plan.kp_v_rad, "amplitude_v": plan.amplitude_v,
             "u_limit_v": plan.u_limit_v, "hold_rad": plan.hold_rad, "steps_rad": tuple(plan.steps_rad),
             "settle_s": plan.settle_s, "duration_s": plan.duration_s, "bit_s": plan.bit_s, "seed": plan.seed,
@@ -202,7 +202,7 @@ def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, 
 
 
 def plan_from_args(args) -> excite.Plan:
-    from host_tools import sil_ident
+    from host_tools.bench import sil_ident
     base = sil_ident.default_plan(args.sil or "lab", args.seed, duration_s=args.duration)
     kw = {}
     if args.kind:
@@ -227,7 +227,7 @@ def describe(plan: excite.Plan, target: str) -> str:
 
 
 def cmd_excite(args: argparse.Namespace) -> int:
-    from host_tools.progress import Progress
+    from host_tools.bench.progress import Progress
     try:
         plan = plan_from_args(args)
     except excite.ExciteError as e:

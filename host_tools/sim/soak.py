@@ -1,6 +1,6 @@
 """`make soak`: the two-process setup in real time for a chosen duration, with a health report.
 
-    python -m host_tools.soak --minutes 30 --json out/soak.json
+    python -m host_tools.sim.soak --minutes 30 --json out/soak.json
 
 Starts a python-can-remote server (``virtual`` backend, bound to 127.0.0.1), the plant process
 (``boom-sim serve``) and the controller process (``boomctl run --arm``) on it, the IMU over a pty, lets
@@ -172,7 +172,7 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
         server = start("can_remote", [PY, "-m", "can_remote", "--interface", "virtual", "--channel",
                                       f"soak-{port}", "-H", "127.0.0.1", "-p", str(port)])
         _wait(lambda: _port_open(port), server, "can_remote server")
-        argv = [PY, "-m", "host_tools.sim_cli", "serve", "--can", can_cfg, "--scenario", scenario,
+        argv = [PY, "-m", "host_tools.sim.cli", "serve", "--can", can_cfg, "--scenario", scenario,
                 "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"]
         if imu == "tcp":
             argv += ["--imu-tcp", "0"]
@@ -255,7 +255,7 @@ def summary(doc: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m host_tools.soak", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m host_tools.sim.soak", description=__doc__.split("\n")[0])
     p.add_argument("--minutes", type=float, default=30.0)
     p.add_argument("--seconds", type=float, default=None, help="overrides --minutes")
     p.add_argument("--json", metavar="PATH")
