@@ -14,8 +14,9 @@ from __future__ import annotations
 import math
 
 from firmware.estimation import Estimator
+from firmware.excitelaw import Excite
 from firmware.fmath import f32, gain_check
-from firmware.laws import BENCH_LAWS, LAW_NAMES, VFPI, Law, m3_model, make_law
+from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m3_model
 from firmware.observers import Observers
 from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, defaults
 from firmware.paramspec import ParamError, validate
@@ -242,10 +243,10 @@ class Core:
         tm.zeta_rad = est.zeta
         tm.zeta_dot_rad_s = est.zeta_dot
         tm.x1d_rad = ref.r0
-        tm.x3 = est.x3
-        tm.d1_hat = obs.d1
-        tm.d2_hat = obs.d2
-        tm.u_v = u
+        tm.x3_n_kgm2 = est.x3
+        tm.d1_hat_rad_s2 = obs.d1
+        tm.d2_hat_n_kgm2_s = obs.d2
+        tm.u_law_v = u
         tm.saturated = sat
         tm.ground_angle_rad = est.ground_angle
         tm.tick_count = self.tick_count
@@ -263,6 +264,22 @@ class Core:
         self.fallback.round32()
         self.u_prev = f32(self.u_prev)
         self.command.u_v = f32(self.command.u_v)
+
+
+def make_law(name: str, p: dict[str, float]) -> Law:
+    """Factory by name: nrcdc, flc, rfc, vfpi and the bench law excite (here, not in laws.py, so that
+    excitelaw -> laws stays one-way)."""
+    if name == "nrcdc":
+        return Backstepping(p, with_obs=True)
+    if name == "flc":
+        return Backstepping(p, with_obs=False)
+    if name == "rfc":
+        return RFC(p)
+    if name == "vfpi":
+        return VFPI(p)
+    if name == "excite":
+        return Excite(p)
+    raise ValueError(f"unknown law {name!r}; known: {', '.join(LAW_NAMES + BENCH_LAWS)}")
 
 
 def _m2_idle(est: Estimator, core: Core) -> float:

@@ -29,19 +29,16 @@ BENCH_LAWS = ("excite",)  # bench-only laws (firmware/excitelaw.py), not control
 class Law:
     """Common interface. Subclasses set m2 (for the observer) in update()."""
 
-    __slots__ = ("m2", "u_max", "th1", "th2", "th3", "th4", "th5", "th6", "c_sf", "k1", "k2", "k3",
-                 "zeta_f32", "z1", "z2", "z3", "alpha2")
+    __slots__ = ("m2", "th1", "th2", "th3", "th4", "th5", "th6", "c_sf", "k1", "k2", "k3", "zeta_f32")
 
     uses_observers = False
     uses_pressures = True
 
     def __init__(self, p: dict[str, float]) -> None:
         self.m2 = 0.0
-        self.z1 = self.z2 = self.z3 = self.alpha2 = 0.0
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
-        self.u_max = p["u_max_v"]
         self.th1 = p["theta1"]
         self.th2 = p["theta2"]
         self.th3 = p["theta3"]
@@ -55,7 +52,7 @@ class Law:
         self.zeta_f32 = p["baseline_f32_mode"] >= 0.5
 
     def reset(self) -> None:
-        self.z1 = self.z2 = self.z3 = self.alpha2 = 0.0
+        """Clear the law's own state at arming (none by default)."""
 
     def update(self, est: Estimator, ref: Reference, obs: Observers) -> float:
         raise NotImplementedError
@@ -125,10 +122,6 @@ class Backstepping(Law):
         f32v = est.c32 * g1 * rate
         num = self.th5 * f32v + self.th6 * est.f33 - d2 + alpha2c_dot - self.k3 * z3
         f31 = est.f31_pos if num >= 0.0 else est.f31_neg
-        self.z1 = z1
-        self.z2 = z2
-        self.z3 = z3
-        self.alpha2 = alpha2
         return num / (self.th4 * f31)
 
 
@@ -149,10 +142,6 @@ class RFC(Law):
         f31 = est.f31_pos if num >= 0.0 else est.f31_neg
         xs = est.zeta_dot if self.zeta_f32 else x2
         self.m2 = g1 * est.x3 - self.th1 * x1 - self.th2 * x2 - self.th3 * sf(xs, self.c_sf)
-        self.z1 = z1
-        self.z2 = z2
-        self.z3 = z3
-        self.alpha2 = alpha2
         return num / (self.th4 * f31)
 
 
@@ -185,7 +174,6 @@ class VFPI(Law):
     def update(self, est: Estimator, ref: Reference, obs: Observers) -> float:
         e = ref.r0 - est.beta
         self.e = e
-        self.z1 = -e
         ff = ref.r1 - est.vartheta_dot if self.pend_ff else ref.r1
         u = self.kp * e + self.ki * (self.integ + H_S * e) + self.kf * ff
         self.u_unsat = u
@@ -200,22 +188,6 @@ class VFPI(Law):
 
     def round32(self) -> None:
         self.integ = f32(self.integ)
-
-
-def make_law(name: str, p: dict[str, float]) -> Law:
-    """Factory by name: nrcdc, flc, rfc, vfpi."""
-    if name == "nrcdc":
-        return Backstepping(p, with_obs=True)
-    if name == "flc":
-        return Backstepping(p, with_obs=False)
-    if name == "rfc":
-        return RFC(p)
-    if name == "vfpi":
-        return VFPI(p)
-    if name == "excite":
-        from firmware.excitelaw import Excite
-        return Excite(p)
-    raise ValueError(f"unknown law {name!r}; known: {', '.join(LAW_NAMES)}")
 
 
 def m3_model(est: Estimator, p_th4: float, p_th5: float, p_th6: float, u: float, zeta_f32: bool) -> float:

@@ -144,7 +144,8 @@ class Fault(IntFlag):
 
 
 class ValveCommand:
-    """What the core wants on the valve. ``u_v``: spool command, V in [-10, 10]; ``enable``: stage enable."""
+    """What the core hands the valve. ``u_v``: spool command, V in [-10, 10], *after* the valve null and
+    deadband compensation (``Telemetry.u_law_v`` is the same command before it); ``enable``: stage enable."""
 
     __slots__ = ("u_v", "enable", "t_us")
 
@@ -166,10 +167,11 @@ class Telemetry:
         "zeta_rad",  # relative joint angle from the stroke
         "zeta_dot_rad_s",
         "x1d_rad",  # reference
-        "x3",  # (A1 P1 - A2 P2)/I_P, 1/(m s^2)
-        "d1_hat",  # rad/s^2
-        "d2_hat",  # 1/(m s^3)
-        "u_v",
+        "x3_n_kgm2",  # x3 = (A1 P1 - A2 P2)/I_P (eq. 12), N/(kg m^2) = 1/(m s^2)
+        "d1_hat_rad_s2",  # D1 estimate (observer), rad/s^2
+        "d2_hat_n_kgm2_s",  # D2 estimate (observer), the rate of x3's unit
+        "u_law_v",  # the law's command after saturation, rate limit and mode override, *before* the valve
+        # null/deadband compensation (ValveCommand.u_v is after it), V
         "saturated",
         "ground_angle_rad",  # boom-to-ground angle from the tips
         "tick_count",
@@ -184,10 +186,10 @@ class Telemetry:
         self.zeta_rad = 0.0
         self.zeta_dot_rad_s = 0.0
         self.x1d_rad = 0.0
-        self.x3 = 0.0
-        self.d1_hat = 0.0
-        self.d2_hat = 0.0
-        self.u_v = 0.0
+        self.x3_n_kgm2 = 0.0
+        self.d1_hat_rad_s2 = 0.0
+        self.d2_hat_n_kgm2_s = 0.0
+        self.u_law_v = 0.0
         self.saturated = False
         self.ground_angle_rad = 0.0
         self.tick_count = 0

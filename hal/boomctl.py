@@ -106,7 +106,7 @@ class Monitor:
         tm = core.telemetry
         st = self.app.stats if self.app is not None else None
         line = (f"t={now_us / 1e6:7.1f} s  {core.mode.name:8s} beta={math.degrees(tm.beta_rad):+6.2f} deg "
-                f"x1d={math.degrees(tm.x1d_rad):+6.2f} deg u={tm.u_v:+6.2f} V faults={int(tm.faults):#x}")
+                f"x1d={math.degrees(tm.x1d_rad):+6.2f} deg u={tm.u_law_v:+6.2f} V faults={int(tm.faults):#x}")
         if st is not None:
             line += f"  overruns={st.overruns} max_late={st.max_late_us} us"
         try:

@@ -36,6 +36,7 @@ from hal.hal import Hal
 from sim_target.excitation import make_excitation
 from sim_target.faults import FaultKnob
 from sim_target.ionode import IoNodeEmulator
+from sim_target.metrics import roll_metrics_deg
 from sim_target.params import load_plant, nominal_calibration
 from sim_target.plant import Plant
 from sim_target.sbg import Pty, SbgEmulator
@@ -256,7 +257,6 @@ class RunResult:
         self.tips: tuple[array, array] = (array("d"), array("d"))
 
     def summary(self) -> dict:
-        from host_tools.metrics import roll_metrics_deg
         if len(self.err_true) == 0:
             raise RuntimeError(f"{self.cfg.controller}: no samples in the metric window {self.t0:.1f}-{self.t1:.1f} s")
         m = roll_metrics_deg(self.err_true)

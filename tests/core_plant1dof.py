@@ -114,7 +114,7 @@ def run_closed_loop(core, plant: Plant1, seconds: float, disturbance=None, recor
         if k == 5:
             assert core.arm(), core.arm_reason()
         tm = core.telemetry
-        out.append((plant.t, plant.beta, tm.x1d_rad, u, tm.d1_hat, tm.d2_hat))
+        out.append((plant.t, plant.beta, tm.x1d_rad, u, tm.d1_hat_rad_s2, tm.d2_hat_n_kgm2_s))
     return out
 
 

@@ -1,4 +1,4 @@
-"""Tracking-error indices (host_tools.metrics): definitions checked against hand-computed values."""
+"""Tracking-error indices (sim_target.metrics): definitions checked against hand-computed values."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from host_tools import metrics as m
+from sim_target import metrics as m
 
 
 def test_hand_computed_indices():

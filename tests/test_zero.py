@@ -286,7 +286,7 @@ def test_core_adds_null_and_deadband_to_the_command():
 
 
 def _hold_u(plant_file: str, cal: dict) -> tuple[float, float]:
-    """Mean law command (telemetry u_v) and mean command handed out (cmd.u_v) over the last second of a hold."""
+    """Mean law command (telemetry u_law_v) and mean command handed out (cmd.u_v) over the last second of a hold."""
     from sim_target import lockstep as L
     cfg = L.RunConfig("lab", "excite", seed=1, still=True, plant_file=plant_file, calibration=cal)
     with L.Rig(cfg) as rig:
@@ -301,7 +301,7 @@ def _hold_u(plant_file: str, cal: dict) -> tuple[float, float]:
         for k in range(4000):
             rig.step()
             if k >= 3000:
-                law_u.append(rig.core.telemetry.u_v)
+                law_u.append(rig.core.telemetry.u_law_v)
                 out_u.append(rig.core.command.u_v)
     return sum(law_u) / len(law_u), sum(out_u) / len(out_u)
 

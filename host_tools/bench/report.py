@@ -17,7 +17,7 @@ import sys
 import numpy as np
 
 from firmware import seamlog
-from host_tools import metrics
+from sim_target import metrics
 
 DEG = 180.0 / math.pi
 
