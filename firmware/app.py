@@ -14,6 +14,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from firmware.records import TICK_US
+
 
 class LoopStats:
     """Real-time loop figures (us); ``late_us`` is a fixed histogram (no growth in the loop)."""
@@ -60,7 +62,7 @@ class LoopStats:
 class App:
     """One HAL, one core. ``step`` is the whole tick: poll inputs, run the core, send outputs."""
 
-    PERIOD_US = 1000
+    PERIOD_US = TICK_US
 
     def __init__(self, hal, core, on_tick: Callable[[int], None] | None = None) -> None:
         self.hal = hal

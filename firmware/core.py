@@ -16,15 +16,14 @@ import math
 from firmware.estimation import Estimator
 from firmware.excitelaw import Excite
 from firmware.fmath import f32, gain_check
-from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m3_model
+from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m2_model, m3_model
 from firmware.observers import Observers
-from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, defaults
+from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, choice, defaults
 from firmware.paramspec import ParamError, validate
-from firmware.records import Inputs, Mode, Telemetry, ValveCommand
+from firmware.records import H_S, Inputs, Mode, Telemetry, ValveCommand
 from firmware.reference import REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
 
-H_S = 1e-3
 VALVE_LIN_V = 0.01  # deadband compensation is linear inside |u| < this (no chatter around 0)
 
 _ACTIVE = Mode.ACTIVE
@@ -92,9 +91,9 @@ class Core:
         self.th5 = p["theta5"]
         self.th6 = p["theta6"]
         if self.law_name == "nrcdc":
-            self.m3_zeta = int(p["f32_mode"]) == F32_ZETA_DOT
+            self.m3_zeta = choice(p, "f32_mode") == F32_ZETA_DOT
         else:
-            self.m3_zeta = int(p["baseline_f32_mode"]) == F32_ZETA_DOT
+            self.m3_zeta = choice(p, "baseline_f32_mode") == F32_ZETA_DOT
         self.gain_min_eig = self.gain_check()
         model_based = self.law_name in ("nrcdc", "flc", "rfc")
         self.sup.params_ok = ok
@@ -285,4 +284,4 @@ def make_law(name: str, p: dict[str, float]) -> Law:
 def _m2_idle(est: Estimator, core: Core) -> float:
     """m2 of eq. 16 while no law runs (keeps the D1 observer consistent in STANDBY)."""
     p = core.p
-    return est.g1 * est.x3 - p["theta1"] * est.beta - p["theta2"] * est.beta_dot
+    return m2_model(est, p["theta1"], p["theta2"], p["theta3"], 0.0)

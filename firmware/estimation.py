@@ -8,9 +8,8 @@ from __future__ import annotations
 import math
 
 from firmware.fmath import f32
-from firmware.records import Inputs
-
-H_S = 1e-3  # the core's fixed period
+from firmware.linkage import Linkage
+from firmware.records import H_S, Inputs
 
 
 class SVF2:
@@ -47,7 +46,7 @@ class Estimator:
 
     __slots__ = (
         # parameters (derived once in configure)
-        "lpq", "lpr", "l20", "s20", "a_pp", "two_a", "zeta0", "a1", "a2", "v01", "v02", "ps", "pr",
+        "lk", "a1", "a2", "v01", "v02", "ps", "pr",
         "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span",
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
@@ -76,14 +75,7 @@ class Estimator:
 
     def configure(self, p: dict[str, float]) -> None:
         """Derived constants (only when parameters change)."""
-        self.lpq = p["l_pq_m"]
-        self.lpr = p["l_pr_m"]
-        self.l20 = p["l20_m"]
-        self.s20 = p["stroke_at_l20_m"]
-        self.a_pp = self.lpq ** 2 + self.lpr ** 2
-        self.two_a = 2.0 * self.lpq * self.lpr
-        # eq. 1 at l2 = l20 (denominator 2 lPQ lPR, model_notes #1)
-        self.zeta0 = math.acos(max(-1.0, min(1.0, (self.a_pp - self.l20 ** 2) / self.two_a)))
+        self.lk = Linkage.from_params(p)
         self.a1 = p["a1_m2"]
         self.a2 = p["a2_m2"]
         self.v01 = p["v01_m3"]
@@ -102,24 +94,22 @@ class Estimator:
         self.primed = False
 
     def kinematics(self, stroke: float) -> None:
-        """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke."""
-        l2 = self.l20 + (stroke - self.s20)
+        """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke (firmware.linkage)."""
+        lk = self.lk
+        l2 = lk.l2_m(stroke)
         self.l2 = l2
-        self.x_l = l2 - self.l20
-        c = (self.a_pp - l2 * l2) / self.two_a
-        c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
-        ang = math.acos(c)  # zeta + zeta0
-        self.zeta = ang - self.zeta0
-        half_a = 0.5 * self.two_a  # lPQ lPR
-        g1 = half_a * math.sin(ang) / l2  # eq. 5 (= dl2/dzeta)
+        self.x_l = l2 - lk.l20_m
+        ang = lk.angle_rad(l2)  # zeta + zeta0
+        self.zeta = ang - lk.zeta0_rad
+        g1 = lk.g1_m_rad(math.sin(ang), l2)  # eq. 5 (= dl2/dzeta)
         self.g1 = g1
-        self.dg1 = (half_a * math.cos(ang) - g1 * g1) / l2  # d g1 / d zeta
+        self.dg1 = lk.dg1_m(math.cos(ang), g1, l2)  # d g1 / d zeta
 
     def update(self, inp: Inputs) -> None:
         """One estimation step from the latest samples (eq. 1-3, 5, 12, 13)."""
         stroke = inp.stroke_m.value
         if not self.primed:
-            self.svf_l2.reset(self.l20 + (stroke - self.s20))
+            self.svf_l2.reset(self.lk.l2_m(stroke))
             self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)
             self.svf_gyro.reset(inp.imu_rate_rad_s.value - self.gyro_off)
             self.primed = True

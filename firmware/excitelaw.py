@@ -20,8 +20,8 @@ from __future__ import annotations
 import math
 
 from firmware.laws import Law
+from firmware.records import H_S
 
-H_S = 1e-3
 _TWO_PI = 2.0 * math.pi
 PRBS = 0
 CHIRP = 1

@@ -17,10 +17,9 @@ from __future__ import annotations
 from firmware.estimation import Estimator
 from firmware.fmath import dsf, f32, sf
 from firmware.observers import Observers
-from firmware.params import F32_ZETA_DOT
+from firmware.params import F32_ZETA_DOT, choice
+from firmware.records import H_S
 from firmware.reference import Reference
-
-H_S = 1e-3
 
 LAW_NAMES = ("nrcdc", "flc", "rfc", "vfpi")
 BENCH_LAWS = ("excite",)  # bench-only laws (firmware/excitelaw.py), not controllers
@@ -49,7 +48,7 @@ class Law:
         self.k1 = p["k1"]
         self.k2 = p["k2"]
         self.k3 = p["k3"]
-        self.zeta_f32 = p["baseline_f32_mode"] >= 0.5
+        self.zeta_f32 = choice(p, "baseline_f32_mode") == F32_ZETA_DOT
 
     def reset(self) -> None:
         """Clear the law's own state at arming (none by default)."""
@@ -77,7 +76,7 @@ class Backstepping(Law):
     def configure(self, p: dict[str, float]) -> None:
         super().configure(p)
         if self.with_obs:
-            self.zeta_f32 = p["f32_mode"] >= 0.5 and int(p["f32_mode"]) == F32_ZETA_DOT
+            self.zeta_f32 = choice(p, "f32_mode") == F32_ZETA_DOT
 
     def update(self, est: Estimator, ref: Reference, obs: Observers) -> float:
         x1 = est.beta
@@ -104,7 +103,7 @@ class Backstepping(Law):
         # eq. 20-21 (#22: x2eq = x1d' - k1 z1)
         z1 = x1 - ref.r0
         z2 = x2 - r1 + k1 * z1
-        m2 = g1 * x3 - th1 * x1 - th2 * x2 - th3 * s  # eq. 16 model part
+        m2 = m2_model(est, th1, th2, th3, s)  # eq. 16 model part
         self.m2 = m2
         x2dot_hat = m2 + d1  # estimated x2' (#25)
         x2eq_dot = r2 - k1 * (x2 - r1)
@@ -141,7 +140,7 @@ class RFC(Law):
         num = -self.k3 * z3
         f31 = est.f31_pos if num >= 0.0 else est.f31_neg
         xs = est.zeta_dot if self.zeta_f32 else x2
-        self.m2 = g1 * est.x3 - self.th1 * x1 - self.th2 * x2 - self.th3 * sf(xs, self.c_sf)
+        self.m2 = m2_model(est, self.th1, self.th2, self.th3, sf(xs, self.c_sf))
         return num / (self.th4 * f31)
 
 
@@ -165,7 +164,7 @@ class VFPI(Law):
         self.kp = p["vfpi_kp"]
         self.ki = p["vfpi_ki"]
         self.kf = p["vfpi_kf"]
-        self.pend_ff = p["vfpi_pendulum_ff"] >= 0.5
+        self.pend_ff = choice(p, "vfpi_pendulum_ff") == 1
 
     def reset(self) -> None:
         super().reset()
@@ -177,7 +176,7 @@ class VFPI(Law):
         ff = ref.r1 - est.vartheta_dot if self.pend_ff else ref.r1
         u = self.kp * e + self.ki * (self.integ + H_S * e) + self.kf * ff
         self.u_unsat = u
-        self.m2 = est.g1 * est.x3 - self.th1 * est.beta - self.th2 * est.beta_dot
+        self.m2 = m2_model(est, self.th1, self.th2, self.th3, 0.0)  # observer input only (DEGRADED fallback)
         return u
 
     def post(self, u_applied: float, saturated: bool) -> None:
@@ -188,6 +187,12 @@ class VFPI(Law):
 
     def round32(self) -> None:
         self.integ = f32(self.integ)
+
+
+def m2_model(est: Estimator, th1: float, th2: float, th3: float, sf_x: float) -> float:
+    """m2 = g1 x3 - th1 x1 - th2 x2 - th3 Sf (eq. 16, the model part of x2'); ``sf_x`` is Sf of the
+    friction rate, 0.0 where the caller models no friction (VFPI and the idle core, as before: exact)."""
+    return est.g1 * est.x3 - th1 * est.beta - th2 * est.beta_dot - th3 * sf_x
 
 
 def m3_model(est: Estimator, p_th4: float, p_th5: float, p_th6: float, u: float, zeta_f32: bool) -> float:

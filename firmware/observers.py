@@ -18,9 +18,8 @@ from __future__ import annotations
 import math
 
 from firmware.fmath import f32
-from firmware.params import OBS_ESO, OBS_FTDO_EXPLICIT, OBS_FTDO_IMPLICIT
-
-H_S = 1e-3
+from firmware.params import OBS_ESO, OBS_FTDO_EXPLICIT, OBS_FTDO_IMPLICIT, choice
+from firmware.records import H_S
 
 PAPER_GAINS = (1000.0, 200.0, 150.0, 1000.0, 120.0)
 
@@ -44,14 +43,14 @@ class Observers:
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
-        self.kind = int(p["observer"])
-        if p["ftdo_paper_gains"] >= 0.5:
+        self.kind = choice(p, "observer")
+        if choice(p, "ftdo_paper_gains") == 1:
             g = PAPER_GAINS
         else:
             g = levant_gains(p["ftdo_l1"], p["ftdo_l2"])
         self.a1, self.a2, self.a3, self.a4, self.a5 = g
         self.b1 = self.a2 * math.sqrt(self.a1)  # non-recursive second gain a2 sqrt(a1)
-        self.n_iter = int(p["ftdo_newton_iter"])
+        self.n_iter = choice(p, "ftdo_newton_iter")
         self.w1 = p["eso_w1_rad_s"]
         self.w2 = p["eso_w2_rad_s"]
         self.d1_max = p["d1_max"]

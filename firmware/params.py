@@ -3,7 +3,8 @@
 Defaults are the 28 m lab bench (model_notes.md section 2a): theta derived from physical values with
 I_P = I1 + M d^2 = 32 722 kg m^2, not the paper's printed vector (model_notes 1.2 #29).
 Choices (observer kind, f32 form, ...) are coded as floats because ParamSpec is numeric; the codes are
-named in the doc strings and as module constants below.
+named in the doc strings and as module constants below. They are declared ``integer`` (a fractional
+value is refused on load) and decoded in one way, ``choice(p, name)``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,12 @@ F32_PAPER = 0  # f32 ~ g1 * beta_dot (eq. 13 as printed)
 F32_ZETA_DOT = 1  # f32 ~ g1 * zeta_dot (model_notes finding 5, "f32 fix")
 
 _P = ParamSpec
+
+
+def _C(name: str, default: float, lo: float, hi: float, doc: str) -> ParamSpec:
+    """A choice code or a count: whole numbers only (decoded by ``choice``)."""
+    return ParamSpec(name, "-", default, lo, hi, doc, integer=True)
+
 
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     # --- model, eq. 14 (theta_n), corrected per model_notes 1.2 #29 ------------------------------
@@ -68,14 +75,14 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("k3", "1/s", 30.0, 0.01, 1e4, "pressure error gain (eq. 27); eq. 29 needs k3 >= 27.5 here, >= 52.5 with k1=100, k2=4 "
        "and the lab theta2 (46.5 with the paper's theta)"),
     _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
-    _P("f32_mode", "-", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
-    _P("baseline_f32_mode", "-", 0.0, 0.0, 1.0, "FLC/RFC f32 form: 0 paper (as the paper's baselines), 1 fix"),
+    _C("f32_mode", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
+    _C("baseline_f32_mode", 0.0, 0.0, 1.0, "FLC/RFC f32 form: 0 paper (as the paper's baselines), 1 fix"),
     # --- observers, eq. 18 corrected ---------------------------------------------------------------
-    _P("observer", "-", 0.0, 0.0, 2.0, "0 implicit FTDO, 1 linear ESO, 2 explicit FTDO (paper, fails at 1 ms)"),
+    _C("observer", 0.0, 0.0, 2.0, "0 implicit FTDO, 1 linear ESO, 2 explicit FTDO (paper, fails at 1 ms)"),
     _P("ftdo_l1", "rad/s^4", 0.5, 1e-6, 1e9, "Levant bound on |D1''|: a1,a2,a3 = 2 L1^(1/3), 1.5 L1^(1/2), 1.1 L1"),
     _P("ftdo_l2", "1/(m s^4)", 50.0, 1e-6, 1e9, "Levant bound on |D2'|: a4,a5 = 1.5 L2^(1/2), 1.1 L2"),
-    _P("ftdo_paper_gains", "-", 0.0, 0.0, 1.0, "1: use the paper's a1..a5 = 1000, 200, 150, 1000, 120"),
-    _P("ftdo_newton_iter", "-", 6.0, 1.0, 12.0, "fixed Newton iteration count of the implicit cubic solve"),
+    _C("ftdo_paper_gains", 0.0, 0.0, 1.0, "1: use the paper's a1..a5 = 1000, 200, 150, 1000, 120"),
+    _C("ftdo_newton_iter", 6.0, 1.0, 12.0, "fixed Newton iteration count of the implicit cubic solve"),
     _P("eso_w1_rad_s", "rad/s", 20.0, 0.1, 200.0, "ESO D1 observer triple pole"),
     _P("eso_w2_rad_s", "rad/s", 40.0, 0.1, 400.0, "ESO D2 observer double pole"),
     _P("d1_max", "rad/s^2", 5.0, 1e-3, 1e4, "clamp on |D1 hat|"),
@@ -84,7 +91,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("vfpi_kp", "V/rad", 40.0, 0.0, 1e4, "VFPI proportional (paper 140 without units; model_notes #30)"),
     _P("vfpi_ki", "V/(rad s)", 8.9, 0.0, 1e4, "VFPI integral"),
     _P("vfpi_kf", "V/(rad/s)", 25.2, 0.0, 1e4, "VFPI velocity feed-forward (ideal 1/valve velocity gain)"),
-    _P("vfpi_pendulum_ff", "-", 0.0, 0.0, 1.0, "1: feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1)"),
+    _C("vfpi_pendulum_ff", 0.0, 0.0, 1.0, "1: feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1)"),
     # --- reference, Hypothesis 2 -----------------------------------------------------------------
     _P("ref_prefilter_rad_s", "rad/s", 10.0, 0.1, 200.0, "3rd-order prefilter triple pole"),
     _P("terrain_lpf_rad_s", "rad/s", 2.0, 0.01, 100.0, "low-pass of the ground-slope estimate before the prefilter"),
@@ -117,6 +124,11 @@ PARAM_TABLE: dict[str, ParamSpec] = {p.name: p for p in CONTROLLER_PARAMS}
 def defaults() -> dict[str, float]:
     """The default (lab bench) parameter set."""
     return {p.name: p.default for p in CONTROLLER_PARAMS}
+
+
+def choice(p: dict[str, float], name: str) -> int:
+    """The one decoding of a choice code or count (validated whole, so ``int`` is exact)."""
+    return int(p[name])
 
 
 def check(values: dict[str, object], source: str = "") -> dict[str, float]:

@@ -24,6 +24,7 @@ class ParamSpec:
     lo: float
     hi: float
     doc: str
+    integer: bool = False  # a choice code or a count: only whole numbers are valid (stored as float)
 
     def check(self, value: object, source: str = "") -> float:
         where = f"{source}: " if source else ""
@@ -34,6 +35,8 @@ class ParamSpec:
             raise ParamError(f"{where}{self.name} = {value!r} is not finite (allowed {self.lo} .. {self.hi} {self.unit})")
         if not (self.lo <= v <= self.hi):
             raise ParamError(f"{where}{self.name} = {v!r} {self.unit} is out of range (allowed {self.lo} .. {self.hi} {self.unit})")
+        if self.integer and v != int(v):
+            raise ParamError(f"{where}{self.name} = {v!r} is not a whole number (a code or count: {self.doc})")
         return v
 
 

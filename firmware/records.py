@@ -11,6 +11,9 @@ from __future__ import annotations
 
 from enum import IntEnum, IntFlag
 
+TICK_US = 1000  # the core's fixed period: the app calls tick(now_us) every TICK_US
+H_S = 1e-3  # the same period in seconds: the step of every integrator and filter in the core
+
 
 class SampleStatus(IntEnum):
     """Validity of one sample as judged at the HAL edge (the supervisor adds freshness on top)."""

@@ -10,8 +10,7 @@ from __future__ import annotations
 import math
 
 from firmware.fmath import f32
-
-H_S = 1e-3
+from firmware.records import H_S
 
 REF_HOLD = 0
 REF_SINE = 1

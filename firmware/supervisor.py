@@ -15,9 +15,7 @@ from __future__ import annotations
 import math
 
 from firmware.estimation import Estimator
-from firmware.records import Fault, Inputs, Mode, Sample, SampleStatus
-
-H_S = 1e-3
+from firmware.records import H_S, Fault, Inputs, Mode, Sample, SampleStatus
 
 _ST_OK = SampleStatus.OK
 _ST_NO = SampleStatus.NO_DATA

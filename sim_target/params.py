@@ -13,6 +13,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware.linkage import Linkage
 from firmware.paramspec import ParamError, ParamSpec, validate
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -124,9 +125,10 @@ def _check_geometry(p: Mapping[str, float], where: str) -> None:
         raise ParamError(f"{where}: stroke_at_l20_m = {p['stroke_at_l20_m']} m is out of range "
                          f"(allowed 0 .. stroke_length_m = {p['stroke_length_m']})")
     lq, lr = p["l_pq_m"], p["l_pr_m"]
+    lk = Linkage.from_params(p)
     for s in (0.0, p["stroke_length_m"]):
-        l2 = p["l20_m"] + s - p["stroke_at_l20_m"]
-        if not abs(lq - lr) < l2 < lq + lr:
+        l2 = lk.l2_m(s)
+        if not lk.closes(l2):
             raise ParamError(f"{where}: cylinder length {l2:.4f} m at stroke {s} m cannot close the triangle "
                              f"l_pq_m = {lq}, l_pr_m = {lr} (allowed {abs(lq - lr):.4f} .. {lq + lr:.4f})")
 
@@ -167,9 +169,7 @@ def nominal_calibration(nominal: Mapping[str, float]) -> dict[str, float]:
     theta4 = beta_e k_u / I_P, theta5 = beta_e / I_P, theta6 = beta_e Ct / I_P.
     """
     p = nominal
-    lq, lr, l20 = p["l_pq_m"], p["l_pr_m"], p["l20_m"]
-    c0 = (lq * lq + lr * lr - l20 * l20) / (2.0 * lq * lr)          # eq. 1 (corrected denominator)
-    g1 = lq * lr * math.sqrt(1.0 - c0 * c0) / l20                   # eq. 5 at zeta = 0
+    g1 = Linkage.from_params(p).g1_at_zero_m_rad()                 # eq. 1 (corrected), eq. 5 at zeta = 0
     ip = p["boom_inertia_cog_kgm2"] + p["boom_mass_kg"] * p["cog_below_p_m"] ** 2
     a1, a2 = areas_m2(p)
     s0, slen = p["stroke_at_l20_m"], p["stroke_length_m"]
@@ -181,7 +181,7 @@ def nominal_calibration(nominal: Mapping[str, float]) -> dict[str, float]:
         "theta4": be * p["ku_m3_s_v_sqrtpa"] / ip,
         "theta5": be / ip,
         "theta6": be * p["leakage_m3_s_pa"] / ip,
-        "l_pq_m": lq, "l_pr_m": lr, "l20_m": l20, "stroke_at_l20_m": s0,
+        "l_pq_m": p["l_pq_m"], "l_pr_m": p["l_pr_m"], "l20_m": p["l20_m"], "stroke_at_l20_m": s0,
         "a1_m2": a1, "a2_m2": a2,
         "v01_m3": p["dead_volume_a_m3"] + a1 * s0,                  # V1 = V01 + A1 xL (eq. 6), xL = 0 at l20
         "v02_m3": p["dead_volume_b_m3"] + a2 * (slen - s0),

@@ -23,6 +23,8 @@ import math
 import time
 from collections.abc import Mapping
 
+from firmware.linkage import Linkage
+
 from .excitation import Excitation, NoExcitation, make_excitation
 from .params import G_M_S2, areas_m2, load_plant
 
@@ -51,9 +53,9 @@ class Plant:
         self.kgp = mp * lc + M * l1            # pendulum gravity/base-acceleration lever
         self.kgb = M * d
         self.g = g
-        lq, lr, l20 = p["l_pq_m"], p["l_pr_m"], p["l20_m"]
-        self.lq, self.lr, self.l20 = lq, lr, l20
-        self.zeta0 = math.acos((lq * lq + lr * lr - l20 * l20) / (2.0 * lq * lr))   # eq. 1, corrected
+        self.lk = Linkage.from_params(p)                  # eq. 1, 2, 5 (firmware.linkage)
+        self.l20 = self.lk.l20_m
+        self.zeta0 = self.lk.zeta0_rad
         self.a1, self.a2 = areas_m2(p)
         self.s0 = p["stroke_at_l20_m"]
         self.slen = p["stroke_length_m"]
@@ -108,8 +110,8 @@ class Plant:
     def _make_deriv(self):
         p = self.p
         m11, m22, mld, kgp, kgb = self.m11, self.m22, self.mld, self.kgp, self.kgb
-        lq, lr, l20 = self.lq, self.lr, self.l20
-        lqr2, lqlr = lq * lq + lr * lr, lq * lr
+        l20 = self.l20
+        l2_from_cos, g1_of = self.lk.l2_from_cos_m, self.lk.g1_m_rad
         cz0, sz0 = math.cos(self.zeta0), math.sin(self.zeta0)
         a1, a2, v01, v02 = self.a1, self.a2, self.v01, self.v02
         s0, slen = self.s0, self.slen
@@ -129,7 +131,7 @@ class Plant:
         slo, shi = smg, slen - smg
         wsp = 2.0 * math.pi * p["spool_freq_hz"]
         wsp2, zw2 = wsp * wsp, 2.0 * p["spool_damping"] * wsp
-        sin, cos, sqrt = math.sin, math.cos, math.sqrt
+        sin, cos = math.sin, math.cos
         one_dof = self.one_dof
 
         def deriv(th, thd, be, bed, p1, p2, xs, xsd, xref, phi, phid, ax, ayg, phidd):
@@ -139,8 +141,8 @@ class Plant:
             zd = bed - thd
             cza = cz * cz0 - sz * sz0                        # cos(zeta + zeta0)
             sza = sz * cz0 + cz * sz0
-            l2 = sqrt(lqr2 - 2.0 * lqlr * cza)               # eq. 1 inverted (cosine rule)
-            g1 = lqlr * sza / l2                             # eq. 2 / 5
+            l2 = l2_from_cos(cza)                            # eq. 1 inverted (cosine rule)
+            g1 = g1_of(sza, l2)                              # eq. 2 / 5
             xl = l2 - l20
             xld = g1 * zd                                    # eq. 2
             st = s0 + xl
@@ -305,16 +307,15 @@ class Plant:
         return self.bed - self.thd
 
     def _l2(self) -> float:
-        z = self.be - self.th + self.zeta0
-        return math.sqrt(self.lq ** 2 + self.lr ** 2 - 2.0 * self.lq * self.lr * math.cos(z))
+        return self.lk.l2_from_cos_m(math.cos(self.be - self.th + self.zeta0))
 
     @property
     def g1_m_rad(self) -> float:
-        return self.lq * self.lr * math.sin(self.be - self.th + self.zeta0) / self._l2()
+        return self.lk.g1_m_rad(math.sin(self.be - self.th + self.zeta0), self._l2())
 
     @property
     def stroke_m(self) -> float:
-        return self.s0 + self._l2() - self.l20
+        return self.lk.stroke_m(self._l2())
 
     @property
     def stroke_dot_m_s(self) -> float:

@@ -95,6 +95,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware.linkage import Linkage
 from host_tools import dsp
 
 SF_SLOPE = 900.0  # paper §4.2: Sf(v) = (2/pi) arctan(900 v)
@@ -195,21 +196,20 @@ def _geometry(params: Mapping[str, float]) -> dict[str, float]:
     if missing:
         raise IdentificationError(f"calibration lacks {', '.join(missing)} (needed for the regressors)")
     g = {k: float(params[k]) for k in GEOMETRY_KEYS}
-    c0 = (g["l_pq_m"] ** 2 + g["l_pr_m"] ** 2 - g["l20_m"] ** 2) / (2 * g["l_pq_m"] * g["l_pr_m"])
+    c0 = Linkage.from_params(g).cos_zeta0
     if not -1 < c0 < 1:
         raise IdentificationError(f"linkage l_pq_m/l_pr_m/l20_m is not a triangle (cos zeta0 = {c0:.4g})")
-    g["zeta0_rad"] = math.acos(c0)
     return g
 
 
 def stroke_to_joint(stroke_m: np.ndarray, g: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(zeta_rad, g1_m_rad, x_l_m) from the cylinder stroke."""
-    l2 = g["l20_m"] + (np.asarray(stroke_m, dtype=float) - g["stroke_at_l20_m"])
-    c = (g["l_pq_m"] ** 2 + g["l_pr_m"] ** 2 - l2 ** 2) / (2 * g["l_pq_m"] * g["l_pr_m"])
-    ang = np.arccos(np.clip(c, -1.0, 1.0))
-    zeta = ang - g["zeta0_rad"]
-    g1 = g["l_pq_m"] * g["l_pr_m"] * np.sin(ang) / l2
-    return zeta, g1, l2 - g["l20_m"]
+    """(zeta_rad, g1_m_rad, x_l_m) from the cylinder stroke (firmware.linkage, vectorised)."""
+    lk = Linkage.from_params(g)
+    l2 = lk.l2_m(np.asarray(stroke_m, dtype=float))
+    ang = np.arccos(np.clip(lk.cos_angle(l2), -1.0, 1.0))
+    zeta = ang - lk.zeta0_rad
+    g1 = lk.g1_m_rad(np.sin(ang), l2)
+    return zeta, g1, l2 - lk.l20_m
 
 
 def sf(v: np.ndarray, slope: float = SF_SLOPE) -> np.ndarray:

@@ -72,9 +72,11 @@ class Monitor:
     """Decoded state of the bus; ``feed(msg)`` per received frame, ``snapshot()`` and ``render()``."""
 
     def __init__(self, params: dict[str, float] | None = None, nominal_height_m: float | None = None) -> None:
+        from firmware.linkage import Linkage
         from firmware.params import defaults
         p = {**defaults(), **(params or {})}
         self.p = p
+        self.linkage = Linkage.from_params(p)
         self.nominal = nominal_height_m
         self.counts: dict[str, int] = {}
         self.bad_len: dict[str, int] = {}
@@ -126,12 +128,7 @@ class Monitor:
         return vals[len(vals) // 2] if vals else math.nan
 
     def zeta_rad(self, stroke: float) -> float:
-        p = self.p
-        lq, lr, l20 = p["l_pq_m"], p["l_pr_m"], p["l20_m"]
-        l2 = l20 + stroke - p["stroke_at_l20_m"]
-        c0 = (lq * lq + lr * lr - l20 * l20) / (2 * lq * lr)
-        c = max(-1.0, min(1.0, (lq * lq + lr * lr - l2 * l2) / (2 * lq * lr)))
-        return math.acos(c) - math.acos(c0)
+        return self.linkage.zeta_rad(stroke)
 
     def snapshot(self) -> dict:
         st = self.last.get("CTRL_STATUS")

@@ -70,8 +70,7 @@ def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | No
     n = int(round(plan.total_s * 1000))
     t = np.arange(n) * 1e-3
     smp: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in (*names, "spool")}
-    zeta0 = plant.zeta0
-    lq, lr, l20, s0 = truth["l_pq_m"], truth["l_pr_m"], truth["l20_m"], truth["stroke_at_l20_m"]
+    lk = plant.lk
     u_rec = np.empty(n)
     ref = excite.reference(plan, t)
     sig = excite.signal(plan, t)
@@ -88,8 +87,7 @@ def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | No
             smp["spool"][1].append(round(plant.spool * 1e4) * 1e-4 if noise else plant.spool)
         stroke = smp["stroke_m"][1][-1]
         # hold loop on the measured joint angle (the bench computes zeta from the stroke, eq. 1)
-        l2 = l20 + (stroke - s0)
-        zeta_m = math.acos(max(-1.0, min(1.0, (lq * lq + lr * lr - l2 * l2) / (2 * lq * lr)))) - zeta0
+        zeta_m = lk.zeta_rad(stroke)
         u = excite.hold_command(plan, ref[k], sig[k], zeta_m)
         why = excite.check_limits(plan, zeta_m, plant.zeta_dot_rad_s)
         if why is not None:
