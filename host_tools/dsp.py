@@ -16,6 +16,8 @@ numpy only (scipy is not a project dependency).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -111,3 +113,14 @@ def effective_sample_size(res: np.ndarray, max_lag: int | None = None) -> float:
             break
         s += acf[k]
     return float(max(1.0, n / (1.0 + 2.0 * s)))
+
+
+def white_noise_std(values: np.ndarray) -> float:
+    """Std of the white noise on a smooth signal, from its fifth differences (var = 252 sigma^2; robust:
+    MAD). The fifth difference suppresses a 5 Hz pendulum motion sampled at 200 Hz by 1e-4; the third
+    left enough of the field boom's motion in to read the gyro noise 30 % high."""
+    d5 = np.diff(np.asarray(values, dtype=float), 5)
+    if d5.size < 10:
+        return 0.0
+    mad = float(np.median(np.abs(d5 - np.median(d5))))
+    return 1.4826 * mad / math.sqrt(252.0)
