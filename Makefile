@@ -35,7 +35,7 @@ sim: setup
 	$(VENV)/bin/boom-sim compare --scenario field --report out/field --json out/field.json
 
 bench: setup
-	$(VPY) -m host_tools.bench --json bench.json
+	$(VPY) -m host_tools.dev.perf --json bench.json
 
 lint: setup
 	$(VENV)/bin/ruff check .
@@ -50,29 +50,29 @@ vcan:
 	@echo "vcan0 is up: use --can 'interface=socketcan,channel=vcan0'"
 
 robust: setup
-	$(VPY) -m host_tools.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+	$(VPY) -m host_tools.sim.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
 
 # processor in the loop: the C core on a Cortex-M4F under QEMU vs the host build, bit for bit
 # (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
 arm: setup
-	$(VPY) -m host_tools.pil --record out/pil --json out/pil.json
+	$(VPY) -m host_tools.dev.pil --record out/pil --json out/pil.json
 
 # the whole fault matrix with the C core, and every fault run's recorded inputs through both cores
 equiv: setup
 	$(VENV)/bin/boom-sim faults --core c --json out/faults_c.json
 	$(VENV)/bin/boom-sim faults --core py --json out/faults_py.json
-	$(VPY) -m host_tools.core_equiv --reactions out/faults_py.json out/faults_c.json \
+	$(VPY) -m host_tools.dev.core_equiv --reactions out/faults_py.json out/faults_c.json \
 	    --faults out/equiv --json out/equiv.json
 
 # docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
 ranges: setup
-	$(VPY) -m host_tools.ranges --seconds $${SECONDS_PER_RUN:-20} --faults out/equiv --out docs/ranges.md
+	$(VPY) -m host_tools.dev.ranges --seconds $${SECONDS_PER_RUN:-20} --faults out/equiv --out docs/ranges.md
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
 
 soak: setup
-	$(VPY) -m host_tools.soak --minutes $${MINUTES:-30} --json out/soak.json
+	$(VPY) -m host_tools.sim.soak --minutes $${MINUTES:-30} --json out/soak.json
 
 clean:
 	rm -rf out bench.json .pytest_cache .ruff_cache .mypy_cache

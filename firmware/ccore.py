@@ -373,10 +373,10 @@ class CCore:
         tm.zeta_rad = t.zeta_rad
         tm.zeta_dot_rad_s = t.zeta_dot_rad_s
         tm.x1d_rad = t.x1d_rad
-        tm.x3 = t.x3
-        tm.d1_hat = t.d1_hat
-        tm.d2_hat = t.d2_hat
-        tm.u_v = t.u_v
+        tm.x3_n_kgm2 = t.x3_n_kgm2
+        tm.d1_hat_rad_s2 = t.d1_hat_rad_s2
+        tm.d2_hat_n_kgm2_s = t.d2_hat_n_kgm2_s
+        tm.u_law_v = t.u_law_v
         tm.saturated = t.saturated
         tm.ground_angle_rad = t.ground_angle_rad
         tm.tick_count = t.tick_count

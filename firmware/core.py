@@ -14,16 +14,16 @@ from __future__ import annotations
 import math
 
 from firmware.estimation import Estimator
+from firmware.excitelaw import Excite
 from firmware.fmath import f32, gain_check
-from firmware.laws import BENCH_LAWS, LAW_NAMES, VFPI, Law, m3_model, make_law
+from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m2_model, m3_model
 from firmware.observers import Observers
-from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, defaults
+from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, choice, defaults
 from firmware.paramspec import ParamError, validate
-from firmware.records import Inputs, Mode, Telemetry, ValveCommand
+from firmware.records import H_S, Inputs, Mode, Telemetry, ValveCommand
 from firmware.reference import REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
 
-H_S = 1e-3
 VALVE_LIN_V = 0.01  # deadband compensation is linear inside |u| < this (no chatter around 0)
 
 _ACTIVE = Mode.ACTIVE
@@ -91,9 +91,9 @@ class Core:
         self.th5 = p["theta5"]
         self.th6 = p["theta6"]
         if self.law_name == "nrcdc":
-            self.m3_zeta = int(p["f32_mode"]) == F32_ZETA_DOT
+            self.m3_zeta = choice(p, "f32_mode") == F32_ZETA_DOT
         else:
-            self.m3_zeta = int(p["baseline_f32_mode"]) == F32_ZETA_DOT
+            self.m3_zeta = choice(p, "baseline_f32_mode") == F32_ZETA_DOT
         self.gain_min_eig = self.gain_check()
         model_based = self.law_name in ("nrcdc", "flc", "rfc")
         self.sup.params_ok = ok
@@ -242,10 +242,10 @@ class Core:
         tm.zeta_rad = est.zeta
         tm.zeta_dot_rad_s = est.zeta_dot
         tm.x1d_rad = ref.r0
-        tm.x3 = est.x3
-        tm.d1_hat = obs.d1
-        tm.d2_hat = obs.d2
-        tm.u_v = u
+        tm.x3_n_kgm2 = est.x3
+        tm.d1_hat_rad_s2 = obs.d1
+        tm.d2_hat_n_kgm2_s = obs.d2
+        tm.u_law_v = u
         tm.saturated = sat
         tm.ground_angle_rad = est.ground_angle
         tm.tick_count = self.tick_count
@@ -265,7 +265,23 @@ class Core:
         self.command.u_v = f32(self.command.u_v)
 
 
+def make_law(name: str, p: dict[str, float]) -> Law:
+    """Factory by name: nrcdc, flc, rfc, vfpi and the bench law excite (here, not in laws.py, so that
+    excitelaw -> laws stays one-way)."""
+    if name == "nrcdc":
+        return Backstepping(p, with_obs=True)
+    if name == "flc":
+        return Backstepping(p, with_obs=False)
+    if name == "rfc":
+        return RFC(p)
+    if name == "vfpi":
+        return VFPI(p)
+    if name == "excite":
+        return Excite(p)
+    raise ValueError(f"unknown law {name!r}; known: {', '.join(LAW_NAMES + BENCH_LAWS)}")
+
+
 def _m2_idle(est: Estimator, core: Core) -> float:
     """m2 of eq. 16 while no law runs (keeps the D1 observer consistent in STANDBY)."""
     p = core.p
-    return est.g1 * est.x3 - p["theta1"] * est.beta - p["theta2"] * est.beta_dot
+    return m2_model(est, p["theta1"], p["theta2"], p["theta3"], 0.0)

@@ -17,9 +17,7 @@ from array import array
 
 from firmware.estimation import Estimator
 from firmware.fmath import AGE_CAP_US, U32
-from firmware.records import Fault, Inputs, Mode, Sample, SampleStatus
-
-H_S = 1e-3
+from firmware.records import H_S, Fault, Inputs, Mode, Sample, SampleStatus
 
 _ST_OK = SampleStatus.OK
 _ST_NO = SampleStatus.NO_DATA

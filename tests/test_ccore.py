@@ -13,7 +13,7 @@ import pytest
 
 from firmware import ccore, seamlog
 from firmware.c import gen_headers
-from host_tools import core_equiv
+from host_tools.dev import core_equiv
 from sim_target import lockstep
 
 C_DIR = ccore.C_DIR
@@ -174,7 +174,7 @@ FAULT_CASES = ("stroke_stuck", "press_a_off", "tips_both_off", "loop_overrun")
 @pytest.mark.parametrize("case", FAULT_CASES)
 def test_replay_equivalence_fault_run(tmp_path, case):
     """Fault at 3 s; in the clock-shifted replay the wrap falls at 5 s, inside the fault's reaction."""
-    from host_tools import faults
+    from host_tools.sim import faults
     r = faults.run_case(case, log_dir=str(tmp_path))
     assert r["passed"], r["detail"]
     _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=case in ("stroke_stuck", "press_a_off"))
@@ -186,7 +186,7 @@ def test_boomctl_runs_the_c_core_and_its_log_replays(tmp_path):
     import pty
     import sys
 
-    from host_tools import replay
+    from host_tools.bench import replay
     m, s = pty.openpty()
     try:
         r = subprocess.run([sys.executable, "-m", "hal.boomctl", "run", "--can", "interface=virtual,channel=cc",
@@ -206,7 +206,8 @@ def test_replay_equivalence_bench_excitation(tmp_path, scenario, kind):
     """The bench law (boom-bench excite on the SIL): the plan event and the run replay through both cores."""
     import dataclasses
 
-    from host_tools import bench_excite, sil_ident
+    from host_tools.bench import excite_cli as bench_excite
+    from host_tools.bench import sil_ident
     plan = dataclasses.replace(sil_ident.default_plan(scenario, 1, duration_s=3.0), settle_s=0.5, kind=kind)
     s = bench_excite.run_sil(scenario, plan, str(tmp_path), seed=1)
     assert s["completed"], s

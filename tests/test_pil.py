@@ -10,8 +10,8 @@ import struct
 import pytest
 
 from firmware import seamlog
-from host_tools import pil
-from host_tools.replay import apply_event, make_core
+from host_tools.bench.replay import apply_event, make_core
+from host_tools.dev import pil
 from sim_target import lockstep
 
 

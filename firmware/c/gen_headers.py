@@ -60,7 +60,7 @@ def _struct(name: str, obj: object, skip: tuple[str, ...] = (), override: dict |
 
 def params_h() -> str:
     out = [BANNER.format(src="firmware/params.py"), "#ifndef OB_PARAMS_H", "#define OB_PARAMS_H", "",
-           "#include <stdint.h>", "", "/* choice codes (firmware/params.py) */",
+           "#include <stdbool.h>", "#include <stdint.h>", "", "/* choice codes (firmware/params.py) */",
            f"#define OB_OBS_FTDO_IMPLICIT {P.OBS_FTDO_IMPLICIT}", f"#define OB_OBS_ESO {P.OBS_ESO}",
            f"#define OB_OBS_FTDO_EXPLICIT {P.OBS_FTDO_EXPLICIT}", f"#define OB_F32_PAPER {P.F32_PAPER}",
            f"#define OB_F32_ZETA_DOT {P.F32_ZETA_DOT}", "", "/* laws (firmware/laws.py LAW_NAMES + BENCH_LAWS) */"]
@@ -74,11 +74,13 @@ def params_h() -> str:
         out.append(f"    float {s.name}; /* {s.unit}, {s.lo!r} .. {s.hi!r}: {doc} */")
     out += ["} ob_params_t;", "", f"#define OB_N_PARAMS {len(P.CONTROLLER_PARAMS)}", "",
             "typedef struct {", "    const char *name;", "    const char *unit;", "    float def;",
-            "    float lo;", "    float hi;", "} ob_param_spec_t;", "",
+            "    float lo;", "    float hi;", "    bool integer; /* a choice code or count: whole values only */",
+            "} ob_param_spec_t;", "",
             "/* table in struct order: OB_PARAM_SPECS[i] describes the i-th float of ob_params_t */",
             "#define OB_PARAM_SPECS_INIT { \\"]
     for s in P.CONTROLLER_PARAMS:
-        out.append(f'    {{"{s.name}", "{s.unit}", {_flt(s.default)}, {_flt(s.lo)}, {_flt(s.hi)}}}, \\')
+        out.append(f'    {{"{s.name}", "{s.unit}", {_flt(s.default)}, {_flt(s.lo)}, {_flt(s.hi)}, '
+                   f'{"true" if s.integer else "false"}}}, \\')
     out += ["}", "", "#endif", ""]
     return "\n".join(out)
 

@@ -16,6 +16,11 @@ void ob_params_defaults(ob_params_t *p)
     }
 }
 
+int16_t ob_choice(float v)
+{
+    return (int16_t)v; /* validated whole and in range (|v| <= 100), so exact */
+}
+
 int16_t ob_params_validate(const ob_params_t *p)
 {
     const float *v = (const float *)(const void *)p;
@@ -25,6 +30,9 @@ int16_t ob_params_validate(const ob_params_t *p)
         if (!ob_isfinite(x) || !(x >= OB_PARAM_SPECS[i].lo && x <= OB_PARAM_SPECS[i].hi)) {
             return i;
         }
+        if (OB_PARAM_SPECS[i].integer && x != (float)ob_choice(x)) {
+            return i; /* a choice code or count must be whole */
+        }
     }
     return -1;
 }
@@ -32,8 +40,7 @@ int16_t ob_params_validate(const ob_params_t *p)
 /* m2 of eq. 16 while no law runs (keeps the D1 observer consistent in STANDBY) */
 static float m2_idle(const ob_core_t *c)
 {
-    const ob_estimator_t *e = &c->est;
-    return e->g1 * e->x3 - c->p.theta1 * e->beta - c->p.theta2 * e->beta_dot;
+    return ob_m2_model(&c->est, c->p.theta1, c->p.theta2, c->p.theta3, 0.0f);
 }
 
 static bool is_active(uint16_t m)
@@ -74,8 +81,8 @@ void ob_core_init(ob_core_t *c, int16_t law)
     c->telemetry.mode = OB_MODE_INIT;
     c->telemetry.faults = 0;
     c->telemetry.beta_rad = c->telemetry.vartheta_rad = c->telemetry.zeta_rad = 0.0f;
-    c->telemetry.zeta_dot_rad_s = c->telemetry.x1d_rad = c->telemetry.x3 = 0.0f;
-    c->telemetry.d1_hat = c->telemetry.d2_hat = c->telemetry.u_v = 0.0f;
+    c->telemetry.zeta_dot_rad_s = c->telemetry.x1d_rad = c->telemetry.x3_n_kgm2 = 0.0f;
+    c->telemetry.d1_hat_rad_s2 = c->telemetry.d2_hat_n_kgm2_s = c->telemetry.u_law_v = 0.0f;
     c->telemetry.saturated = false;
     c->telemetry.ground_angle_rad = 0.0f;
     c->telemetry.tick_count = 0;
@@ -133,9 +140,9 @@ bool ob_core_set_params(ob_core_t *c, const ob_params_t *params)
     c->th5 = p.theta5;
     c->th6 = p.theta6;
     if (c->law_name == OB_LAW_NRCDC) {
-        c->m3_zeta = (int16_t)p.f32_mode == OB_F32_ZETA_DOT;
+        c->m3_zeta = ob_choice(p.f32_mode) == OB_F32_ZETA_DOT;
     } else {
-        c->m3_zeta = (int16_t)p.baseline_f32_mode == OB_F32_ZETA_DOT;
+        c->m3_zeta = ob_choice(p.baseline_f32_mode) == OB_F32_ZETA_DOT;
     }
     c->gain_min_eig = ob_core_gain_check(c, false);
     model_based = c->law_name == OB_LAW_NRCDC || c->law_name == OB_LAW_FLC || c->law_name == OB_LAW_RFC;
@@ -303,10 +310,10 @@ void ob_core_tick(ob_core_t *c, uint32_t now_us)
     tm->zeta_rad = est->zeta;
     tm->zeta_dot_rad_s = est->zeta_dot;
     tm->x1d_rad = c->ref.r0;
-    tm->x3 = est->x3;
-    tm->d1_hat = obs->d1;
-    tm->d2_hat = obs->d2;
-    tm->u_v = u;
+    tm->x3_n_kgm2 = est->x3;
+    tm->d1_hat_rad_s2 = obs->d1;
+    tm->d2_hat_n_kgm2_s = obs->d2;
+    tm->u_law_v = u;
     tm->saturated = sat;
     tm->ground_angle_rad = est->ground_angle;
     tm->tick_count = c->tick_count;

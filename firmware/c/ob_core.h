@@ -105,7 +105,6 @@ typedef struct {
     bool uses_observers, uses_pressures, with_obs;
     float m2, u_max, th1, th2, th3, th4, th5, th6, c_sf, k1, k2, k3;
     bool zeta_f32;
-    float z1, z2, z3, alpha2;
     /* VFPI */
     float kp, ki, kf;
     bool pend_ff;
@@ -180,6 +179,7 @@ typedef struct {
 /* parameters */
 void ob_params_defaults(ob_params_t *p);
 int16_t ob_params_validate(const ob_params_t *p); /* index of the first invalid value, -1 if valid */
+int16_t ob_choice(float v);                       /* params.choice: the one decoding of a choice code */
 extern const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS];
 
 /* estimation.py */

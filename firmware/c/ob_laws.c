@@ -80,15 +80,15 @@ void ob_law_configure(ob_law_t *l, const ob_params_t *p)
     l->k1 = p->k1;
     l->k2 = p->k2;
     l->k3 = p->k3;
-    l->zeta_f32 = p->baseline_f32_mode >= 0.5f;
+    l->zeta_f32 = ob_choice(p->baseline_f32_mode) == OB_F32_ZETA_DOT;
     if (l->with_obs) {
-        l->zeta_f32 = p->f32_mode >= 0.5f && (int16_t)p->f32_mode == OB_F32_ZETA_DOT;
+        l->zeta_f32 = ob_choice(p->f32_mode) == OB_F32_ZETA_DOT;
     }
     if (l->name == OB_LAW_VFPI) {
         l->kp = p->vfpi_kp;
         l->ki = p->vfpi_ki;
         l->kf = p->vfpi_kf;
-        l->pend_ff = p->vfpi_pendulum_ff >= 0.5f;
+        l->pend_ff = ob_choice(p->vfpi_pendulum_ff) == 1;
     }
 }
 
@@ -100,7 +100,6 @@ void ob_law_init(ob_law_t *l, int16_t name, const ob_params_t *p)
     l->uses_observers = l->with_obs;
     l->uses_pressures = name != OB_LAW_VFPI && name != OB_LAW_EXCITE;
     l->m2 = 0.0f;
-    l->z1 = l->z2 = l->z3 = l->alpha2 = 0.0f;
     l->kp = l->ki = l->kf = 0.0f;
     l->pend_ff = false;
     l->integ = l->e = l->u_unsat = 0.0f;
@@ -113,7 +112,6 @@ void ob_law_init(ob_law_t *l, int16_t name, const ob_params_t *p)
 
 void ob_law_reset(ob_law_t *l)
 {
-    l->z1 = l->z2 = l->z3 = l->alpha2 = 0.0f;
     if (l->name == OB_LAW_VFPI) {
         l->integ = 0.0f;
     } else if (l->name == OB_LAW_EXCITE) {
@@ -173,7 +171,7 @@ static float backstepping_update(ob_law_t *l, const ob_estimator_t *est, const o
     r2 = ref->r2;
     z1 = x1 - ref->r0; /* eq. 20-21 (#22) */
     z2 = x2 - r1 + k1 * z1;
-    m2 = g1 * x3 - th1 * x1 - th2 * x2 - th3 * s; /* eq. 16 model part */
+    m2 = ob_m2_model(est, th1, th2, th3, s); /* eq. 16 model part */
     l->m2 = m2;
     x2dot_hat = m2 + d1;
     x2eq_dot = r2 - k1 * (x2 - r1);
@@ -188,10 +186,6 @@ static float backstepping_update(ob_law_t *l, const ob_estimator_t *est, const o
     f32v = est->c32 * g1 * rate;
     num = l->th5 * f32v + l->th6 * est->f33 - d2 + alpha2c_dot - l->k3 * z3;
     f31 = num >= 0.0f ? est->f31_pos : est->f31_neg; /* >= fmin > 0 */
-    l->z1 = z1;
-    l->z2 = z2;
-    l->z3 = z3;
-    l->alpha2 = alpha2;
     return num / (l->th4 * f31);
 }
 
@@ -207,11 +201,7 @@ static float rfc_update(ob_law_t *l, const ob_estimator_t *est, const ob_referen
     float num = -l->k3 * z3;
     float f31 = num >= 0.0f ? est->f31_pos : est->f31_neg;
     float xs = l->zeta_f32 ? est->zeta_dot : x2;
-    l->m2 = g1 * est->x3 - l->th1 * x1 - l->th2 * x2 - l->th3 * ob_sf(xs, l->c_sf);
-    l->z1 = z1;
-    l->z2 = z2;
-    l->z3 = z3;
-    l->alpha2 = alpha2;
+    l->m2 = ob_m2_model(est, l->th1, l->th2, l->th3, ob_sf(xs, l->c_sf));
     return num / (l->th4 * f31);
 }
 
@@ -221,10 +211,9 @@ static float vfpi_update(ob_law_t *l, const ob_estimator_t *est, const ob_refere
     float ff = l->pend_ff ? ref->r1 - est->vartheta_dot : ref->r1;
     float u;
     l->e = e;
-    l->z1 = -e;
     u = l->kp * e + l->ki * (l->integ + OB_H_S * e) + l->kf * ff;
     l->u_unsat = u;
-    l->m2 = est->g1 * est->x3 - l->th1 * est->beta - l->th2 * est->beta_dot;
+    l->m2 = ob_m2_model(est, l->th1, l->th2, l->th3, 0.0f); /* observer input only (DEGRADED fallback) */
     return u;
 }
 

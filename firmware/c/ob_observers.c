@@ -22,8 +22,8 @@ void ob_observers_init(ob_observers_t *o, const ob_params_t *p, bool enabled)
 
 void ob_observers_configure(ob_observers_t *o, const ob_params_t *p)
 {
-    o->kind = (int16_t)p->observer;
-    if (p->ftdo_paper_gains >= 0.5f) {
+    o->kind = ob_choice(p->observer);
+    if (ob_choice(p->ftdo_paper_gains) == 1) {
         o->a1 = 1000.0f;
         o->a2 = 200.0f;
         o->a3 = 150.0f;
@@ -37,7 +37,7 @@ void ob_observers_configure(ob_observers_t *o, const ob_params_t *p)
         o->a5 = 1.1f * p->ftdo_l2;
     }
     o->b1 = o->a2 * ob_sqrtf(o->a1);
-    o->n_iter = (int16_t)p->ftdo_newton_iter; /* 1 .. 12 by the parameter range */
+    o->n_iter = ob_choice(p->ftdo_newton_iter); /* 1 .. 12 by the parameter range */
     o->w1 = p->eso_w1_rad_s;
     o->w2 = p->eso_w2_rad_s;
     o->d1_max = p->d1_max;

@@ -4,6 +4,7 @@
 #ifndef OB_PARAMS_H
 #define OB_PARAMS_H
 
+#include <stdbool.h>
 #include <stdint.h>
 
 /* choice codes (firmware/params.py) */
@@ -105,82 +106,83 @@ typedef struct {
     float def;
     float lo;
     float hi;
+    bool integer; /* a choice code or count: whole values only */
 } ob_param_spec_t;
 
 /* table in struct order: OB_PARAM_SPECS[i] describes the i-th float of ob_params_t */
 #define OB_PARAM_SPECS_INIT { \
-    {"theta1", "1/s^2", 0.04365f, 0.0f, 1000.0f}, \
-    {"theta2", "1/s", 0.05472f, 0.0f, 1000.0f}, \
-    {"theta3", "1/s^2", 0.003714f, 0.0f, 100.0f}, \
-    {"theta4", "1/(kg m^2) * Pa m^3/(s V sqrt(Pa))", 0.0002588f, 1e-09f, 1.0f}, \
-    {"theta5", "Pa/(kg m^2)", 21390.0f, 1.0f, 100000000.0f}, \
-    {"theta6", "Pa/(kg m^2) m^3/(s Pa)", 2.139e-08f, 0.0f, 0.001f}, \
-    {"i_p_kgm2", "kg m^2", 32722.0f, 1.0f, 1000000.0f}, \
-    {"sf_gain_s_rad", "s/rad", 900.0f, 1.0f, 100000.0f}, \
-    {"l_pq_m", "m", 0.615f, 0.05f, 5.0f}, \
-    {"l_pr_m", "m", 0.57f, 0.05f, 5.0f}, \
-    {"l20_m", "m", 0.46f, 0.05f, 5.0f}, \
-    {"stroke_at_l20_m", "m", 0.09f, 0.0f, 2.0f}, \
-    {"stroke_max_m", "m", 0.18f, 0.01f, 2.0f}, \
-    {"a1_m2", "m^2", 0.0012566f, 1e-06f, 1.0f}, \
-    {"a2_m2", "m^2", 0.0008765f, 1e-06f, 1.0f}, \
-    {"v01_m3", "m^3", 0.000153f, 1e-07f, 0.1f}, \
-    {"v02_m3", "m^3", 0.000119f, 1e-07f, 0.1f}, \
-    {"ps_pa", "Pa", 10000000.0f, 100000.0f, 50000000.0f}, \
-    {"pr_pa", "Pa", 80000.0f, 0.0f, 5000000.0f}, \
-    {"u_max_v", "V", 10.0f, 0.1f, 24.0f}, \
-    {"u_rate_v_s", "V/s", 5000.0f, 1.0f, 1000000.0f}, \
-    {"valve_null_v", "V", 0.0f, -2.0f, 2.0f}, \
-    {"valve_deadband_v", "V", 0.0f, 0.0f, 2.0f}, \
-    {"half_span_m", "m", 14.0f, 0.5f, 30.0f}, \
-    {"tip_left_offset_m", "m", 0.0f, -2.0f, 2.0f}, \
-    {"tip_right_offset_m", "m", 0.0f, -2.0f, 2.0f}, \
-    {"imu_offset_rad", "rad", 0.0f, -0.2f, 0.2f}, \
-    {"imu_rate_offset_rad_s", "rad/s", 0.0f, -0.1f, 0.1f}, \
-    {"p_a_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f}, \
-    {"p_b_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f}, \
-    {"svf_rad_s", "rad/s", 200.0f, 10.0f, 2000.0f}, \
-    {"k1", "1/s", 50.0f, 0.01f, 10000.0f}, \
-    {"k2", "1/s", 4.0f, 0.01f, 10000.0f}, \
-    {"k3", "1/s", 30.0f, 0.01f, 10000.0f}, \
-    {"sf_dmin", "s/rad", 0.0f, 0.0f, 100000.0f}, \
-    {"f32_mode", "-", 1.0f, 0.0f, 1.0f}, \
-    {"baseline_f32_mode", "-", 0.0f, 0.0f, 1.0f}, \
-    {"observer", "-", 0.0f, 0.0f, 2.0f}, \
-    {"ftdo_l1", "rad/s^4", 0.5f, 1e-06f, 1000000000.0f}, \
-    {"ftdo_l2", "1/(m s^4)", 50.0f, 1e-06f, 1000000000.0f}, \
-    {"ftdo_paper_gains", "-", 0.0f, 0.0f, 1.0f}, \
-    {"ftdo_newton_iter", "-", 6.0f, 1.0f, 12.0f}, \
-    {"eso_w1_rad_s", "rad/s", 20.0f, 0.1f, 200.0f}, \
-    {"eso_w2_rad_s", "rad/s", 40.0f, 0.1f, 400.0f}, \
-    {"d1_max", "rad/s^2", 5.0f, 0.001f, 10000.0f}, \
-    {"d2_max", "1/(m s^3)", 500.0f, 0.001f, 10000000.0f}, \
-    {"vfpi_kp", "V/rad", 40.0f, 0.0f, 10000.0f}, \
-    {"vfpi_ki", "V/(rad s)", 8.9f, 0.0f, 10000.0f}, \
-    {"vfpi_kf", "V/(rad/s)", 25.2f, 0.0f, 10000.0f}, \
-    {"vfpi_pendulum_ff", "-", 0.0f, 0.0f, 1.0f}, \
-    {"ref_prefilter_rad_s", "rad/s", 10.0f, 0.1f, 200.0f}, \
-    {"terrain_lpf_rad_s", "rad/s", 2.0f, 0.01f, 100.0f}, \
-    {"ref_max_rad", "rad", 0.2f, 0.0f, 0.5f}, \
-    {"timeout_stroke_us", "us", 10000.0f, 1000.0f, 1000000.0f}, \
-    {"timeout_pressure_us", "us", 20000.0f, 1000.0f, 1000000.0f}, \
-    {"timeout_imu_us", "us", 25000.0f, 1000.0f, 1000000.0f}, \
-    {"timeout_tip_us", "us", 150000.0f, 1000.0f, 10000000.0f}, \
-    {"timeout_valve_us", "us", 30000.0f, 1000.0f, 1000000.0f}, \
-    {"zeta_max_rad", "rad", 0.2f, 0.01f, 1.0f}, \
-    {"beta_max_rad", "rad", 0.35f, 0.01f, 1.5f}, \
-    {"tip_min_m", "m", 0.0f, 0.0f, 5.0f}, \
-    {"zeta_dot_max_rad_s", "rad/s", 1.0f, 0.01f, 10.0f}, \
-    {"plaus_rate_tol_rad_s", "rad/s", 0.06f, 0.001f, 10.0f}, \
-    {"plaus_tips_tol_rad", "rad", 0.06f, 0.001f, 1.0f}, \
-    {"plaus_window_us", "us", 30000.0f, 1000.0f, 1000000.0f}, \
-    {"stuck_window_us", "us", 30000.0f, 1000.0f, 1000000.0f}, \
-    {"stuck_u_min_v", "V", 1.0f, 0.0f, 24.0f}, \
-    {"send_fail_max", "-", 3.0f, 1.0f, 10000.0f}, \
-    {"error_frames_max", "-", 10.0f, 1.0f, 10000.0f}, \
-    {"serial_crc_max", "-", 5.0f, 1.0f, 10000.0f}, \
-    {"e2e_errors_max", "-", 5.0f, 1.0f, 10000.0f}, \
-    {"overrun_max_cycles", "-", 2.0f, 1.0f, 100.0f}, \
+    {"theta1", "1/s^2", 0.04365f, 0.0f, 1000.0f, false}, \
+    {"theta2", "1/s", 0.05472f, 0.0f, 1000.0f, false}, \
+    {"theta3", "1/s^2", 0.003714f, 0.0f, 100.0f, false}, \
+    {"theta4", "1/(kg m^2) * Pa m^3/(s V sqrt(Pa))", 0.0002588f, 1e-09f, 1.0f, false}, \
+    {"theta5", "Pa/(kg m^2)", 21390.0f, 1.0f, 100000000.0f, false}, \
+    {"theta6", "Pa/(kg m^2) m^3/(s Pa)", 2.139e-08f, 0.0f, 0.001f, false}, \
+    {"i_p_kgm2", "kg m^2", 32722.0f, 1.0f, 1000000.0f, false}, \
+    {"sf_gain_s_rad", "s/rad", 900.0f, 1.0f, 100000.0f, false}, \
+    {"l_pq_m", "m", 0.615f, 0.05f, 5.0f, false}, \
+    {"l_pr_m", "m", 0.57f, 0.05f, 5.0f, false}, \
+    {"l20_m", "m", 0.46f, 0.05f, 5.0f, false}, \
+    {"stroke_at_l20_m", "m", 0.09f, 0.0f, 2.0f, false}, \
+    {"stroke_max_m", "m", 0.18f, 0.01f, 2.0f, false}, \
+    {"a1_m2", "m^2", 0.0012566f, 1e-06f, 1.0f, false}, \
+    {"a2_m2", "m^2", 0.0008765f, 1e-06f, 1.0f, false}, \
+    {"v01_m3", "m^3", 0.000153f, 1e-07f, 0.1f, false}, \
+    {"v02_m3", "m^3", 0.000119f, 1e-07f, 0.1f, false}, \
+    {"ps_pa", "Pa", 10000000.0f, 100000.0f, 50000000.0f, false}, \
+    {"pr_pa", "Pa", 80000.0f, 0.0f, 5000000.0f, false}, \
+    {"u_max_v", "V", 10.0f, 0.1f, 24.0f, false}, \
+    {"u_rate_v_s", "V/s", 5000.0f, 1.0f, 1000000.0f, false}, \
+    {"valve_null_v", "V", 0.0f, -2.0f, 2.0f, false}, \
+    {"valve_deadband_v", "V", 0.0f, 0.0f, 2.0f, false}, \
+    {"half_span_m", "m", 14.0f, 0.5f, 30.0f, false}, \
+    {"tip_left_offset_m", "m", 0.0f, -2.0f, 2.0f, false}, \
+    {"tip_right_offset_m", "m", 0.0f, -2.0f, 2.0f, false}, \
+    {"imu_offset_rad", "rad", 0.0f, -0.2f, 0.2f, false}, \
+    {"imu_rate_offset_rad_s", "rad/s", 0.0f, -0.1f, 0.1f, false}, \
+    {"p_a_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
+    {"p_b_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
+    {"svf_rad_s", "rad/s", 200.0f, 10.0f, 2000.0f, false}, \
+    {"k1", "1/s", 50.0f, 0.01f, 10000.0f, false}, \
+    {"k2", "1/s", 4.0f, 0.01f, 10000.0f, false}, \
+    {"k3", "1/s", 30.0f, 0.01f, 10000.0f, false}, \
+    {"sf_dmin", "s/rad", 0.0f, 0.0f, 100000.0f, false}, \
+    {"f32_mode", "-", 1.0f, 0.0f, 1.0f, true}, \
+    {"baseline_f32_mode", "-", 0.0f, 0.0f, 1.0f, true}, \
+    {"observer", "-", 0.0f, 0.0f, 2.0f, true}, \
+    {"ftdo_l1", "rad/s^4", 0.5f, 1e-06f, 1000000000.0f, false}, \
+    {"ftdo_l2", "1/(m s^4)", 50.0f, 1e-06f, 1000000000.0f, false}, \
+    {"ftdo_paper_gains", "-", 0.0f, 0.0f, 1.0f, true}, \
+    {"ftdo_newton_iter", "-", 6.0f, 1.0f, 12.0f, true}, \
+    {"eso_w1_rad_s", "rad/s", 20.0f, 0.1f, 200.0f, false}, \
+    {"eso_w2_rad_s", "rad/s", 40.0f, 0.1f, 400.0f, false}, \
+    {"d1_max", "rad/s^2", 5.0f, 0.001f, 10000.0f, false}, \
+    {"d2_max", "1/(m s^3)", 500.0f, 0.001f, 10000000.0f, false}, \
+    {"vfpi_kp", "V/rad", 40.0f, 0.0f, 10000.0f, false}, \
+    {"vfpi_ki", "V/(rad s)", 8.9f, 0.0f, 10000.0f, false}, \
+    {"vfpi_kf", "V/(rad/s)", 25.2f, 0.0f, 10000.0f, false}, \
+    {"vfpi_pendulum_ff", "-", 0.0f, 0.0f, 1.0f, true}, \
+    {"ref_prefilter_rad_s", "rad/s", 10.0f, 0.1f, 200.0f, false}, \
+    {"terrain_lpf_rad_s", "rad/s", 2.0f, 0.01f, 100.0f, false}, \
+    {"ref_max_rad", "rad", 0.2f, 0.0f, 0.5f, false}, \
+    {"timeout_stroke_us", "us", 10000.0f, 1000.0f, 1000000.0f, false}, \
+    {"timeout_pressure_us", "us", 20000.0f, 1000.0f, 1000000.0f, false}, \
+    {"timeout_imu_us", "us", 25000.0f, 1000.0f, 1000000.0f, false}, \
+    {"timeout_tip_us", "us", 150000.0f, 1000.0f, 10000000.0f, false}, \
+    {"timeout_valve_us", "us", 30000.0f, 1000.0f, 1000000.0f, false}, \
+    {"zeta_max_rad", "rad", 0.2f, 0.01f, 1.0f, false}, \
+    {"beta_max_rad", "rad", 0.35f, 0.01f, 1.5f, false}, \
+    {"tip_min_m", "m", 0.0f, 0.0f, 5.0f, false}, \
+    {"zeta_dot_max_rad_s", "rad/s", 1.0f, 0.01f, 10.0f, false}, \
+    {"plaus_rate_tol_rad_s", "rad/s", 0.06f, 0.001f, 10.0f, false}, \
+    {"plaus_tips_tol_rad", "rad", 0.06f, 0.001f, 1.0f, false}, \
+    {"plaus_window_us", "us", 30000.0f, 1000.0f, 1000000.0f, false}, \
+    {"stuck_window_us", "us", 30000.0f, 1000.0f, 1000000.0f, false}, \
+    {"stuck_u_min_v", "V", 1.0f, 0.0f, 24.0f, false}, \
+    {"send_fail_max", "-", 3.0f, 1.0f, 10000.0f, false}, \
+    {"error_frames_max", "-", 10.0f, 1.0f, 10000.0f, false}, \
+    {"serial_crc_max", "-", 5.0f, 1.0f, 10000.0f, false}, \
+    {"e2e_errors_max", "-", 5.0f, 1.0f, 10000.0f, false}, \
+    {"overrun_max_cycles", "-", 2.0f, 1.0f, 100.0f, false}, \
 }
 
 #endif

@@ -92,10 +92,10 @@ typedef struct {
     float zeta_rad;
     float zeta_dot_rad_s;
     float x1d_rad;
-    float x3;
-    float d1_hat;
-    float d2_hat;
-    float u_v;
+    float x3_n_kgm2;
+    float d1_hat_rad_s2;
+    float d2_hat_n_kgm2_s;
+    float u_law_v;
     bool saturated;
     float ground_angle_rad;
     uint32_t tick_count;

@@ -1,8 +1,8 @@
 /* Processor-in-the-loop driver: replay a recorded trace through ob_core_tick, write the commands.
  *
  * The same file builds for the host (gcc/clang) and for the Cortex-M4F under QEMU (semihosted stdio):
- * both read pil_in.bin from the working directory and write pil_out.bin; host_tools/pil.py compares the
- * two bit for bit. Format (little-endian 32-bit words), written by host_tools/pil.py:
+ * both read pil_in.bin from the working directory and write pil_out.bin; host_tools/dev/pil.py compares the
+ * two bit for bit. Format (little-endian 32-bit words), written by host_tools/dev/pil.py:
  *   header: magic "OBPL", version 1, law, OB_N_PARAMS, the params (float bits),
  *           reference kind, amplitude, w, phase, t0_us, offset, f0, f1, duration
  *   records: 1 = tick: now_us, 8 x (value, t_us, status, count), 10 link words

@@ -12,7 +12,7 @@ import gc
 import time
 
 from firmware.ccore import CCore, CInputs
-from host_tools.bench_core import _stream
+from host_tools.dev.perf_core import _stream
 
 _NAMES = ("stroke_m", "p_a_pa", "p_b_pa", "tip_left_m", "tip_right_m", "imu_roll_rad", "imu_rate_rad_s",
           "valve_spool")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host_tools.compare import CONTROLLERS
+from host_tools.sim.compare import CONTROLLERS
 
 
 def _controllers(text: str) -> list[str]:
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _dispatch(args) -> int:
     if args.cmd == "compare":
-        from host_tools import compare as cmp
+        from host_tools.sim import compare as cmp
         keep = args.report is not None
         doc = cmp.compare(args.scenario, args.controllers, args.duration, args.seed, args.param_error,
                           jobs=args.jobs, keep_series=keep, core=args.core)
@@ -103,7 +103,7 @@ def _dispatch(args) -> int:
             print(f"wrote {path}")
         return 0
     if args.cmd == "faults":
-        from host_tools import faults
+        from host_tools.sim import faults
         return faults.main(args)
     if args.cmd == "serve":
         from sim_target import serve

@@ -1,6 +1,6 @@
 """Processor in the loop: the C core cross-built for a Cortex-M4F, run under QEMU, against the host build.
 
-``python -m host_tools.pil LOG [--json PATH]`` (``make arm``): converts a seam log into the PIL trace
+``python -m host_tools.dev.pil LOG [--json PATH]`` (``make arm``): converts a seam log into the PIL trace
 (firmware/c/pil/pil_main.c documents the format), builds ``pil_main.c`` + the core twice, for the host
 (``cc``) and for the MPS2 AN386 board (``arm-none-eabi-gcc -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 -mfloat-abi=hard``, newlib with semihosting), runs both on the same trace (``qemu-system-arm -machine
@@ -56,7 +56,7 @@ def _f(x: float) -> bytes:
 
 def write_trace(log: seamlog.SeamLog, path: str) -> int:
     """The seam log as a PIL trace; returns the number of ticks. Values go in as binary32 (the seam)."""
-    from host_tools.replay import make_core
+    from host_tools.bench.replay import make_core
     h = log.header
     if h["law"] not in ("nrcdc", "flc", "rfc", "vfpi"):
         raise ValueError(f"PIL trace: law {h['law']!r} not supported (the four controllers)")
@@ -199,10 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--json", metavar="PATH")
     a = ap.parse_args(argv)
-    from host_tools.replay import seam_path
+    from host_tools.bench.replay import seam_path
     miss = missing()
     if miss:
-        print(f"host_tools.pil: needs {', '.join(miss)}: {APT}", file=sys.stderr)
+        print(f"host_tools.dev.pil: needs {', '.join(miss)}: {APT}", file=sys.stderr)
         return 2
     if a.record:
         from sim_target import lockstep

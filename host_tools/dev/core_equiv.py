@@ -13,7 +13,7 @@ C core cannot do better than the seam it is handed), and never looser than it ne
 sensitivity is tiny (FLOOR_V = 1e-4 V). The measured sensitivity is part of the result, so the bound is
 justified per log, not chosen.
 
-    python -m host_tools.core_equiv LOG [LOG...]     # prints one line per log, exit 1 on disagreement
+    python -m host_tools.dev.core_equiv LOG [LOG...]     # prints one line per log, exit 1 on disagreement
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import sys
 
 from firmware import seamlog
 from firmware.fmath import f32
-from host_tools.replay import apply_event, make_core, seam_path
+from host_tools.bench.replay import apply_event, make_core, seam_path
 
 FLOOR_V = 1e-4
 
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.faults:
         import os
 
-        from host_tools import faults
+        from host_tools.sim import faults
         for name in faults.CASES:
             d = os.path.join(a.faults, name)
             faults.run_case(name, log_dir=d)
