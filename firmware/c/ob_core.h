@@ -43,6 +43,11 @@
 #define OB_WHY_PARAMS 4       /* arm refused: invalid parameters */
 #define OB_WHY_GAIN 5         /* arm refused: eq. 29 Lambda not positive definite */
 
+/* ---- linkage.py ------------------------------------------------------------------------------- */
+typedef struct {
+    float l_pq_m, l_pr_m, l20_m, stroke_at_l20_m, a_pp_m2, two_a_m2, lqlr_m2, cos_zeta0, sin_zeta0, zeta0_rad;
+} ob_linkage_t;
+
 /* ---- estimation.py ---------------------------------------------------------------------------- */
 /* SVF2 state kept as the tracking error e = u - y (small) and yd, not y itself: the same filter, but
  * float32 keeps the derivative's precision where y + h yd on a large y would round the increment away */
@@ -52,8 +57,8 @@ typedef struct {
 
 typedef struct {
     /* parameters (derived once in configure) */
-    float lpq, lpr, l20, s20, a_pp, two_a, zeta0, c0, s0, a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r,
-        imu_off, gyro_off, p_off_a, p_off_b, inv_span;
+    ob_linkage_t lk;
+    float a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r, imu_off, gyro_off, p_off_a, p_off_b, inv_span;
     ob_svf2_t svf_l2, svf_roll, svf_gyro;
     /* outputs */
     float l2, x_l, zeta, zeta_dot, g1, dg1, vartheta, vartheta_dot, beta, beta_dot, p1, p2, x3, f31_pos,
@@ -181,6 +186,14 @@ void ob_params_defaults(ob_params_t *p);
 int16_t ob_params_validate(const ob_params_t *p); /* index of the first invalid value, -1 if valid */
 int16_t ob_choice(float v);                       /* params.choice: the one decoding of a choice code */
 extern const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS];
+
+/* linkage.py */
+void ob_linkage_init(ob_linkage_t *k, float l_pq_m, float l_pr_m, float l20_m, float stroke_at_l20_m);
+float ob_linkage_l2_m(const ob_linkage_t *k, float stroke_m);
+float ob_linkage_cos_angle(const ob_linkage_t *k, float l2_m);
+float ob_linkage_zeta_rad(const ob_linkage_t *k, float x_l_m, float *cos_angle, float *sin_angle);
+float ob_linkage_g1_m_rad(const ob_linkage_t *k, float sin_angle, float l2_m);
+float ob_linkage_dg1_m(const ob_linkage_t *k, float cos_angle, float g1_m_rad, float l2_m);
 
 /* estimation.py */
 void ob_svf2_init(ob_svf2_t *s, float w);

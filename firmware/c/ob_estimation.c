@@ -52,22 +52,9 @@ void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p)
     ob_estimator_configure(e, p);
 }
 
-static float clamp1(float c)
-{
-    return c < -1.0f ? -1.0f : (c > 1.0f ? 1.0f : c);
-}
-
 void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
 {
-    e->lpq = p->l_pq_m;
-    e->lpr = p->l_pr_m;
-    e->l20 = p->l20_m;
-    e->s20 = p->stroke_at_l20_m;
-    e->a_pp = e->lpq * e->lpq + e->lpr * e->lpr;
-    e->two_a = 2.0f * e->lpq * e->lpr; /* >= 2 * 0.05^2 by the parameter ranges */
-    e->c0 = clamp1((e->a_pp - e->l20 * e->l20) / e->two_a); /* cos zeta0 */
-    e->zeta0 = ob_acosf(e->c0);
-    e->s0 = ob_sqrtf(1.0f - e->c0 * e->c0); /* sin zeta0 */
+    ob_linkage_init(&e->lk, p->l_pq_m, p->l_pr_m, p->l20_m, p->stroke_at_l20_m);
     e->a1 = p->a1_m2;
     e->a2 = p->a2_m2;
     e->v01 = p->v01_m3;
@@ -86,55 +73,28 @@ void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
     e->primed = false;
 }
 
-/* eq. 1 (corrected #1) and eq. 5 with dg1/dzeta. Python evaluates zeta = acos(c) - zeta0; in binary32
- * that difference of two ~0.8 rad angles loses 2.7e-7 rad (x 2500 V/rad in NRCDC: 7e-4 V). The same
- * relation is evaluated here from dc = c - c0 = -x_L (l2 + l20) / (2 lPQ lPR), formed without
- * cancellation: sin zeta = -dc (c0 (c0 + c) / (s + s0) + s0), cos zeta = c c0 + s s0, zeta = atan2;
- * sin(zeta + zeta0) = s = sqrt(1 - c^2), cos(zeta + zeta0) = c. */
+/* eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke (ob_linkage) */
 void ob_estimator_kinematics(ob_estimator_t *e, float stroke)
 {
-    float x_l = stroke - e->s20;
-    float l2 = e->l20 + x_l;
-    float dc;
+    const ob_linkage_t *lk = &e->lk;
+    float x_l = stroke - lk->stroke_at_l20_m;
+    float l2 = ob_linkage_l2_m(lk, stroke);
     float c;
     float s;
-    float sz;
-    float cz;
-    float ss;
-    float zeta;
-    float half_a;
     float g1;
     float l2g;
     e->l2 = l2;
     e->x_l = x_l;
-    dc = -x_l * (l2 + e->l20) / e->two_a;
-    c = e->c0 + dc;
-    if (c < -1.0f || c > 1.0f) { /* beyond the linkage's reach (garbage stroke): clamp like Python */
-        c = clamp1(c);
-        dc = c - e->c0;
-    }
-    s = ob_sqrtf(1.0f - c * c);
-    ss = s + e->s0;
-    ss = ss > 1e-6f ? ss : 1e-6f;
-    sz = -dc * (e->c0 * (e->c0 + c) / ss + e->s0);
-    cz = c * e->c0 + s * e->s0;
-    if (cz > 0.0f) {
-        zeta = ob_atanf(sz / cz);
-    } else if (cz < 0.0f) {
-        zeta = ob_atanf(sz / cz) + (sz >= 0.0f ? OB_PI_F : -OB_PI_F);
-    } else {
-        zeta = sz >= 0.0f ? OB_HALF_PI_F : -OB_HALF_PI_F;
-    }
-    e->zeta = zeta;
-    half_a = 0.5f * e->two_a;
-    /* l2 > 0 inside the physical stroke; floored so a garbage stroke cannot divide by zero */
+    e->zeta = ob_linkage_zeta_rad(lk, x_l, &c, &s);
+    /* floors (never reached on the linkage's stroke, g1 ~ 0.53 m there): no division by zero here, in
+     * zeta_dot or in the laws' 1/g1 */
     l2g = l2 > 1e-3f ? l2 : 1e-3f;
-    g1 = half_a * s / l2g; /* eq. 5 */
-    if (g1 < OB_G1_MIN_M) { /* floor: no division by zero in zeta_dot or the laws' 1/g1 */
+    g1 = ob_linkage_g1_m_rad(lk, s, l2g);
+    if (g1 < OB_G1_MIN_M) {
         g1 = OB_G1_MIN_M;
     }
     e->g1 = g1;
-    e->dg1 = (half_a * c - g1 * g1) / l2g;
+    e->dg1 = ob_linkage_dg1_m(lk, c, g1, l2g);
 }
 
 void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
@@ -170,7 +130,7 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     float hr;
     float ga;
     if (!e->primed) {
-        ob_svf2_reset(&e->svf_l2, stroke - e->s20); /* filters x_L = l2 - l20: the same derivative */
+        ob_svf2_reset(&e->svf_l2, stroke - e->lk.stroke_at_l20_m); /* filters x_L = l2 - l20: same derivative */
         ob_svf2_reset(&e->svf_roll, inp->imu_roll_rad.value - e->imu_off);
         ob_svf2_reset(&e->svf_gyro, inp->imu_rate_rad_s.value - e->gyro_off);
         e->primed = true;
