@@ -95,15 +95,7 @@ class Estimator:
 
     def kinematics(self, stroke: float) -> None:
         """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke (firmware.linkage)."""
-        lk = self.lk
-        l2 = lk.l2_m(stroke)
-        self.l2 = l2
-        self.x_l = l2 - lk.l20_m
-        ang = lk.angle_rad(l2)  # zeta + zeta0
-        self.zeta = ang - lk.zeta0_rad
-        g1 = lk.g1_m_rad(math.sin(ang), l2)  # eq. 5 (= dl2/dzeta)
-        self.g1 = g1
-        self.dg1 = lk.dg1_m(math.cos(ang), g1, l2)  # d g1 / d zeta
+        self.lk.joint_into(stroke, self)  # l2, x_l, zeta, g1 (eq. 5, = dl2/dzeta), dg1 = d g1 / d zeta
 
     def update(self, inp: Inputs) -> None:
         """One estimation step from the latest samples (eq. 1-3, 5, 12, 13)."""

@@ -73,6 +73,22 @@ class Linkage:
         """d g1 / d zeta (model_notes #6) from cos(zeta + zeta0), g1 and l2."""
         return (self.lqlr_m2 * cos_angle - g1_m_rad * g1_m_rad) / l2_m
 
+    def joint_into(self, stroke_m: float, out) -> None:
+        """The core's one-call form of ``l2_m``, ``angle_rad``, ``g1_m_rad`` and ``dg1_m`` (the same arithmetic,
+        inlined: 0.4 us a tick less than five calls; tests/test_linkage.py holds them equal). Writes
+        ``out.l2``, ``out.x_l``, ``out.zeta``, ``out.g1``, ``out.dg1``; allocates nothing."""
+        l2 = self.l20_m + (stroke_m - self.stroke_at_l20_m)
+        c = (self.a_pp_m2 - l2 * l2) / self.two_a_m2
+        c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
+        ang = math.acos(c)  # zeta + zeta0
+        lqlr = self.lqlr_m2
+        g1 = lqlr * math.sin(ang) / l2
+        out.l2 = l2
+        out.x_l = l2 - self.l20_m
+        out.zeta = ang - self.zeta0_rad
+        out.g1 = g1
+        out.dg1 = (lqlr * math.cos(ang) - g1 * g1) / l2
+
     def g1_at_zero_m_rad(self) -> float:
         """g1 at zeta = 0 (l2 = l20): the calibration maps' linearisation point."""
         return self.g1_m_rad(math.sqrt(1.0 - self.cos_zeta0 * self.cos_zeta0), self.l20_m)

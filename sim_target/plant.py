@@ -111,7 +111,9 @@ class Plant:
         p = self.p
         m11, m22, mld, kgp, kgb = self.m11, self.m22, self.mld, self.kgp, self.kgb
         l20 = self.l20
-        l2_from_cos, g1_of = self.lk.l2_from_cos_m, self.lk.g1_m_rad
+        # firmware.linkage's l2_from_cos_m and g1_m_rad, inlined on its constants: this is the RK4's hot path
+        # (8 derivatives a step; the same arithmetic, so the plant stays bit for bit)
+        lk_app, lk_2a, lk_qr = self.lk.a_pp_m2, self.lk.two_a_m2, self.lk.lqlr_m2
         cz0, sz0 = math.cos(self.zeta0), math.sin(self.zeta0)
         a1, a2, v01, v02 = self.a1, self.a2, self.v01, self.v02
         s0, slen = self.s0, self.slen
@@ -131,7 +133,7 @@ class Plant:
         slo, shi = smg, slen - smg
         wsp = 2.0 * math.pi * p["spool_freq_hz"]
         wsp2, zw2 = wsp * wsp, 2.0 * p["spool_damping"] * wsp
-        sin, cos = math.sin, math.cos
+        sin, cos, sqrt = math.sin, math.cos, math.sqrt
         one_dof = self.one_dof
 
         def deriv(th, thd, be, bed, p1, p2, xs, xsd, xref, phi, phid, ax, ayg, phidd):
@@ -141,8 +143,8 @@ class Plant:
             zd = bed - thd
             cza = cz * cz0 - sz * sz0                        # cos(zeta + zeta0)
             sza = sz * cz0 + cz * sz0
-            l2 = l2_from_cos(cza)                            # eq. 1 inverted (cosine rule)
-            g1 = g1_of(sza, l2)                              # eq. 2 / 5
+            l2 = sqrt(lk_app - lk_2a * cza)                  # eq. 1 inverted (cosine rule)
+            g1 = lk_qr * sza / l2                            # eq. 2 / 5
             xl = l2 - l20
             xld = g1 * zd                                    # eq. 2
             st = s0 + xl

@@ -18,8 +18,8 @@ from firmware import seamlog
 from firmware.files import atomic_write_json, current_umask
 from hal import protocol as P
 from hal.logdir import CLOCK_KEY, LogDir, can_clock, read_can
-from host_tools.cli import decode_file
-from host_tools.replay import replay
+from host_tools.bench.cli import decode_file
+from host_tools.bench.replay import replay
 
 WALL_NS = 1_797_000_000_123_456_789  # a fixed "now" (2026-12-11): deterministic T0
 FIRST_US = 1_234  # controller time of the first frame

@@ -22,7 +22,8 @@ def files(tmp_path_factory):
 
 def _mains():
     from hal import boomctl
-    from host_tools import cli, sim_cli
+    from host_tools.bench import cli
+    from host_tools.sim import cli as sim_cli
     return {"boom-bench": cli.main, "boom-sim": sim_cli.main, "boomctl": boomctl.main}
 
 

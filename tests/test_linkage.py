@@ -34,6 +34,22 @@ def test_linkage_derivatives_and_round_trip():
     assert lk.closes(lk.l20_m) and not lk.closes(lk.l_pq_m + lk.l_pr_m)
 
 
+class _Out:
+    pass
+
+
+@pytest.mark.parametrize("stroke", [-0.5, 0.0, 0.033, 0.09, 0.1234, 0.18, 2.0])  # incl. a clamped cosine
+def test_joint_into_is_the_pieces_bit_for_bit(stroke):
+    lk = Linkage.from_params(defaults())
+    o = _Out()
+    lk.joint_into(stroke, o)
+    l2 = lk.l2_m(stroke)
+    ang = lk.angle_rad(l2)
+    g1 = lk.g1_m_rad(math.sin(ang), l2)
+    assert (o.l2, o.x_l, o.zeta, o.g1) == (l2, l2 - lk.l20_m, ang - lk.zeta0_rad, g1)
+    assert o.dg1 == lk.dg1_m(math.cos(ang), g1, l2)
+
+
 def test_core_plant_and_identify_use_the_same_kinematics():
     ps = load_plant("lab")
     cal = check(nominal_calibration(ps.truth))

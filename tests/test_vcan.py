@@ -50,7 +50,7 @@ def test_monitor_is_listen_only_on_vcan(tmp_path):
     listener = open_bus(VCAN)
     sender = open_bus(VCAN)
     out = tmp_path / "m.json"
-    mon = subprocess.Popen([PY, "-m", "host_tools.cli", "monitor", "--can", VCAN, "--once", "--duration", "3",
+    mon = subprocess.Popen([PY, "-m", "host_tools.bench.cli", "monitor", "--can", VCAN, "--once", "--duration", "3",
                             "--nominal-height", "1.0", "--json", str(out)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent: list[tuple[int, bytes]] = []
@@ -127,7 +127,7 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
     cal_path = tmp_path / "cal.toml"
     save(cal_path, cal, comment="lab nominal set, loose timing for vcan inside UML")
     link = str(tmp_path / "imu")
-    plant = subprocess.Popen([PY, "-m", "host_tools.sim_cli", "serve", "--can", VCAN, "--scenario", "lab",
+    plant = subprocess.Popen([PY, "-m", "host_tools.sim.cli", "serve", "--can", VCAN, "--scenario", "lab",
                               "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -137,7 +137,7 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
             assert plant.poll() is None and time.monotonic() < end, "serve did not start"
             time.sleep(0.05)
         logd = tmp_path / "log"
-        ex = subprocess.run([PY, "-m", "host_tools.cli", "excite", "--can", VCAN, "--serial", link, "--arm",
+        ex = subprocess.run([PY, "-m", "host_tools.bench.cli", "excite", "--can", VCAN, "--serial", link, "--arm",
                              "--calibration", str(cal_path), "--duration", "2", "--log-dir", str(logd)],
                             capture_output=True, text=True, timeout=180)
         assert ex.returncode == 0, ex.stdout[-2000:] + ex.stderr[-2000:]
@@ -150,7 +150,7 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
             plant.communicate()
     logs = sorted(p for p in logd.iterdir() if p.name.startswith("can."))
     assert logs, list(logd.iterdir())
-    dec = subprocess.run([PY, "-m", "host_tools.cli", "decode", str(logs[0]), "--json", str(tmp_path / "d.json")],
+    dec = subprocess.run([PY, "-m", "host_tools.bench.cli", "decode", str(logs[0]), "--json", str(tmp_path / "d.json")],
                          capture_output=True, text=True, timeout=120)
     assert dec.returncode == 0, dec.stderr[-2000:]
     frames = json.loads((tmp_path / "d.json").read_text())["frames"]
