@@ -98,19 +98,17 @@ class Estimator:
     def kinematics(self, stroke: float) -> None:
         """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke (firmware.linkage)."""
         lk = self.lk
-        l2 = lk.l2_m(stroke)
-        self.l2 = l2
-        self.x_l = l2 - lk.l20_m
-        ang = lk.angle_rad(l2)  # zeta + zeta0
-        self.zeta = ang - lk.zeta0_rad
-        # floors (never reached on the linkage's stroke, g1 ~ 0.53 m there): a garbage stroke or parameter set
-        # cannot divide by zero here, in zeta_dot or in the laws' 1/g1 (the C core has the same floors)
-        l2g = l2 if l2 > 1e-3 else 1e-3
-        g1 = lk.g1_m_rad(math.sin(ang), l2g)  # eq. 5 (= dl2/dzeta)
-        if g1 < G1_MIN_M:
-            g1 = G1_MIN_M
-        self.g1 = g1
-        self.dg1 = lk.dg1_m(math.cos(ang), g1, l2g)  # d g1 / d zeta
+        lk.joint_into(stroke, self)  # l2, x_l, zeta, g1 (eq. 5, = dl2/dzeta), dg1 = d g1 / d zeta
+        if self.g1 < G1_MIN_M or self.l2 < 1e-3:
+            # floors, never reached on the linkage's stroke (g1 ~ 0.53 m there): a garbage stroke or parameter
+            # set cannot divide by zero in zeta_dot or in the laws' 1/g1 (the C core has the same floors)
+            l2g = self.l2 if self.l2 > 1e-3 else 1e-3
+            ang = lk.angle_rad(self.l2)
+            g1 = lk.g1_m_rad(math.sin(ang), l2g)
+            if g1 < G1_MIN_M:
+                g1 = G1_MIN_M
+            self.g1 = g1
+            self.dg1 = lk.dg1_m(math.cos(ang), g1, l2g)
 
     def update(self, inp: Inputs) -> None:
         """One estimation step from the latest samples (eq. 1-3, 5, 12, 13)."""
