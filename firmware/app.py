@@ -5,7 +5,7 @@ module imports no driver and no hardware package; ``hal.boomctl`` builds the rea
 
 - lockstep: the SIL runner calls ``step(now_us)`` with simulated time;
 - real time: ``run_realtime`` keeps absolute deadlines on a monotonic clock (injected, so tests can fake
-  it), counts overruns and jitter, and tells the supervisor about overruns of more than two periods.
+  it), counts overruns and jitter, and tells the supervisor how many periods each late tick missed.
 """
 
 from __future__ import annotations
@@ -18,16 +18,21 @@ from typing import Any
 class LoopStats:
     """Real-time loop figures (us); ``late_us`` is a fixed histogram (no growth in the loop)."""
 
-    __slots__ = ("ticks", "overruns", "max_late_us", "late_hist", "max_work_us")
+    __slots__ = ("ticks", "overruns", "missed_periods", "max_late_us", "late_hist", "max_work_us", "exceptions",
+                 "hook_errors", "last_error")
 
     BINS_US = (10, 50, 100, 200, 500, 1000, 2000, 5000, 10**9)
 
     def __init__(self) -> None:
         self.ticks = 0
-        self.overruns = 0  # ticks that started more than one period late
+        self.overruns = 0  # ticks that started one period or more late
+        self.missed_periods = 0  # whole periods skipped by those ticks (lateness // period)
         self.max_late_us = 0
         self.late_hist = [0] * len(self.BINS_US)
         self.max_work_us = 0
+        self.exceptions = 0  # ticks in which the HAL or the core raised (each latches SAFE)
+        self.hook_errors = 0  # on_tick hook failures (logging, monitor): counted, the loop goes on
+        self.last_error = ""
 
     def note(self, late_us: int, work_us: int) -> None:
         self.ticks += 1
@@ -51,10 +56,12 @@ class LoopStats:
         return self.BINS_US[-1]
 
     def as_dict(self) -> dict:
-        return {"ticks": self.ticks, "overruns": self.overruns, "max_late_us": self.max_late_us,
+        return {"ticks": self.ticks, "overruns": self.overruns, "missed_periods": self.missed_periods,
+                "max_late_us": self.max_late_us,
                 "max_work_us": self.max_work_us, "late_p50_le_us": self.percentile_us(0.5),
                 "late_p99_le_us": self.percentile_us(0.99),
-                "late_hist_us": dict(zip([str(b) for b in self.BINS_US], self.late_hist))}
+                "late_hist_us": dict(zip([str(b) for b in self.BINS_US], self.late_hist)),
+                "exceptions": self.exceptions, "hook_errors": self.hook_errors, "last_error": self.last_error}
 
 
 class App:
@@ -70,25 +77,45 @@ class App:
         self.stats = LoopStats()
 
     def step(self, now_us: int) -> None:
-        self.hal.poll(now_us)
-        self.core.tick(now_us)
-        self.hal.send(self.core.command, self.core.telemetry, now_us)
+        """One tick. An exception from the HAL or the core does not end the loop: the core latches SAFE
+        (TICK_EXCEPTION) with a neutral, disabled command, which still goes out, and logging goes on."""
+        try:
+            self.hal.poll(now_us)
+            self.core.tick(now_us)
+        except Exception as exc:  # noqa: BLE001 - any escape from the tick must end in the safe state
+            self._failed(exc, now_us)
+        try:
+            self.hal.send(self.core.command, self.core.telemetry, now_us)
+        except Exception as exc:  # noqa: BLE001 - the valve's own command timeout is the layer behind this
+            self._failed(exc, now_us)
         if self.on_tick is not None:
-            self.on_tick(now_us)
+            try:
+                self.on_tick(now_us)
+            except Exception as exc:  # noqa: BLE001 - a logging/monitor hook must not stop the loop
+                self.stats.hook_errors += 1
+                self.stats.last_error = f"on_tick: {type(exc).__name__}: {exc}"
+
+    def _failed(self, exc: Exception, now_us: int) -> None:
+        self.core.note_exception(now_us)
+        self.stats.exceptions += 1
+        self.stats.last_error = f"{type(exc).__name__}: {exc}"
 
     def run_realtime(self, duration_s: float | None = None, clock_ns: Callable[[], int] = time.monotonic_ns,
                      sleep: Callable[[float], None] = time.sleep, should_stop: Callable[[], bool] = lambda: False,
                      spin_us: int = 200) -> LoopStats:
         """Absolute-deadline loop (``t_next += period``); sleep, then spin the last ``spin_us``.
 
-        A tick that starts more than one period late counts as an overrun; more than two periods late is
-        reported to the supervisor (``core.note_overrun``), which treats it as a fault. Missed deadlines
-        are not made up: the schedule skips ahead so the loop never bursts.
+        A tick that starts late by ``missed`` whole periods (lateness // period, so a 3 ms stall is 3, a
+        500 ms stall 500) counts as one overrun and reports ``missed`` to the supervisor
+        (``ops.note_overrun(missed)``) before that tick runs, so the late tick itself trips SAFE when
+        ``missed >= overrun_max_cycles``. Missed deadlines are not made up: the schedule skips ahead so the
+        loop never bursts.
         """
         period_ns = self.PERIOD_US * 1000
         t0 = clock_ns()
         t_next = t0
         end = None if duration_s is None else t0 + int(duration_s * 1e9)
+        note = getattr(self.ops, "note_overrun", None)
         while not should_stop():
             now = clock_ns()
             wait_ns = t_next - now
@@ -99,13 +126,15 @@ class App:
             start = clock_ns()
             if end is not None and start >= end:
                 break
-            late_us = (start - t_next) // 1000
-            if late_us > self.PERIOD_US:
+            late_ns = start - t_next
+            missed = late_ns // period_ns
+            if missed > 0:
                 self.stats.overruns += 1
-                if late_us > 2 * self.PERIOD_US and hasattr(self.ops, "note_overrun"):
-                    self.ops.note_overrun()
-                t_next += ((start - t_next) // period_ns) * period_ns  # skip the missed slots
+                self.stats.missed_periods += missed
+                if note is not None:
+                    note(missed)
+                t_next += missed * period_ns  # skip the missed slots
             self.step((start - t0) // 1000)
-            self.stats.note(late_us, (clock_ns() - start) // 1000)
+            self.stats.note(late_ns // 1000, (clock_ns() - start) // 1000)
             t_next += period_ns
         return self.stats

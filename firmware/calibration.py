@@ -12,7 +12,7 @@ import tomllib
 from collections.abc import Mapping
 
 from firmware.files import atomic_write_text
-from firmware.params import CONTROLLER_PARAMS
+from firmware.params import CONTROLLER_PARAMS, check
 from firmware.paramspec import ParamError, validate
 
 SCHEMA = "openboom.calibration"
@@ -37,7 +37,7 @@ def parse(text: str, source: str = "<string>") -> dict[str, float]:
     if not isinstance(params, dict):
         raise CalibrationError(f"{source}: missing [params] table")
     try:
-        return validate(CONTROLLER_PARAMS, params, source=source)
+        return check(params, source=source)
     except ParamError as e:
         raise CalibrationError(str(e)) from e
 

@@ -17,8 +17,8 @@ from firmware.estimation import Estimator
 from firmware.fmath import f32, gain_check
 from firmware.laws import BENCH_LAWS, LAW_NAMES, VFPI, Law, m3_model, make_law
 from firmware.observers import Observers
-from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, defaults
-from firmware.paramspec import ParamError, validate
+from firmware.params import F32_ZETA_DOT, check, defaults
+from firmware.paramspec import ParamError
 from firmware.records import Inputs, Mode, Telemetry, ValveCommand
 from firmware.reference import REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
@@ -66,7 +66,7 @@ class Core:
         if self.sup.mode == _ACTIVE or self.sup.mode == _DEGRADED:
             raise RuntimeError("set_params refused while ACTIVE/DEGRADED")
         try:
-            p = validate(CONTROLLER_PARAMS, dict(params), source="core params")
+            p = check(dict(params), source="core params")
             self.param_error = ""
             ok = True
         except ParamError as e:
@@ -158,6 +158,22 @@ class Core:
 
     def note_overrun(self, missed_cycles: int = 1) -> None:
         self.sup.note_overrun(missed_cycles)
+
+    def note_exception(self, now_us: int) -> None:
+        """The app caught an exception in this tick: latch SAFE (TICK_EXCEPTION) and make the outgoing
+        command neutral with the enable dropped, whatever state the interrupted tick left behind."""
+        self.sup.note_exception(now_us)
+        self.u_prev = 0.0
+        cmd = self.command
+        cmd.u_v = 0.0
+        cmd.enable = False
+        cmd.t_us = now_us
+        tm = self.telemetry
+        tm.t_us = now_us
+        tm.mode = self.sup.mode
+        tm.faults = self.sup.faults | self.sup.latched
+        tm.u_v = 0.0
+        self.last_now_us = now_us
 
     @property
     def mode(self) -> Mode:

@@ -47,7 +47,7 @@ class Estimator:
 
     __slots__ = (
         # parameters (derived once in configure)
-        "lpq", "lpr", "l20", "s20", "a_pp", "two_a", "zeta0", "a1", "a2", "v01", "v02", "ps", "pr",
+        "lpq", "lpr", "l20", "s20", "smax", "a_pp", "two_a", "zeta0", "a1", "a2", "v01", "v02", "ps", "pr",
         "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span",
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
@@ -80,6 +80,7 @@ class Estimator:
         self.lpr = p["l_pr_m"]
         self.l20 = p["l20_m"]
         self.s20 = p["stroke_at_l20_m"]
+        self.smax = p["stroke_max_m"]
         self.a_pp = self.lpq ** 2 + self.lpr ** 2
         self.two_a = 2.0 * self.lpq * self.lpr
         # eq. 1 at l2 = l20 (denominator 2 lPQ lPR, model_notes #1)
@@ -102,7 +103,14 @@ class Estimator:
         self.primed = False
 
     def kinematics(self, stroke: float) -> None:
-        """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke."""
+        """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke.
+
+        The stroke is clamped to the usable 0 .. stroke_max_m (a reading beyond it is the supervisor's
+        STROKE range fault): with the linkage checked at load (params.check_linkage), l2 > 0 and
+        g1 >= its end-of-stroke value > 0, so the divisions here and by g1 downstream are bounded.
+        """
+        smax = self.smax
+        stroke = 0.0 if stroke < 0.0 else (smax if stroke > smax else stroke)
         l2 = self.l20 + (stroke - self.s20)
         self.l2 = l2
         self.x_l = l2 - self.l20
@@ -118,6 +126,8 @@ class Estimator:
     def update(self, inp: Inputs) -> None:
         """One estimation step from the latest samples (eq. 1-3, 5, 12, 13)."""
         stroke = inp.stroke_m.value
+        smax = self.smax
+        stroke = 0.0 if stroke < 0.0 else (smax if stroke > smax else stroke)  # see kinematics()
         if not self.primed:
             self.svf_l2.reset(self.l20 + (stroke - self.s20))
             self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)

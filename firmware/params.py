@@ -8,7 +8,9 @@ named in the doc strings and as module constants below.
 
 from __future__ import annotations
 
-from firmware.paramspec import ParamSpec, validate
+import math
+
+from firmware.paramspec import ParamError, ParamSpec, validate
 
 # observer kinds (param "observer")
 OBS_FTDO_IMPLICIT = 0  # eq. 18 corrected, backward Euler, bounded solve (model_notes 3)
@@ -119,6 +121,38 @@ def defaults() -> dict[str, float]:
     return {p.name: p.default for p in CONTROLLER_PARAMS}
 
 
+# the linkage triangle P-Q-R must stay this far from collinear over the usable stroke: sin(zeta + zeta0)
+# >= 0.05 (2.9 deg) keeps g1 = lPQ lPR sin / l2 (eq. 5) at least ~5 % of its mid-stroke value, so the
+# tick's divisions by g1 (eq. 2 inverted, eq. 23) stay bounded by construction
+LINKAGE_SIN_MIN = 0.05
+
+
+def check_linkage(p: dict[str, float], source: str = "") -> None:
+    """Cross-check the linkage geometry (eq. 1, 5) over the usable stroke, as the plant side does.
+
+    Raises ParamError naming the values: stroke_at_l20_m must lie within 0 .. stroke_max_m, and the
+    cylinder length l2 = l20 + s - stroke_at_l20 at both stroke ends must close the triangle P-Q-R with
+    sin(angle) >= LINKAGE_SIN_MIN. With the stroke reading clamped to 0 .. stroke_max_m in the estimator,
+    l2 > 0 and g1 > 0 follow for every input.
+    """
+    where = f"{source}: " if source else ""
+    s20, smax = p["stroke_at_l20_m"], p["stroke_max_m"]
+    if not 0.0 <= s20 <= smax:
+        raise ParamError(f"{where}stroke_at_l20_m = {s20} m is outside the usable stroke 0 .. stroke_max_m = {smax} m")
+    lq, lr, l20 = p["l_pq_m"], p["l_pr_m"], p["l20_m"]
+    for s in (0.0, smax):
+        l2 = l20 + s - s20
+        c = (lq * lq + lr * lr - l2 * l2) / (2.0 * lq * lr)
+        if not (l2 > 0.0 and -1.0 < c < 1.0 and math.sqrt(1.0 - c * c) >= LINKAGE_SIN_MIN):
+            raise ParamError(
+                f"{where}cylinder length {l2:.4f} m at stroke {s} m (l20_m = {l20}, stroke_at_l20_m = {s20}) does "
+                f"not close the linkage l_pq_m = {lq}, l_pr_m = {lr} with margin (allowed about "
+                f"{abs(lq - lr):.4f} .. {lq + lr:.4f} m, sin of the angle >= {LINKAGE_SIN_MIN})")
+
+
 def check(values: dict[str, object], source: str = "") -> dict[str, float]:
-    """Validate against the table; defaults fill gaps; raises ParamError naming key, value and range."""
-    return validate(CONTROLLER_PARAMS, values, source=source)
+    """Validate against the table (defaults fill gaps) and cross-check the linkage; raises ParamError
+    naming key, value and range."""
+    p = validate(CONTROLLER_PARAMS, values, source=source)
+    check_linkage(p, source)
+    return p

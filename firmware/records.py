@@ -141,6 +141,7 @@ class Fault(IntFlag):
     SERIAL_ERRORS = 1 << 19  # IMU CRC-error rate above threshold
     NON_FINITE = 1 << 20  # a computed quantity in the core went non-finite
     BOOM_LIMIT = 1 << 21  # tip too close to the ground or angle beyond limits
+    TICK_EXCEPTION = 1 << 22  # an exception escaped the HAL poll, the core tick or the HAL send
 
 
 class ValveCommand:

@@ -47,6 +47,11 @@ F_BUS_ERR = int(Fault.BUS_ERRORS)
 F_SERIAL = int(Fault.SERIAL_ERRORS)
 F_NAN = int(Fault.NON_FINITE)
 F_LIMIT = int(Fault.BOOM_LIMIT)
+F_EXC = int(Fault.TICK_EXCEPTION)
+STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
+#                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
+EXC_HOLD_TICKS = 100  # TICK_EXCEPTION stays red this many clean ticks after the last exception (no reset
+#                       into a tick that keeps failing)
 
 M_INIT = Mode.INIT
 M_STANDBY = Mode.STANDBY
@@ -108,6 +113,7 @@ class Supervisor:
         "st_stroke", "st_rate", "st_roll", "st_pa", "st_pb",
         "rm_send", "rm_err", "rm_crc", "rm_e2e", "rm_over", "overrun_max", "overrun_flag", "overrun_cycles",
         "u_prev", "terrain", "press_bad", "tipl_bad", "tipr_bad", "seen_all", "trip_us", "arm_reason",
+        "exc_hold", "exceptions", "stroke_lo", "stroke_hi",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -127,6 +133,8 @@ class Supervisor:
         self.arm_reason = ""
         self.overrun_flag = False
         self.overrun_cycles = 0
+        self.exc_hold = 0
+        self.exceptions = 0
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
@@ -139,6 +147,8 @@ class Supervisor:
         self.beta_max = p["beta_max_rad"]
         self.tip_min = p["tip_min_m"]
         self.zd_max = p["zeta_dot_max_rad_s"]
+        self.stroke_lo = -STROKE_TOL_M
+        self.stroke_hi = p["stroke_max_m"] + STROKE_TOL_M
         self.pl_rate_tol = p["plaus_rate_tol_rad_s"]
         self.pl_tips_tol = p["plaus_tips_tol_rad"]
         self.pl_window = int(p["plaus_window_us"])
@@ -179,6 +189,10 @@ class Supervisor:
              | _sample_bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST))
         if c:
             f |= c
+            crit = True
+        sv = inp.stroke_m.value
+        if sv < self.stroke_lo or sv > self.stroke_hi:  # beyond the cylinder (a good frame, wrong reading)
+            f |= F_LIMIT
             crit = True
         # pressures (degrading); a reading above p_max is out of range even inside the DBC's span
         # (on the raw reading, not offset-corrected: p_max = 2 Ps is far beyond any transducer offset)
@@ -233,6 +247,10 @@ class Supervisor:
         if self.rm_over.update(self.overrun_cycles) or self.overrun_flag:
             self.overrun_flag = False
             f |= F_OVERRUN
+            crit = True
+        if self.exc_hold > 0:
+            self.exc_hold -= 1
+            f |= F_EXC
             crit = True
         if not self.params_ok:
             f |= F_PARAMS
@@ -330,6 +348,17 @@ class Supervisor:
         self.faults |= F_NAN
         self.crit = True
         if self.mode == M_ACTIVE or self.mode == M_DEGRADED:
+            self.mode = M_SAFE
+            self.latched = self.faults
+            self.trip_us = now_us
+
+    def note_exception(self, now_us: int) -> None:
+        """An exception escaped the tick (called by the app's handler): latch SAFE at once."""
+        self.exceptions += 1
+        self.exc_hold = EXC_HOLD_TICKS
+        self.faults |= F_EXC
+        self.crit = True
+        if self.mode != M_SAFE:
             self.mode = M_SAFE
             self.latched = self.faults
             self.trip_us = now_us

@@ -11,6 +11,10 @@ status (CTRL_STATUS, and DTC frames on fault changes) goes out on the CAN bus at
 until accepted; a later SAFE stays latched (no automatic re-arm). Without ``--arm`` the controller sits
 in STANDBY with the valve neutral and disabled.
 
+An exception in a tick (HAL poll, core, HAL send) does not stop the loop: the core latches SAFE with
+TICK_EXCEPTION and the neutral, disabled command still goes out every cycle (``App.step``). Should the
+loop itself fail, the valve is sent neutral and disabled as below and the process exits 1.
+
 SIGINT / SIGTERM: the loop stops, the core is disarmed and the valve is sent neutral with its enable
 dropped for 10 ms (five commands through the normal E2E path), then the process exits 0. The valve's own
 command timeout is the independent layer if this process dies without that.
@@ -227,19 +231,26 @@ def run(args) -> int:
               f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
         gc.collect()
         gc.freeze()  # start-up objects out of future collections; the tick allocates nothing retained
-        stats = app.run_realtime(args.duration, should_stop=lambda: stop[0], spin_us=max(0, args.spin_us))
+        loop_error = None
+        try:
+            stats = app.run_realtime(args.duration, should_stop=lambda: stop[0], spin_us=max(0, args.spin_us))
+        except Exception as exc:  # noqa: BLE001 - the loop itself failed (App.step catches the tick's own)
+            loop_error = f"{type(exc).__name__}: {exc}"
+            print(f"boomctl: the control loop failed: {loop_error}; valve to neutral, disabled", file=sys.stderr)
+            core.note_exception(core.last_now_us)
+            stats = app.stats
         safe_state(app, mon.ops)
         gc.unfreeze()
         doc = {"law": args.law, "reference": kind, "stopped_by_signal": stop[0],
                "mode_at_end": core.mode.name, "faults_at_end": int(core.telemetry.faults),
-               "loop": stats.as_dict(), **mon.as_dict(), "hal": hal.counters()}
+               "loop": stats.as_dict(), **mon.as_dict(), "hal": hal.counters(), "loop_error": loop_error}
         print(json.dumps(doc, sort_keys=True), flush=True)
         if args.stats_json:
             write_json_atomic(args.stats_json, doc)
         if logdir is not None:
             logdir.close(loop=stats.as_dict(), stopped_by_signal=stop[0])
             print(f"wrote {args.log}", flush=True)
-        return 0
+        return 0 if loop_error is None else 1
     finally:
         if logdir is not None:
             logdir.close()

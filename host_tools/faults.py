@@ -4,12 +4,14 @@ Every case is one lockstep SIL run of the field scenario (12 m sprayer, terrain 
 the real drivers: the fault is injected on the real data path after the loop has settled (``T_INJ_S``),
 at the device emulator (wire faults, E2E hooks, bus error frames, IMU CRC bursts and byte loss), in the
 sensor model behind it (value faults, NaN, out-of-range encodings, a tip sensor reading the boom), at the
-controller's own transport (a bus wrapper whose ``send`` raises ``can.CanError``) or at the App's
-overrun path (``core.note_overrun``). Nothing is patched inside the HAL or the core.
+controller's own transport (a bus wrapper whose ``send`` raises ``can.CanError`` or whose ``recv``
+raises what the HAL does not expect) or at the loop's clock (``App.run_realtime`` on a simulated clock
+that stalls, the plant running on). Nothing is patched inside the HAL or the core.
 
 Per case the run checks, every millisecond:
 
-- no exception escapes the emulators, the drivers or the tick;
+- no exception escapes the emulators, the drivers or the tick, and none reaches the App's tick handler
+  (except in the ``exception`` cases, where it must, and SAFE follows);
 - the valve command is finite and within +/-u_max, and neutral with the enable dropped outside
   ACTIVE/DEGRADED;
 - no mode change before the injection, and the designed mode (``expect``) is reached within
@@ -66,12 +68,20 @@ RATE_LIMITS = {"serial_crc_errors": 5, "error_frames": 10, "e2e_errors": 5, "sen
 # ---- injection helpers ----------------------------------------------------------------------------------
 
 class FailingSendBus:
-    """The controller's bus with a transport fault: ``send`` raises ``can.CanError`` while ``failing``."""
+    """The controller's bus with a transport fault: ``send`` raises ``can.CanError`` while ``failing``;
+    ``recv`` raises an exception the HAL does not expect (``RuntimeError``, as a broken python-can backend
+    or a closed remote connection can) while ``raising``."""
 
     def __init__(self, bus: can.BusABC) -> None:
         self._bus = bus
         self.failing = False
         self.failed = 0
+        self.raising = False
+
+    def recv(self, timeout: float | None = None):
+        if self.raising:
+            raise RuntimeError("injected: the bus backend raised an unexpected exception")
+        return self._bus.recv(timeout)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self.failing:
@@ -251,10 +261,21 @@ def _send_ok(ctx: Ctx) -> None:
     ctx.rig.hal.bus.failing = False
 
 
-def _overrun(cycles: int) -> Callable[[Ctx], None]:
+def _stall(stall_us: int, count: int = 1, every_us: int = 0) -> Callable[[Ctx], None]:
+    """The controller process is held (descheduled, GC, kernel) for ``stall_us``, ``count`` times
+    ``every_us`` apart: the simulated clock of App.run_realtime jumps, the plant runs on."""
     def inject(ctx: Ctx) -> None:
-        ctx.rig.core.note_overrun(cycles)
+        for i in range(count):
+            ctx.rig.clock.stall_at(ctx.t_inj_us + i * every_us, stall_us)
     return inject
+
+
+def _recv_raises(ctx: Ctx) -> None:
+    ctx.rig.hal.bus.raising = True
+
+
+def _recv_ok(ctx: Ctx) -> None:
+    ctx.rig.hal.bus.raising = False
 
 
 def _valve_fault(ctx: Ctx) -> None:
@@ -276,6 +297,8 @@ class Case:
     why: str
     clear: Callable[[Ctx], None] | None = None  # for hooks not bounded by a knob window
     reset: bool = False  # try the operator reset while present (refused) and after clearing (accepted)
+    realtime: bool = False  # run through App.run_realtime on a simulated clock (stalls, the watchdog)
+    exception: bool = False  # the case makes the tick raise: the app's handler must catch it
 
 
 def _cases() -> dict[str, Case]:
@@ -379,8 +402,22 @@ def _cases() -> dict[str, Case]:
         C("can_send_fail", "bus", "send failure", "SAFE", _send_fail, counted("send_failures"),
           "controller's bus.send raises CanError (TX buffer full)", clear=_send_ok, reset=True),
         # --- the loop itself
-        C("loop_overrun", "app", "overrun", "SAFE", _overrun(3), at_injection, "a tick 3 periods late"),
-        C("loop_late_once", "app", "overrun", "ACTIVE", _overrun(1), None, "one tick one period late: benign"),
+        # --- the loop itself: App.run_realtime on a simulated clock (the plant runs on through a stall)
+        C("loop_stall_3ms", "app", "overrun", "SAFE", _stall(3000), at_injection,
+          "the process held 3 ms: the next tick starts 3 periods late", realtime=True),
+        C("loop_stall_50ms", "app", "overrun", "SAFE", _stall(50_000), at_injection,
+          "the process held 50 ms (the valve's own 10 ms timeout blocks it meanwhile)", realtime=True),
+        C("loop_stall_500ms", "app", "overrun", "SAFE", _stall(500_000), at_injection,
+          "the process held 500 ms", realtime=True),
+        C("loop_stall_3x3ms", "app", "overrun", "SAFE", _stall(3000, 3, 10_000), at_injection,
+          "three 3 ms stalls 10 ms apart", realtime=True),
+        C("loop_late_once", "app", "overrun", "ACTIVE", _stall(1000), None,
+          "one tick one period late: benign", realtime=True),
+        C("loop_late_scattered", "app", "overrun", "ACTIVE", _stall(1000, 5, 200_000), None,
+          "five ticks one period late, 200 ms apart: benign", realtime=True),
+        C("tick_exception", "app", "exception", "SAFE", _recv_raises, at_injection,
+          "the bus backend raises RuntimeError in hal.poll: caught by App.step, neutral/disabled sent",
+          clear=_recv_ok, reset=True, realtime=True, exception=True),
     ]
     return {c.name: c for c in cs}
 
@@ -397,7 +434,12 @@ def _calibration() -> dict[str, float]:
 
 
 def run_case(name: str, seed: int = 1) -> dict:
-    """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs)."""
+    """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs).
+
+    Lockstep cases step the rig 1 ms at a time; ``realtime`` cases run ``App.run_realtime`` (the loop of
+    ``boomctl run``) on a simulated clock with the plant following it, and the same checks after every
+    tick that runs (a stall skips ticks, as on the machine).
+    """
     case = CASES[name]
     dur = RESET_DURATION_S if case.reset else DURATION_S
     n = int(round(dur * 1000))
@@ -405,104 +447,139 @@ def run_case(name: str, seed: int = 1) -> dict:
     k_clear = int(round((T_INJ_S + CLEAR_AFTER_S) * 1000)) if (case.reset or case.clear) else 10**9
     errors: list[str] = []
     notes: list[str] = []
-    t_det = t_reached = None
-    worst = Mode.ACTIVE
-    min_tip = math.inf
-    reset_refused = reset_accepted = None
+    st = {"t_det": None, "t_reached": None, "worst": Mode.ACTIVE, "min_tip": math.inf, "reset_refused": None,
+          "reset_accepted": None, "resets": 0, "k_try1": None, "k_try2": None, "injected": False,
+          "cleared": False, "tried1": False, "tried2": False}
     cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur, calibration=_calibration())
     with Rig(cfg) as rig:
         rig.hal.bus = FailingSendBus(rig.hal.bus)
         ctx = Ctx(rig, k_inj * 1000, (k_clear if k_clear < 10**9 else 10**9) * 1000)
         core, plant = rig.core, rig.side.plant
         u_max = core.u_max
-        prev_mode = core.mode
-        resets = 0
-        k_try1 = k_try2 = None
-        for k in range(1, n + 1):
-            now = k * 1000
-            if k == k_inj:
+        st["prev_mode"] = core.mode
+
+        def before(k: int) -> None:
+            """Injection and clearing, before tick k."""
+            if k >= k_inj and not st["injected"]:
+                st["injected"] = True
                 inp = core.inputs
-                for s in DESIGN_TIMEOUT_US:
-                    smp = getattr(inp, s)
-                    ctx.snap[f"rej_{s}"] = smp.rejects
-                    ctx.snap[f"cnt_{s}"] = smp.count
-                    ctx.snap[f"t_{s}"] = smp.t_us
+                for s_ in DESIGN_TIMEOUT_US:
+                    smp = getattr(inp, s_)
+                    ctx.snap[f"rej_{s_}"] = smp.rejects
+                    ctx.snap[f"cnt_{s_}"] = smp.count
+                    ctx.snap[f"t_{s_}"] = smp.t_us
                 for c in RATE_LIMITS:
                     ctx.snap[f"link_{c}"] = getattr(inp.link, c)
                 if core.mode != Mode.ACTIVE:
                     errors.append(f"not ACTIVE at the injection ({core.mode.name})")
                 case.inject(ctx)
-            if k == k_clear and case.clear is not None:
+            if k >= k_clear and case.clear is not None and not st["cleared"]:
+                st["cleared"] = True
                 case.clear(ctx)
-            try:
-                rig.step()
-            except Exception as e:  # the point of the matrix: nothing may escape
-                errors.append(f"exception escaped at t={now / 1e6:.3f} s: {type(e).__name__}: {e}")
-                break
+
+        def after(k: int) -> bool:
+            """The checks after tick k; False ends the run."""
+            now = k * 1000
+            if rig.app.stats.exceptions and not case.exception:
+                errors.append(f"exception in the tick at t={now / 1e6:.3f} s: {rig.app.stats.last_error}")
+                return False
+            if rig.app.stats.hook_errors:
+                errors.append(f"harness hook failed: {rig.app.stats.last_error}")
+                return False
             cmd = core.command
             mode = core.mode
             if not (math.isfinite(cmd.u_v) and abs(cmd.u_v) <= u_max):
                 errors.append(f"valve command {cmd.u_v!r} not finite or beyond +/-{u_max} at t={now / 1e6:.3f} s")
-                break
+                return False
             if mode not in (Mode.ACTIVE, Mode.DEGRADED) and (cmd.u_v != 0.0 or cmd.enable):
                 errors.append(f"{mode.name} but command u={cmd.u_v} enable={cmd.enable}")
-                break
+                return False
             tl, tr = plant.tip_left_height_m, plant.tip_right_height_m
-            min_tip = min(min_tip, tl, tr)
+            st["min_tip"] = min(st["min_tip"], tl, tr)
             if k >= 1000 and (tl <= 0.0 or tr <= 0.0):
                 errors.append(f"boom tip touched the ground at t={now / 1e6:.3f} s ({tl:.3f}, {tr:.3f} m)")
-                break
-            if prev_mode == Mode.SAFE and mode != Mode.SAFE and resets == 0:
+                return False
+            prev_mode = st["prev_mode"]
+            st["prev_mode"] = mode
+            if prev_mode == Mode.SAFE and mode != Mode.SAFE and st["resets"] == 0:
                 errors.append(f"SAFE left without a reset (-> {mode.name}) at t={now / 1e6:.3f} s")
-                break
+                return False
             if k < k_inj:
                 if k > 1000 and mode != Mode.ACTIVE:
                     errors.append(f"{mode.name} before the injection at t={now / 1e6:.3f} s "
                                   f"(faults {Fault(core.sup.faults)!r})")
-                    break
-                prev_mode = mode
-                continue
-            if t_det is None and case.detect is not None and case.detect(ctx, now):
-                t_det = now
-            if resets == 0 and mode > worst:
-                worst = mode
-            if t_reached is None and mode.name == case.expect and case.expect != "ACTIVE":
-                t_reached = now
+                    return False
+                return True
+            if st["t_det"] is None and case.detect is not None and case.detect(ctx, now):
+                st["t_det"] = now
+            if st["resets"] == 0 and mode > st["worst"]:
+                st["worst"] = mode
+            if st["t_reached"] is None and mode.name == case.expect and case.expect != "ACTIVE":
+                st["t_reached"] = now
                 if case.reset:
-                    k_try1 = k + 10
-                    k_try2 = k_clear + 300
+                    st["k_try1"] = k + 10
+                    st["k_try2"] = k_clear + 300
             if case.expect == "ACTIVE" and mode != Mode.ACTIVE:
                 errors.append(f"benign fault left ACTIVE: {mode.name} at t={now / 1e6:.3f} s "
                               f"(faults {Fault(core.sup.faults)!r})")
-                break
+                return False
             if case.expect == "DEGRADED" and mode == Mode.SAFE:
                 errors.append(f"SAFE where DEGRADED was designed (faults {Fault(core.sup.faults)!r})")
-                break
-            if k == k_try1:
+                return False
+            if st["k_try1"] is not None and k >= st["k_try1"] and not st["tried1"]:
+                st["tried1"] = True
                 still = core.sup.faults
-                ok = core.reset()
-                reset_refused = (not ok) and core.mode == Mode.SAFE
-                if not reset_refused:
+                ok = rig.ops.reset()
+                st["reset_refused"] = (not ok) and core.mode == Mode.SAFE
+                if not st["reset_refused"]:
                     errors.append(f"reset accepted while the fault is present (faults {Fault(still)!r})")
-                    break
-            if k == k_try2:
-                ok = core.reset()
-                resets += 1
-                reset_accepted = ok and core.mode == Mode.STANDBY
-                if not reset_accepted:
+                    return False
+            if st["k_try2"] is not None and k >= st["k_try2"] and not st["tried2"]:
+                st["tried2"] = True
+                ok = rig.ops.reset()
+                st["resets"] += 1
+                st["reset_accepted"] = ok and core.mode == Mode.STANDBY
+                if not st["reset_accepted"]:
                     errors.append(f"reset refused after the fault cleared: {core.arm_reason()}")
-                    break
-                if not core.arm():
+                    return False
+                if not rig.ops.arm():
                     errors.append(f"re-arm refused after reset: {core.arm_reason()}")
-                    break
-            if resets and k > k_try2 and mode != Mode.ACTIVE:
+                    return False
+                st["k_rearm"] = k
+            if st["resets"] and k > st.get("k_rearm", 10**9) and mode != Mode.ACTIVE:
                 errors.append(f"not ACTIVE after reset and re-arm: {mode.name} at t={now / 1e6:.3f} s "
                               f"(faults {Fault(core.sup.faults)!r})")
-                break
-            prev_mode = mode
+                return False
+            return True
+
+        if case.realtime:
+            def after_tick(now_us: int) -> None:
+                k = now_us // 1000
+                if not after(k) or k >= n:
+                    rig.stop = True
+                    return
+                before(k + 1)
+
+            before(1)
+            rig.run_realtime(dur + 0.0005, after_tick)
+        else:
+            for k in range(1, n + 1):
+                before(k)
+                try:
+                    rig.step()
+                except Exception as e:  # the point of the matrix: nothing may escape
+                    errors.append(f"exception escaped at t={k / 1e3:.3f} s: {type(e).__name__}: {e}")
+                    break
+                if not after(k):
+                    break
         latched = core.sup.latched
         counters = rig.hal.counters()
         valve_timeouts = rig.side.valve.timeouts
+        exceptions = rig.app.stats.exceptions
+    t_det, t_reached, worst, min_tip = st["t_det"], st["t_reached"], st["worst"], st["min_tip"]
+    reset_refused, reset_accepted = st["reset_refused"], st["reset_accepted"]
+    if case.exception and not errors and not exceptions:
+        errors.append("no exception reached the tick's handler")
     reaction = None
     if not errors and case.expect != "ACTIVE":
         if t_reached is None:

@@ -130,6 +130,54 @@ class PlantSide:
             emu.step(now_us)
 
 
+class SimClock:
+    """A monotonic clock (ns) for ``App.run_realtime`` under simulation: time moves only by ``sleep`` and
+    by scheduled stalls, so a real-time run is as deterministic as lockstep.
+
+    ``stall_at(t_us, stall_us)``: the first time the clock is read at or after ``t_us`` (run time), the
+    process "was held" for ``stall_us`` (descheduled, a GC pause, a kernel stall): the clock jumps.
+    """
+
+    def __init__(self) -> None:
+        self.t_ns = 0
+        self.t0_ns = 0
+        self._stalls: list[list[int]] = []
+
+    def __call__(self) -> int:
+        st = self._stalls
+        while st and self.t_ns >= st[0][0]:
+            self.t_ns += st.pop(0)[1]
+        return self.t_ns
+
+    def sleep(self, s: float) -> None:
+        self.t_ns += int(round(s * 1e9))
+
+    def stall_at(self, t_us: int, stall_us: int) -> None:
+        self._stalls.append([self.t0_ns + t_us * 1000, stall_us * 1000])
+        self._stalls.sort()
+
+
+class _PlantFollowingHal:
+    """The real HAL behind ``App.run_realtime`` in simulation: before each poll the plant side is stepped
+    (1 ms at a time, the valve holding its last command) up to the tick's time, so a stalled loop lets
+    the plant run on exactly as a real machine would."""
+
+    def __init__(self, rig: Rig) -> None:
+        self._rig = rig
+        self._hal = rig.hal
+
+    def poll(self, now_us: int) -> int:
+        rig = self._rig
+        while rig.k * 1000 < now_us:
+            rig.k += 1
+            rig.side.step(rig.k * 1000)
+        rig._serial_barrier()
+        return self._hal.poll(now_us)
+
+    def __getattr__(self, name: str):
+        return getattr(self._hal, name)
+
+
 class Rig:
     """The whole one-process SIL: use as a context manager; ``step()`` advances 1 ms."""
 
@@ -175,6 +223,8 @@ class Rig:
             self.close()
             raise
         self.k = 0
+        self.clock = SimClock()  # for run_realtime
+        self.stop = False
         self._serial_seen = 0
         self.serial_stalls = 0
         self.armed = False
@@ -212,6 +262,34 @@ class Rig:
         if self.wants_arm and not self.armed and now >= self.cfg.arm_at_s * 1e6 and self.k % 50 == 0:
             self.armed = self.ops.arm()
             self.arm_refusals += not self.armed
+
+    def run_realtime(self, duration_s: float, after_tick: Callable[[int], None] | None = None,
+                     clock: SimClock | None = None):
+        """Run ``App.run_realtime`` (the loop ``boomctl run`` uses) on a ``SimClock`` for ``duration_s``,
+        the plant following the loop's clock; ``after_tick(now_us)`` runs after every tick (set
+        ``self.stop = True`` there to end early). Arms like ``step``. Returns the loop's ``LoopStats``."""
+        clock = clock or self.clock
+        app = self.app
+        hal, hook = app.hal, app.on_tick
+        self.stop = False
+
+        def on_tick(now_us: int) -> None:
+            if hook is not None:
+                hook(now_us)
+            if (self.wants_arm and not self.armed and now_us >= self.cfg.arm_at_s * 1e6
+                    and (now_us // 1000) % 50 == 0):
+                self.armed = self.ops.arm()
+                self.arm_refusals += not self.armed
+            if after_tick is not None:
+                after_tick(now_us)
+
+        app.hal = _PlantFollowingHal(self)
+        app.on_tick = on_tick
+        try:
+            return app.run_realtime(duration_s, clock_ns=clock, sleep=clock.sleep,
+                                    should_stop=lambda: self.stop, spin_us=0)
+        finally:
+            app.hal, app.on_tick = hal, hook
 
     def target_rad(self) -> float:
         """The true target: the bench trajectory, or the ground line under the boom (terrain following)."""

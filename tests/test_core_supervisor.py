@@ -196,3 +196,38 @@ def test_invalid_parameters_refuse_active():
     assert "k1" in c.arm_reason()
     assert c.telemetry.faults & Fault.PARAMS_INVALID
     assert not c.command.enable
+
+
+def test_linkage_geometry_is_cross_checked_at_load():
+    """issue 12 item 4: stroke_at_l20_m = 0.5 passed the range check and a stroke of 0 gave g1 = 0."""
+    from firmware.calibration import CalibrationError, dumps, parse
+    from firmware.params import check
+    from firmware.paramspec import ParamError
+
+    for bad, text in (({"stroke_at_l20_m": 0.5}, "stroke_at_l20_m = 0.5"),
+                      ({"l20_m": 1.15}, "does not close the linkage")):
+        with pytest.raises(ParamError, match=text):
+            check(bad)
+        c = Core(bad, "nrcdc")
+        assert text.split()[0] in c.param_error and not c.arm()
+        good = dumps(defaults())
+        key = next(iter(bad))
+        with pytest.raises(CalibrationError, match=text):
+            parse(good.replace(f"{key} = {defaults()[key]!r}", f"{key} = {bad[key]!r}"), "cal.toml")
+
+
+def test_a_stroke_beyond_the_cylinder_goes_safe_and_never_divides_by_zero():
+    for value in (0.0, -0.01, 0.19, 1.0):
+        c = armed_core()
+
+        def f(core, now, value=value):
+            core.inputs.stroke_m.update(value, now)
+        t = run_until_safe(c, 31_000, 20, skip=("stroke_m",), mutate=f) if value not in (0.0,) else None
+        if value == 0.0:  # the fully retracted end is a valid reading: no exception, finite estimates
+            for k in range(20):
+                feed(c, 31_000 + k * 1000, skip=("stroke_m",))
+                f(c, 31_000 + k * 1000)
+                c.tick(31_000 + k * 1000)
+            assert math.isfinite(c.est.zeta_dot) and c.est.g1 > 0.0
+        else:
+            assert t is not None and c.sup.latched & Fault.BOOM_LIMIT, value

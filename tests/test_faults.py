@@ -57,8 +57,8 @@ def test_a_wrong_expectation_fails():
     orig = F.CASES
     try:
         F.CASES = dict(orig)
-        F.CASES["x_benign_as_safe"] = F.Case("x_benign_as_safe", "app", "overrun", "SAFE", F._overrun(1),
-                                             F.at_injection, "one late tick declared critical")
+        F.CASES["x_benign_as_safe"] = F.Case("x_benign_as_safe", "app", "overrun", "SAFE", F._stall(1000),
+                                             F.at_injection, "one late tick declared critical", realtime=True)
         F.CASES["x_safe_as_benign"] = F.Case("x_safe_as_benign", "ionode", "off", "ACTIVE",
                                              F._knob("stroke", "off"), None, "stroke off declared benign")
         a = F.run_case("x_benign_as_safe")
@@ -71,14 +71,14 @@ def test_a_wrong_expectation_fails():
 
 def test_cli_json_contract(tmp_path, capsys):
     path = tmp_path / "faults.json"
-    rc = F.main(argparse.Namespace(json=str(path), only="loop_overrun,e2e_lost_once", jobs=2))
+    rc = F.main(argparse.Namespace(json=str(path), only="loop_stall_3ms,e2e_lost_once", jobs=2))
     assert rc == 0
     doc = json.loads(path.read_text())
-    assert [c["name"] for c in doc["cases"]] == ["loop_overrun", "e2e_lost_once"]
+    assert [c["name"] for c in doc["cases"]] == ["loop_stall_3ms", "e2e_lost_once"]
     for c in doc["cases"]:
         assert set(c) == {"name", "passed", "mode", "reaction_ms", "detail"}
     assert doc["cases"][0]["mode"] == "SAFE" and doc["cases"][1]["reaction_ms"] is None
-    assert "loop_overrun" in capsys.readouterr().out
+    assert "loop_stall_3ms" in capsys.readouterr().out
 
 
 def test_cli_rejects_unknown_case(capsys):

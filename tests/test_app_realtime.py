@@ -1,0 +1,127 @@
+"""App.run_realtime on an injected clock: missed periods counted from the lateness (a 3, 50 or 500 ms
+stall, three 3 ms stalls 10 ms apart -> SAFE, one late period -> stays ACTIVE), and an exception in the
+tick caught by App.step (SAFE with TICK_EXCEPTION, neutral/disabled command still sent, logging on).
+
+The HAL here is a small stand-in that writes fresh, plausible samples into the core's inputs (the loop
+logic is under test; the fault matrix runs the same stalls through the real drivers and the plant)."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware.app import App
+from firmware.core import Core
+from firmware.params import defaults
+from firmware.records import Fault, Mode
+from sim_target.lockstep import SimClock
+
+
+class FeedHal:
+    """Fresh samples every poll; records every command sent; ``raise_at_us`` makes poll raise."""
+
+    def __init__(self, inputs) -> None:
+        self.inp = inputs
+        self.sent: list[tuple[int, float, bool]] = []
+        self.raise_from_us = None
+        self.raise_to_us = None
+
+    def poll(self, now_us: int) -> None:
+        if self.raise_from_us is not None and self.raise_from_us <= now_us < self.raise_to_us:
+            raise RuntimeError("injected")
+        dz = 1e-6 * ((now_us // 1000) % 7)
+        for name, v in (("stroke_m", 0.09 + dz), ("p_a_pa", 3.5e6 + dz), ("p_b_pa", 5.0e6 + dz),
+                        ("tip_left_m", 0.8 + dz), ("tip_right_m", 0.8 + dz), ("imu_roll_rad", dz),
+                        ("imu_rate_rad_s", dz), ("valve_spool", 0.0)):
+            getattr(self.inp, name).update(v, now_us)
+
+    def send(self, command, telemetry, now_us: int) -> None:
+        self.sent.append((now_us, command.u_v, command.enable))
+
+
+def make_app():
+    core = Core(defaults(), "nrcdc")
+    core.set_reference("hold")
+    hal = FeedHal(core.inputs)
+    ticks: list[int] = []
+
+    def on_tick(now_us: int) -> None:
+        ticks.append(now_us)
+        if now_us == 30_000:
+            assert core.arm(), core.arm_reason()
+
+    app = App(hal, core, on_tick=on_tick)
+    return app, core, hal, ticks
+
+
+def run(app, clock, seconds=0.2):
+    return app.run_realtime(seconds, clock_ns=clock, sleep=clock.sleep, spin_us=0)
+
+
+@pytest.mark.parametrize("stalls", [[(100_000, 3000)], [(100_000, 50_000)], [(100_000, 500_000)],
+                                    [(100_000, 3000), (110_000, 3000), (120_000, 3000)]],
+                         ids=["3ms", "50ms", "500ms", "3x3ms_10ms_apart"])
+def test_a_stall_is_counted_in_missed_periods_and_goes_safe_in_the_late_tick(stalls):
+    app, core, hal, ticks = make_app()
+    clock = SimClock()
+    for t_us, stall_us in stalls:
+        clock.stall_at(t_us, stall_us)
+    seconds = 0.2 + sum(s for _, s in stalls) / 1e6
+    stats = run(app, clock, seconds)
+    t0, s0 = stalls[0]
+    late_tick = t0 + s0
+    assert late_tick in ticks and t0 + 1000 not in ticks  # the skipped slots are not made up
+    assert stats.missed_periods == sum(s // 1000 for _, s in stalls)
+    assert core.mode == Mode.SAFE and core.sup.latched & Fault.OVERRUN
+    assert core.sup.trip_us == late_tick  # SAFE in the late tick itself
+    sent = {t: (u, en) for t, u, en in hal.sent}
+    assert sent[late_tick] == (0.0, False)
+
+
+def test_one_late_period_and_scattered_ones_are_benign():
+    app, core, hal, ticks = make_app()
+    clock = SimClock()
+    for t in (100_000, 300_000, 500_000):
+        clock.stall_at(t, 1000)
+    stats = run(app, clock, 0.7)
+    assert stats.overruns == 3 and stats.missed_periods == 3
+    assert core.mode == Mode.ACTIVE
+
+
+def test_an_exception_in_the_tick_latches_safe_sends_neutral_and_keeps_logging():
+    app, core, hal, ticks = make_app()
+    hal.raise_from_us, hal.raise_to_us = 100_000, 105_000
+    clock = SimClock()
+    stats = run(app, clock, 0.4)
+    assert stats.exceptions == 5 and "RuntimeError: injected" in stats.last_error
+    assert core.mode == Mode.SAFE and core.sup.latched & Fault.TICK_EXCEPTION
+    assert core.sup.trip_us == 100_000
+    assert all(u == 0.0 and not en for t, u, en in hal.sent if t >= 100_000)
+    assert ticks[-1] == 399_000 and len(ticks) == 400  # the loop and the on_tick hook went on
+    # red for EXC_HOLD_TICKS after the last exception, then a reset is accepted
+    assert core.reset() and core.mode == Mode.STANDBY
+
+
+def test_an_exception_in_the_core_is_caught_too():
+    app, core, hal, ticks = make_app()
+    clock = SimClock()
+
+    class BrokenLaw:  # a bug in the law: every update divides by zero
+        def __init__(self, law):
+            self._law = law
+
+        def update(self, *a):
+            raise ZeroDivisionError("float division by zero")
+
+        def __getattr__(self, name):
+            return getattr(self._law, name)
+
+    def on_tick(now_us, orig=app.on_tick):
+        orig(now_us)
+        if now_us == 60_000:
+            core.law = BrokenLaw(core.law)
+    app.on_tick = on_tick
+    run(app, clock, 0.1)
+    assert core.mode == Mode.SAFE and core.sup.latched & Fault.TICK_EXCEPTION
+    assert not core.reset()  # TICK_EXCEPTION stays red for EXC_HOLD_TICKS after the last one
+    assert hal.sent[-1][1:] == (0.0, False) and app.stats.hook_errors == 0
+    assert app.stats.exceptions == 1 and "ZeroDivisionError" in app.stats.last_error
