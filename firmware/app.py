@@ -19,7 +19,7 @@ class LoopStats:
     """Real-time loop figures (us); ``late_us`` is a fixed histogram (no growth in the loop)."""
 
     __slots__ = ("ticks", "overruns", "missed_periods", "max_late_us", "late_hist", "max_work_us", "exceptions",
-                 "hook_errors", "last_error")
+                 "hook_errors", "last_error", "kicks")
 
     BINS_US = (10, 50, 100, 200, 500, 1000, 2000, 5000, 10**9)
 
@@ -33,6 +33,7 @@ class LoopStats:
         self.exceptions = 0  # ticks in which the HAL or the core raised (each latches SAFE)
         self.hook_errors = 0  # on_tick hook failures (logging, monitor): counted, the loop goes on
         self.last_error = ""
+        self.kicks = 0  # watchdog services
 
     def note(self, late_us: int, work_us: int) -> None:
         self.ticks += 1
@@ -61,7 +62,15 @@ class LoopStats:
                 "max_work_us": self.max_work_us, "late_p50_le_us": self.percentile_us(0.5),
                 "late_p99_le_us": self.percentile_us(0.99),
                 "late_hist_us": dict(zip([str(b) for b in self.BINS_US], self.late_hist)),
-                "exceptions": self.exceptions, "hook_errors": self.hook_errors, "last_error": self.last_error}
+                "exceptions": self.exceptions, "hook_errors": self.hook_errors, "last_error": self.last_error,
+                "watchdog_kicks": self.kicks}
+
+
+class NullWatchdog:
+    """No hardware watchdog (bench, SIL without the model): kick() does nothing."""
+
+    def kick(self) -> None:
+        pass
 
 
 class App:
@@ -69,9 +78,15 @@ class App:
 
     PERIOD_US = 1000
 
-    def __init__(self, hal, core, on_tick: Callable[[int], None] | None = None) -> None:
+    def __init__(self, hal, core, on_tick: Callable[[int], None] | None = None, watchdog=None) -> None:
         self.hal = hal
         self.core = core
+        # anything with kick(): hal.watchdog.LinuxWatchdog (/dev/watchdog), NullWatchdog, the SIL's model.
+        # Kicked at the end of a tick only when that tick ran clean and on time and the core allows it
+        # (Core.watchdog_ok: STANDBY/ACTIVE/DEGRADED with no critical monitor red), so SAFE, an overrun
+        # or an exception stops the service and the external watchdog cuts the valve power.
+        self.watchdog = watchdog
+        self.late_periods = 0  # periods the current tick started late (set by run_realtime)
         self.on_tick = on_tick  # off-tick hook (logging ring drain), called after the outputs went out
         self.ops: Any = core  # where operator-level calls go (note_overrun): the core, or a seam-log writer
         self.stats = LoopStats()
@@ -79,15 +94,24 @@ class App:
     def step(self, now_us: int) -> None:
         """One tick. An exception from the HAL or the core does not end the loop: the core latches SAFE
         (TICK_EXCEPTION) with a neutral, disabled command, which still goes out, and logging goes on."""
+        clean = True
         try:
             self.hal.poll(now_us)
             self.core.tick(now_us)
         except Exception as exc:  # noqa: BLE001 - any escape from the tick must end in the safe state
             self._failed(exc, now_us)
+            clean = False
         try:
             self.hal.send(self.core.command, self.core.telemetry, now_us)
         except Exception as exc:  # noqa: BLE001 - the valve's own command timeout is the layer behind this
             self._failed(exc, now_us)
+            clean = False
+        wd = self.watchdog
+        if wd is not None:
+            if clean and self.late_periods == 0 and self.core.watchdog_ok():
+                wd.kick()
+                self.stats.kicks += 1
+        self.late_periods = 0
         if self.on_tick is not None:
             try:
                 self.on_tick(now_us)
@@ -133,6 +157,7 @@ class App:
                 self.stats.missed_periods += missed
                 if note is not None:
                     note(missed)
+                self.late_periods = missed
                 t_next += missed * period_ns  # skip the missed slots
             self.step((start - t0) // 1000)
             self.stats.note(late_ns // 1000, (clock_ns() - start) // 1000)

@@ -37,9 +37,16 @@ def parse(text: str, source: str = "<string>") -> dict[str, float]:
     if not isinstance(params, dict):
         raise CalibrationError(f"{source}: missing [params] table")
     try:
-        return check(params, source=source)
+        p = check(params, source=source)
     except ParamError as e:
         raise CalibrationError(str(e)) from e
+    if "tip_min_m" not in params:
+        raise CalibrationError(
+            f"{source}: tip_min_m is missing: a calibration must set the ground-clearance minimum explicitly "
+            f"(m; a tip reading below it latches SAFE). Field: at least the ultrasonic's install height above "
+            f"the ground at the lowest boom position (0.25 for a sensor installed at >= 0.23 m); 0 disables "
+            f"the monitor and is for a bench whose floor the tips cannot reach")
+    return p
 
 
 def load(path: str | os.PathLike[str]) -> dict[str, float]:

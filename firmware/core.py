@@ -97,6 +97,7 @@ class Core:
         self.gain_min_eig = self.gain_check()
         model_based = self.law_name in ("nrcdc", "flc", "rfc")
         self.sup.params_ok = ok
+        self.sup.track_on = self.law_name not in BENCH_LAWS  # an excitation plan tracks no reference
         self.sup.gain_ok = self.gain_min_eig > 0.0 or not model_based
         return ok and self.sup.gain_ok
 
@@ -163,6 +164,7 @@ class Core:
         """The app caught an exception in this tick: latch SAFE (TICK_EXCEPTION) and make the outgoing
         command neutral with the enable dropped, whatever state the interrupted tick left behind."""
         self.sup.note_exception(now_us)
+        self.sup.u_sent = 0.0
         self.u_prev = 0.0
         cmd = self.command
         cmd.u_v = 0.0
@@ -174,6 +176,12 @@ class Core:
         tm.faults = self.sup.faults | self.sup.latched
         tm.u_v = 0.0
         self.last_now_us = now_us
+
+    def watchdog_ok(self) -> bool:
+        """May the external watchdog be serviced after this tick: STANDBY, ACTIVE or DEGRADED with no
+        critical monitor red (never in INIT or SAFE)."""
+        m = self.sup.mode
+        return (m == Mode.STANDBY or m == _ACTIVE or m == _DEGRADED) and not self.sup.crit
 
     @property
     def mode(self) -> Mode:
@@ -248,6 +256,8 @@ class Core:
         cmd.u_v = uo
         cmd.enable = active
         cmd.t_us = now_us
+        sup.u_sent = uo if active else 0.0  # what the spool is told: the motion monitor's model input
+        sup.x1d_prev = ref.r0
         tm = self.telemetry
         self.tick_count += 1
         tm.t_us = now_us

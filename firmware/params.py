@@ -111,6 +111,25 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("serial_crc_max", "-", 5.0, 1.0, 1e4, "IMU CRC errors within ~100 ms before SERIAL_ERRORS"),
     _P("e2e_errors_max", "-", 5.0, 1.0, 1e4, "E2E failures within ~100 ms before E2E"),
     _P("overrun_max_cycles", "-", 2.0, 1.0, 100.0, "missed cycles (one overrun, or summed over ~50 ms) before OVERRUN"),
+    # --- motion plausibility (issue 12 item 2; sizes and the runs behind them in docs/safety.md 4.2) -------
+    _P("mon_spool_tau_s", "s", 0.025, 0.001, 1.0, "monitor's spool model: the sent command fraction through a "
+       "1st-order lag (spool 12 Hz / 0.8: ~21 ms, plus the 100 Hz status frame's mean age)"),
+    _P("mon_spool_res_tau_s", "s", 0.05, 0.001, 1.0, "low-pass of (reported spool - model): removes the lab "
+       "law's chatter, which the valve sees at the 2 ms VALVE_CMD cycle"),
+    _P("mon_spool_tol", "-", 0.35, 0.01, 2.0, "|filtered spool residual| (fraction of full opening) before SPOOL"),
+    _P("mon_dir_tau_s", "s", 0.1, 0.001, 1.0, "the sustained opening: the sent command fraction through this lag"),
+    _P("mon_dir_min", "-", 0.3, 0.01, 1.0, "sustained opening (fraction) above which the joint must move the commanded way"),
+    _P("mon_dir_rate_tol_rad_s", "rad/s", 0.05, 0.001, 1.0, "joint rate against the sustained opening before MOTION"),
+    _P("mon_dir_settle_us", "us", 2_000_000.0, 0.0, 1e8, "the direction check starts this long after arming "
+       "(chambers coming up to pressure: the lab joint moves against a 30-60 % opening for up to 0.4 s)"),
+    _P("mon_fast_rad_s", "rad/s", 0.5, 0.01, 10.0, "joint rate per unit opening the valve can give at most "
+       "(field: 0.37 rad/s at full opening); MOTION when |zeta_dot| > this * |opening| + mon_fast_tol_rad_s"),
+    _P("mon_fast_tol_rad_s", "rad/s", 0.2, 0.001, 10.0, "rate allowance of the too-fast check (load-driven "
+       "motion: the lab reaches 0.11 rad/s beyond 0.5 |opening|)"),
+    _P("mon_window_us", "us", 15_000.0, 1e3, 1e6, "a motion or spool violation must persist this long"),
+    _P("track_err_max_rad", "rad", 0.04, 0.001, 1.0, "|beta - x1d| bound while ACTIVE/DEGRADED (TRACKING); "
+       "normal runs peak at 0.019 rad (lab), 0.010 rad (field)"),
+    _P("track_window_us", "us", 50_000.0, 1e3, 1e7, "the tracking bound must be exceeded this long"),
 )
 
 PARAM_TABLE: dict[str, ParamSpec] = {p.name: p for p in CONTROLLER_PARAMS}

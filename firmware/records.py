@@ -142,6 +142,9 @@ class Fault(IntFlag):
     NON_FINITE = 1 << 20  # a computed quantity in the core went non-finite
     BOOM_LIMIT = 1 << 21  # tip too close to the ground or angle beyond limits
     TICK_EXCEPTION = 1 << 22  # an exception escaped the HAL poll, the core tick or the HAL send
+    MOTION = 1 << 23  # the joint moves against a sustained command, or faster than the opening allows
+    SPOOL = 1 << 24  # the valve's reported spool does not follow the command (stuck, hard over, frozen)
+    TRACKING = 1 << 25  # boom angle error beyond the tracking bound for its window
 
 
 class ValveCommand:

@@ -48,6 +48,9 @@ F_SERIAL = int(Fault.SERIAL_ERRORS)
 F_NAN = int(Fault.NON_FINITE)
 F_LIMIT = int(Fault.BOOM_LIMIT)
 F_EXC = int(Fault.TICK_EXCEPTION)
+F_MOTION = int(Fault.MOTION)
+F_SPOOL = int(Fault.SPOOL)
+F_TRACK = int(Fault.TRACKING)
 STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
 #                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
 EXC_HOLD_TICKS = 100  # TICK_EXCEPTION stays red this many clean ticks after the last exception (no reset
@@ -114,6 +117,10 @@ class Supervisor:
         "rm_send", "rm_err", "rm_crc", "rm_e2e", "rm_over", "overrun_max", "overrun_flag", "overrun_cycles",
         "u_prev", "terrain", "press_bad", "tipl_bad", "tipr_bad", "seen_all", "trip_us", "arm_reason",
         "exc_hold", "exceptions", "stroke_lo", "stroke_hi",
+        "u_sent", "x1d_prev", "spool_meas", "spool_fresh", "spool_model", "spool_a", "spool_tol", "dir_min",
+        "dir_tol", "fast_k", "fast_tol", "mon_window", "track_max", "track_window", "spool_since",
+        "dir_since", "fast_since", "track_since", "peak_spool_err", "peak_dir_us", "peak_track_err", "u_max",
+        "spool_res", "spool_res_a", "dir_open", "dir_a", "dir_settle", "active_us", "track_on",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -135,6 +142,11 @@ class Supervisor:
         self.overrun_cycles = 0
         self.exc_hold = 0
         self.exceptions = 0
+        self.track_on = True  # the tracking bound applies (not to the bench's open-loop excitation law)
+        self.u_sent = 0.0  # the command sent last tick, V (0 when the enable was dropped)
+        self.x1d_prev = 0.0  # the reference of the last tick, rad
+        self.spool_meas = 0.0
+        self.spool_fresh = False
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
@@ -170,6 +182,28 @@ class Supervisor:
         self.rm_e2e = RateMonitor(0.1, p["e2e_errors_max"])
         self.rm_over = RateMonitor(0.05, p["overrun_max_cycles"] + 0.5)
         self.overrun_max = int(p["overrun_max_cycles"])
+        # motion plausibility
+        self.spool_model = 0.0
+        self.spool_a = 1.0 - math.exp(-H_S / p["mon_spool_tau_s"])
+        self.spool_res = 0.0
+        self.spool_res_a = 1.0 - math.exp(-H_S / p["mon_spool_res_tau_s"])
+        self.dir_open = 0.0
+        self.dir_a = 1.0 - math.exp(-H_S / p["mon_dir_tau_s"])
+        self.dir_settle = int(p["mon_dir_settle_us"])
+        self.active_us = 0
+        self.spool_tol = p["mon_spool_tol"]
+        self.dir_min = p["mon_dir_min"]
+        self.dir_tol = p["mon_dir_rate_tol_rad_s"]
+        self.fast_k = p["mon_fast_rad_s"]
+        self.fast_tol = p["mon_fast_tol_rad_s"]
+        self.mon_window = int(p["mon_window_us"])
+        self.track_max = p["track_err_max_rad"]
+        self.track_window = int(p["track_window_us"])
+        self.spool_since = self.dir_since = self.fast_since = self.track_since = -1
+        self.peak_spool_err = 0.0  # diagnostics: the largest residuals seen (docs/safety.md margins)
+        self.peak_dir_us = 0
+        self.peak_track_err = 0.0
+        self.u_max = p["u_max_v"]
 
     def note_overrun(self, missed_cycles: int = 1) -> None:
         """Called by the app when a tick deadline was missed by missed_cycles periods."""
@@ -183,10 +217,13 @@ class Supervisor:
         crit = False
         degr = False
         # critical signals: stroke, IMU (angle + rate), valve status
+        vb = _sample_bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST)
+        self.spool_fresh = vb == 0
+        self.spool_meas = inp.valve_spool.value
         c = (_sample_bits(inp.stroke_m, now_us, self.to_stroke, F_STROKE)
              | _sample_bits(inp.imu_roll_rad, now_us, self.to_imu, F_IMU)
              | _sample_bits(inp.imu_rate_rad_s, now_us, self.to_imu, F_IMU)
-             | _sample_bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST))
+             | vb)
         if c:
             f |= c
             crit = True
@@ -319,9 +356,96 @@ class Supervisor:
                 self.pl_tips_since = -1
         if self.both_tips_lost and self.terrain:
             crit = True
+        m = self.check_motion(est.zeta_dot, est.beta - self.x1d_prev, now_us)
+        if m:
+            f |= m
+            crit = True
         self.faults = f
         self.crit = crit
         self._decide(now_us)
+
+    def check_motion(self, zd: float, err: float, now_us: int) -> int:
+        """Motion plausibility (issue 12 item 2); returns the fault bits (SPOOL, MOTION, TRACKING).
+
+        Inputs: ``u_sent`` (the command sent last tick, 0 when disabled), the reported spool, the
+        joint rate ``zd`` and the tracking error. Plain first-order lags and persistence timers:
+
+        - SPOOL: the spool model ``m`` (u_sent / u_max through ``mon_spool_tau_s``); the residual
+          (reported spool - m) low-passed (``mon_spool_res_tau_s``); |residual| > ``mon_spool_tol``.
+        - MOTION, direction: the sustained opening ``o`` (u_sent / u_max through ``mon_dir_tau_s``);
+          |o| > ``mon_dir_min`` and ``zd`` of the other sign beyond ``mon_dir_rate_tol_rad_s``; from
+          ``mon_dir_settle_us`` after arming on.
+        - MOTION, too fast: |zd| > ``mon_fast_rad_s`` * |m| + ``mon_fast_tol_rad_s``.
+        - each of the above must persist ``mon_window_us``; TRACKING: |err| > ``track_err_max_rad`` for
+          ``track_window_us``, only while ACTIVE/DEGRADED.
+        """
+        f = 0
+        uf = self.u_sent / self.u_max
+        m = self.spool_model + self.spool_a * (uf - self.spool_model)
+        self.spool_model = m
+        o = self.dir_open + self.dir_a * (uf - self.dir_open)
+        self.dir_open = o
+        w = self.mon_window
+        active = self.mode == M_ACTIVE or self.mode == M_DEGRADED
+        if active:
+            self.active_us += 1000
+        else:
+            self.active_us = 0
+        # reported spool vs the model
+        if self.spool_fresh:
+            r = self.spool_res + self.spool_res_a * (self.spool_meas - m - self.spool_res)
+            self.spool_res = r
+            if r < 0.0:
+                r = -r
+            if r > self.peak_spool_err:
+                self.peak_spool_err = r
+            if r > self.spool_tol:
+                if self.spool_since < 0:
+                    self.spool_since = now_us
+                if now_us - self.spool_since >= w:
+                    f |= F_SPOOL
+            else:
+                self.spool_since = -1
+        else:
+            self.spool_since = -1
+        # joint rate against the sustained opening
+        dm = self.dir_min
+        dt = self.dir_tol
+        if active and self.active_us > self.dir_settle and ((o > dm and zd < -dt) or (o < -dm and zd > dt)):
+            if self.dir_since < 0:
+                self.dir_since = now_us
+            d = now_us - self.dir_since
+            if d > self.peak_dir_us:
+                self.peak_dir_us = d
+            if d >= w:
+                f |= F_MOTION
+        else:
+            self.dir_since = -1
+        # faster than the opening allows
+        azd = zd if zd >= 0.0 else -zd
+        am = m if m >= 0.0 else -m
+        if azd > self.fast_k * am + self.fast_tol:
+            if self.fast_since < 0:
+                self.fast_since = now_us
+            if now_us - self.fast_since >= w:
+                f |= F_MOTION
+        else:
+            self.fast_since = -1
+        # tracking-error bound
+        if active and self.track_on:
+            ae = err if err >= 0.0 else -err
+            if ae > self.peak_track_err:
+                self.peak_track_err = ae
+            if ae > self.track_max:
+                if self.track_since < 0:
+                    self.track_since = now_us
+                if now_us - self.track_since >= self.track_window:
+                    f |= F_TRACK
+            else:
+                self.track_since = -1
+        else:
+            self.track_since = -1
+        return f
 
     def _decide(self, now_us: int) -> None:
         m = self.mode

@@ -43,6 +43,7 @@ from firmware.records import Mode, ValveCommand
 from hal.bus import BusConfigError, open_bus
 from hal.hal import Hal
 from hal.logdir import CAN_FORMATS, LogDir, can_name, write_json_atomic
+from hal.watchdog import LinuxWatchdog
 
 REFERENCES = {  # the SIL scenarios' references (sim_target.scenarios), so a bench run matches `serve`
     "lab": ("sine", {"amplitude_rad": 0.05, "freq_rad_s": 1.0}),
@@ -154,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(socket://127.0.0.1:PORT: `boom-sim serve --imu-tcp PORT`)")
     r.add_argument("--baud", type=int, default=115200)
     r.add_argument("--law", choices=LAW_NAMES, default="nrcdc")
-    r.add_argument("--calibration", metavar="FILE", help="calibration TOML (default: the built-in defaults)")
+    r.add_argument("--calibration", metavar="FILE", help="calibration TOML (required: boomctl does not run on the "
+                   "built-in defaults)")
     r.add_argument("--scenario", choices=tuple(REFERENCES), default="lab",
                    help="reference: lab = 0.05 sin(t) rad bench trajectory, field = terrain following")
     r.add_argument("--duration", type=float, default=None, help="seconds (default: until SIGINT/SIGTERM)")
@@ -167,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spin-us", type=int, default=200,
                    help="busy-wait this long before each deadline (0: sleep only, less CPU, more jitter)")
     r.add_argument("--quiet", action="store_true", help="no status line on stderr")
+    r.add_argument("--watchdog", metavar="DEV", help="service this Linux watchdog device (e.g. /dev/watchdog) at "
+                   "the end of every clean, on-time tick while the supervisor allows it (not in INIT/SAFE, "
+                   "no critical monitor red); disarmed with the magic close only on a clean stop")
     return p
 
 
@@ -190,12 +195,20 @@ def run(args) -> int:
         return 2
     port = None
     logdir = None
+    wdog = None
+    clean_stop = [False]
     old = {}
     try:
         try:
             port = serial.serial_for_url(args.serial, baudrate=args.baud, timeout=0)
         except (serial.SerialException, OSError, ValueError) as exc:
             print(f"boomctl: cannot open serial port {args.serial!r}: {exc}", file=sys.stderr)
+            return 2
+        if not args.calibration:
+            print("boomctl: refusing to start without --calibration FILE: the built-in defaults are the lab "
+                  "bench's data-sheet values with the ground-clearance monitor off, not a machine's "
+                  "calibration (write one with `boom-bench identify ... --json` / firmware.calibration.save)",
+                  file=sys.stderr)
             return 2
         core = Core(params, law=args.law)
         if core.param_error:
@@ -204,7 +217,13 @@ def run(args) -> int:
         core.set_reference(kind, **ref_args)
         hal = Hal(bus, port, core.inputs)
         mon = Monitor(core, args.arm, None if args.quiet else sys.stderr)
-        app = App(hal, core, on_tick=mon)
+        if args.watchdog:
+            try:
+                wdog = LinuxWatchdog(args.watchdog)
+            except OSError as exc:
+                print(f"boomctl: cannot open watchdog {args.watchdog!r}: {exc}", file=sys.stderr)
+                return 2
+        app = App(hal, core, on_tick=mon, watchdog=wdog)
         mon.app = app
         if args.log:
             logdir = LogDir(args.log, can_name=can_name(args.can_format),
@@ -240,6 +259,7 @@ def run(args) -> int:
             core.note_exception(core.last_now_us)
             stats = app.stats
         safe_state(app, mon.ops)
+        clean_stop[0] = loop_error is None
         gc.unfreeze()
         doc = {"law": args.law, "reference": kind, "stopped_by_signal": stop[0],
                "mode_at_end": core.mode.name, "faults_at_end": int(core.telemetry.faults),
@@ -258,6 +278,8 @@ def run(args) -> int:
             signal.signal(sig, h)
         if port is not None:
             port.close()
+        if wdog is not None:
+            wdog.close(disarm=clean_stop[0])
         bus.shutdown()
 
 

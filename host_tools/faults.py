@@ -18,7 +18,7 @@ Per case the run checks, every millisecond:
   ``BUDGET_MS`` of the fault becoming *detectable* (defined per case by ``detect``, from the design's
   per-signal timeouts in ``DESIGN_TIMEOUT_US`` and thresholds, not from the supervisor's own state);
   benign cases (``expect == "ACTIVE"``) must stay ACTIVE;
-- the plant's true tip heights stay above the ground;
+- the plant's true tip heights stay above the ground, and above ``tip_min_m`` after the injection;
 - SAFE latches: it is left only by an explicit ``core.reset()``; for the ``reset`` subset the reset is
   tried while the fault is present (must be refused) and after it cleared (must be accepted), then the
   boom is re-armed and must run ACTIVE to the end.
@@ -28,6 +28,7 @@ JSON (design.md contract): ``{"cases": [{"name", "passed", "mode", "reaction_ms"
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import multiprocessing as mp
 import os
@@ -41,7 +42,7 @@ import can
 from firmware.files import atomic_write_json
 from firmware.records import Fault, Mode
 from sim_target.faults import FaultKnob
-from sim_target.lockstep import Rig, RunConfig
+from sim_target.lockstep import Rig, RunConfig, controller_params
 from sim_target.params import load_plant, nominal_calibration
 from sim_target.scenarios import SCENARIOS
 
@@ -63,6 +64,13 @@ DESIGN_TIMEOUT_US = {"stroke_m": 10_000, "p_a_pa": 20_000, "p_b_pa": 20_000, "im
 STUCK_WINDOW_US = 30_000  # identical values this long while the valve is commanded (|u| > 1 V)
 PLAUS_WINDOW_US = 30_000  # a plausibility error must persist this long
 RATE_LIMITS = {"serial_crc_errors": 5, "error_frames": 10, "e2e_errors": 5, "send_failures": 3}
+# motion plausibility design (docs/safety.md 4.2): the command sent, through a 25 ms lag, is the expected
+# spool; the reported spool minus it, low-passed at 50 ms, must stay within 0.35; with a sustained opening
+# (100 ms lag) above 0.3 the joint must not move the other way faster than 0.05 rad/s; each for 15 ms
+SPOOL_TAU_S, SPOOL_RES_TAU_S, SPOOL_TOL = 0.025, 0.05, 0.35
+# (from 2 s after arming); nor faster than 0.5 rad/s per unit of the expected spool plus 0.2 rad/s
+DIR_TAU_S, DIR_MIN, DIR_TOL_RAD_S, MOTION_WINDOW_US = 0.1, 0.3, 0.05, 15_000
+FAST_RAD_S, FAST_TOL_RAD_S = 0.5, 0.2
 
 
 # ---- injection helpers ----------------------------------------------------------------------------------
@@ -184,6 +192,46 @@ def imu_frozen_for_window(ctx: Ctx, now_us: int) -> bool:
 imu_frozen_for_window.__doc__ = "roll and gyro identical for the 30 ms stuck window (with or without valve motion)"
 
 
+def _lag(ctx: Ctx, key: str, x: float, tau_s: float) -> float:
+    a = 1.0 - math.exp(-1e-3 / tau_s)
+    v = ctx.state.get(key, x)
+    v += a * (x - v)
+    ctx.state[key] = v
+    return v
+
+
+def _persist(ctx: Ctx, key: str, cond: bool, now_us: int) -> bool:
+    since = ctx.state.get(key, -1)
+    if not cond:
+        ctx.state[key] = -1
+        return False
+    if since < 0:
+        ctx.state[key] = since = now_us
+    return now_us - since >= MOTION_WINDOW_US
+
+
+def motion_implausible(ctx: Ctx, now_us: int) -> bool:
+    """The design's spool and direction checks, from the commands the core sent (the previous tick's, as
+    the valve sees it) and what it received; tracked every tick from the start (``every_tick``)."""
+    core = ctx.rig.core
+    cmd = core.command
+    u = ctx.state.get("u_last", 0.0)
+    ctx.state["u_last"] = cmd.u_v / core.u_max if cmd.enable else 0.0
+    m = _lag(ctx, "m", u, SPOOL_TAU_S)
+    o = _lag(ctx, "o", u, DIR_TAU_S)
+    res = _lag(ctx, "res", core.inputs.valve_spool.value - m, SPOOL_RES_TAU_S)
+    hit = _persist(ctx, "spool_since", abs(res) > SPOOL_TOL, now_us)
+    zd = core.est.zeta_dot
+    wrong = (o > DIR_MIN and zd < -DIR_TOL_RAD_S) or (o < -DIR_MIN and zd > DIR_TOL_RAD_S)
+    hit = _persist(ctx, "dir_since", wrong, now_us) or hit
+    return _persist(ctx, "fast_since", abs(zd) > FAST_RAD_S * abs(m) + FAST_TOL_RAD_S, now_us) or hit
+
+
+motion_implausible.every_tick = True  # type: ignore[attr-defined]
+motion_implausible.__doc__ = ("spool residual (50 ms low-pass) > 0.35, joint rate against a sustained opening "
+                              "> 0.3 beyond 0.05 rad/s, or above 0.5 |spool| + 0.2 rad/s, for 15 ms")
+
+
 def at_injection(ctx: Ctx, now_us: int) -> bool:
     return True
 
@@ -235,6 +283,44 @@ def _boom_echo(ctx: Ctx) -> None:
     truth = m.read
     plant = ctx.rig.side.plant
     m.read = lambda: 0.18 if t0 <= plant.t_s < t1 else truth()
+
+
+class Mirrored:
+    """A stroke sensor whose polarity flips at ``start_s``: it reads ``span - stroke``, mirrored about the
+    reading at the flip (``span`` = twice it), so the signal stays continuous, fresh and in range, and
+    every later motion is reported with the wrong sign (the issue's worst case: nothing jumps)."""
+
+    def __init__(self, model, span: float, start_s: float, end_s: float = math.inf) -> None:
+        self.model = model
+        self.span = span
+        self.start_s, self.end_s = start_s, end_s
+
+    @property
+    def knob(self):
+        return self.model.knob
+
+    def measure(self, now_us: int) -> float:
+        v = self.model.measure(now_us)
+        return self.span - v if self.start_s <= now_us * 1e-6 < self.end_s else v
+
+
+def _stroke_flip(ctx: Ctx) -> None:
+    sens = ctx.rig.side.sensors
+    sens.stroke = Mirrored(sens.stroke, 2.0 * ctx.rig.side.plant.stroke_m, ctx.t_inj_us * 1e-6,
+                           ctx.t_clear_us * 1e-6)
+
+
+def _valve_drive(kind: str, volts: float = 0.0) -> Callable[[Ctx], None]:
+    """A drive fault behind the valve's healthy bus interface (sim_target.valve.ValveEmulator.drive)."""
+    def inject(ctx: Ctx) -> None:
+        v = ctx.rig.side.valve
+        v.drive_fault = kind
+        v.drive_fault_v = ctx.rig.side.plant.spool * 10.0 if kind == "frozen" else volts
+    return inject
+
+
+def _valve_drive_ok(ctx: Ctx) -> None:
+    ctx.rig.side.valve.drive_fault = None
 
 
 def _sbg(attr: str, value) -> Callable[[Ctx], None]:
@@ -299,6 +385,8 @@ class Case:
     reset: bool = False  # try the operator reset while present (refused) and after clearing (accepted)
     realtime: bool = False  # run through App.run_realtime on a simulated clock (stalls, the watchdog)
     exception: bool = False  # the case makes the tick raise: the app's handler must catch it
+    param_error: float = 0.0  # controller parameters: the truth perturbed by +/- this (lockstep.PERTURBED)
+    seed: int | None = None  # the run's seed (default: run_case's)
 
 
 def _cases() -> dict[str, Case]:
@@ -393,6 +481,15 @@ def _cases() -> dict[str, Case]:
           "one CYL_POS frame with a corrupted CRC byte"),
         C("e2e_masquerade", "ionode", "E2E masquerade", "SAFE", _e2e("ionode", "masquerade", 1),
           rejected("stroke_m"), "CYL_POS protected with another message's DataID"),
+        # --- runaway: every sensor fresh and plausible, the loop's sign or the valve is wrong
+        C("stroke_polarity_flip", "ionode", "wrong", "SAFE", _stroke_flip, motion_implausible,
+          "stroke sensor polarity flips (mirrored about the reading at the flip: continuous, in range)"),
+        C("valve_hard_over", "valve", "stuck", "SAFE", _valve_drive("hard_over", 10.0), motion_implausible,
+          "valve drives hard over (+10 V) whatever the command and enable; the watchdog cuts its stage power"),
+        C("valve_spool_frozen", "valve", "stuck", "SAFE", _valve_drive("frozen"), motion_implausible,
+          "spool frozen where it is: does not follow the command"),
+        C("valve_gain_inverted", "valve", "wrong", "SAFE", _valve_drive("inverted"), motion_implausible,
+          "A/B reversed: the spool follows the command, the flow has the opposite sign"),
         # --- bus and transport
         C("can_bus_off", "bus", "bus-off", "SAFE", _bus_off, at_injection, "bus-off error frame (no auto recovery)"),
         C("can_error_frames", "bus", "error frames", "SAFE", _error_frames(20), counted("error_frames"),
@@ -419,16 +516,29 @@ def _cases() -> dict[str, Case]:
           "the bus backend raises RuntimeError in hal.poll: caught by App.step, neutral/disabled sent",
           clear=_recv_ok, reset=True, realtime=True, exception=True),
     ]
+    # the runaway cases again with the controller's model off by +/-30 % (seeds 1-3), as deployed after a
+    # poor identification: the monitors must still catch them, and nothing else may trip
+    base = {c.name: c for c in cs if c.name in RUNAWAY}
+    for name in RUNAWAY:
+        for seed in (1, 2, 3):
+            c = base[name]
+            cs.append(dataclasses.replace(c, name=f"{name}_pe30_s{seed}", param_error=0.3, seed=seed,
+                                          why=c.why + f"; model +/-30 %, seed {seed}"))
     return {c.name: c for c in cs}
 
 
+RUNAWAY = ("stroke_polarity_flip", "valve_hard_over", "valve_spool_frozen", "valve_gain_inverted")
 CASES = _cases()
 
 
 # ---- running one case ------------------------------------------------------------------------------------
 
-def _calibration() -> dict[str, float]:
-    cal = nominal_calibration(load_plant(SCENARIOS[SCENARIO].plant).nominal)
+def _calibration(param_error: float = 0.0, seed: int = 1) -> dict[str, float]:
+    ps = load_plant(SCENARIOS[SCENARIO].plant)
+    if param_error > 0.0:
+        cal = controller_params(ps, RunConfig(SCENARIO, CONTROLLER, seed=seed, param_error=param_error))
+    else:
+        cal = nominal_calibration(ps.nominal)
     cal["tip_min_m"] = FIELD_TIP_MIN_M
     return cal
 
@@ -450,7 +560,9 @@ def run_case(name: str, seed: int = 1) -> dict:
     st = {"t_det": None, "t_reached": None, "worst": Mode.ACTIVE, "min_tip": math.inf, "reset_refused": None,
           "reset_accepted": None, "resets": 0, "k_try1": None, "k_try2": None, "injected": False,
           "cleared": False, "tried1": False, "tried2": False}
-    cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur, calibration=_calibration())
+    seed = case.seed if case.seed is not None else seed
+    cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur,
+                    calibration=_calibration(case.param_error, seed))
     with Rig(cfg) as rig:
         rig.hal.bus = FailingSendBus(rig.hal.bus)
         ctx = Ctx(rig, k_inj * 1000, (k_clear if k_clear < 10**9 else 10**9) * 1000)
@@ -496,6 +608,8 @@ def run_case(name: str, seed: int = 1) -> dict:
                 return False
             tl, tr = plant.tip_left_height_m, plant.tip_right_height_m
             st["min_tip"] = min(st["min_tip"], tl, tr)
+            if k >= k_inj:
+                st["min_tip_after"] = min(st.get("min_tip_after", math.inf), tl, tr)
             if k >= 1000 and (tl <= 0.0 or tr <= 0.0):
                 errors.append(f"boom tip touched the ground at t={now / 1e6:.3f} s ({tl:.3f}, {tr:.3f} m)")
                 return False
@@ -505,6 +619,8 @@ def run_case(name: str, seed: int = 1) -> dict:
                 errors.append(f"SAFE left without a reset (-> {mode.name}) at t={now / 1e6:.3f} s")
                 return False
             if k < k_inj:
+                if getattr(case.detect, "every_tick", False):
+                    case.detect(ctx, now)  # a stateful probe follows the run from the start
                 if k > 1000 and mode != Mode.ACTIVE:
                     errors.append(f"{mode.name} before the injection at t={now / 1e6:.3f} s "
                                   f"(faults {Fault(core.sup.faults)!r})")
@@ -576,8 +692,12 @@ def run_case(name: str, seed: int = 1) -> dict:
         counters = rig.hal.counters()
         valve_timeouts = rig.side.valve.timeouts
         exceptions = rig.app.stats.exceptions
+        wd_cuts = rig.side.watchdog.cuts
     t_det, t_reached, worst, min_tip = st["t_det"], st["t_reached"], st["worst"], st["min_tip"]
     reset_refused, reset_accepted = st["reset_refused"], st["reset_accepted"]
+    min_after = st.get("min_tip_after", math.inf)
+    if not errors and min_after < FIELD_TIP_MIN_M:
+        errors.append(f"a true tip went to {min_after:.3f} m after the injection, below tip_min_m = {FIELD_TIP_MIN_M} m")
     if case.exception and not errors and not exceptions:
         errors.append("no exception reached the tick's handler")
     reaction = None
@@ -607,7 +727,9 @@ def run_case(name: str, seed: int = 1) -> dict:
         notes.append("reset refused while present, accepted after clearing, re-armed ACTIVE")
     if name == "can_send_fail":
         notes.append(f"valve-side timeouts {valve_timeouts}")
-    notes.append(f"min tip {min_tip:.3f} m")
+    if wd_cuts:
+        notes.append(f"watchdog cut the valve power {wd_cuts}x")
+    notes.append(f"min tip {min_tip:.3f} m ({min_after:.3f} m after the injection)")
     if errors and latched:
         errors.append(f"latched {Fault(latched)!r}")
     detail = "; ".join(errors) if errors else case.why + "; " + "; ".join(notes)

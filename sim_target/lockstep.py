@@ -88,6 +88,31 @@ def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
     return cal
 
 
+class SilWatchdog:
+    """The hardware window watchdog of docs/safety.md section 3, as the SIL models it: armed by the first
+    kick; ``timeout_us`` without a kick cuts the valve's stage supply (``valve.power_ok = False``: the
+    spool spring-centres and blocks, whatever the controller or a faulty valve driver does). Kicks again
+    restore it (a retriggerable relay; real hardware may need a manual restart). Plant time."""
+
+    def __init__(self, valve, clock_us: Callable[[], int], timeout_us: int = 10_000) -> None:
+        self.valve = valve
+        self.clock_us = clock_us
+        self.timeout_us = timeout_us
+        self.last_kick_us = -1
+        self.kicks = 0
+        self.cuts = 0
+
+    def kick(self) -> None:
+        self.last_kick_us = self.clock_us()
+        self.kicks += 1
+        self.valve.power_ok = True
+
+    def step(self, now_us: int) -> None:
+        if self.last_kick_us >= 0 and now_us - self.last_kick_us > self.timeout_us and self.valve.power_ok:
+            self.valve.power_ok = False
+            self.cuts += 1
+
+
 class PlantSide:
     """Plant, sensor models and device emulators on one CAN bus and one serial fd (the `serve` half)."""
 
@@ -107,6 +132,8 @@ class PlantSide:
         self.ultrasonic = UltrasonicEmulator(bus, self.sensors)
         self.sbg = SbgEmulator(imu_fd, self.sensors)
         self.emulators = (self.valve, self.ionode, self.ultrasonic, self.sbg)
+        self.now_us = 0
+        self.watchdog = SilWatchdog(self.valve, lambda: self.now_us)
         self.blocked = controller in REFERENCES
         for name, knob in (faults or {}).items():
             self.set_fault(name, knob)
@@ -122,10 +149,12 @@ class PlantSide:
 
     def step(self, now_us: int) -> None:
         v = self.valve
+        self.now_us = now_us
+        self.watchdog.step(now_us)
         if self.blocked:
             self.plant.step(0.0, False)
         else:
-            self.plant.step(v.u_v, v.enable)
+            self.plant.step(*v.drive())
         for emu in self.emulators:
             emu.step(now_us)
 
@@ -208,7 +237,7 @@ class Rig:
             sc = self.scenario
             self.core.set_reference(sc.reference, **sc.reference_args)
             self.hal = Hal(self.bus_ctrl, self.serial, self.core.inputs)
-            self.app = App(self.hal, self.core)
+            self.app = App(self.hal, self.core, watchdog=self.side.watchdog)
             self.ops = self.core  # operator calls (arm); the seam writer when recording
             self.logdir = None
             if cfg.log_dir is not None:
@@ -332,6 +361,7 @@ class RunResult:
         self.arm_refusals = 0
         self.spray: dict | None = None
         self.tips: tuple[array, array] = (array("d"), array("d"))
+        self.monitor: dict = {}
 
     def summary(self) -> dict:
         from host_tools.metrics import roll_metrics_deg
@@ -343,7 +373,7 @@ class RunResult:
                "metrics": {**{k: m[k] for k in ("Me_deg", "mu_deg", "sigma_deg", "rms_deg")},
                            "sat_pct": 100.0 * self.sat / max(1, self.n),
                            "measured": {k: mm[k] for k in ("Me_deg", "mu_deg", "sigma_deg")},
-                           "modes": self.modes, "arm_refusals": self.arm_refusals},
+                           "modes": self.modes, "arm_refusals": self.arm_refusals, "monitor": self.monitor},
                "spray": self.spray}
         if self.cfg.keep_series:
             out["series"] = {k: list(v) for k, v in self.series.items()}
@@ -399,6 +429,9 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
                 progress(k / n_steps)
         res.modes = {Mode(m).name: n for m, n in sorted(modes.items())}
         res.arm_refusals = rig.arm_refusals
+        sup = core.sup
+        res.monitor = {"peak_spool_residual": sup.peak_spool_err, "peak_direction_ms": sup.peak_dir_us / 1000.0,
+                       "peak_track_err_rad": sup.peak_track_err, "latched": int(sup.latched)}
         if sc.spray:
             from sim_target import spray
             speed = getattr(rig.side.excitation, "speed_m_s", 4.0 / 3.6)

@@ -158,6 +158,9 @@ def areas_m2(p: Mapping[str, float]) -> tuple[float, float]:
     return a1, a1 - math.pi * p["rod_m"] ** 2 / 4.0
 
 
+TIP_MIN_M = 0.25
+
+
 def nominal_calibration(nominal: Mapping[str, float]) -> dict[str, float]:
     """Controller parameters (firmware.params names) from a plant set, per model_notes §2.
 
@@ -188,4 +191,8 @@ def nominal_calibration(nominal: Mapping[str, float]) -> dict[str, float]:
         "ps_pa": p["supply_pressure_pa"], "pr_pa": p["return_pressure_pa"],
         "u_max_v": p["u_max_v"], "half_span_m": p["half_span_m"],
         "i_p_kgm2": ip, "stroke_max_m": slen,
+        # ground clearance, explicit in every set (a calibration without it is refused): a tip reading below
+        # 0.25 m is a near-contact or an echo off the boom (ultrasonics install >= 0.23 m above the ground at
+        # the lowest boom position, field_knowledge.md); the lab's tips stay >= 0.61 m above its floor
+        "tip_min_m": TIP_MIN_M,
     }

@@ -43,6 +43,24 @@ class ValveEmulator(CanEmulator):
         self._checker = E2EChecker(_C.data_id)
         self._sender = E2ESender(P.VALVE_STATUS.data_id)
         self._sched = Schedule(P.VALVE_STATUS.cycle_us, 500)
+        # drive faults (power stage / spool, behind a healthy bus interface): None, "hard_over" (driven to
+        # drive_fault_v whatever the command and the enable), "frozen" (spool held at drive_fault_v V),
+        # "inverted" (A/B reversed: the spool follows the command, the flow has the opposite sign)
+        self.drive_fault: str | None = None
+        self.drive_fault_v = 0.0
+        self.power_ok = True  # the stage supply / pilot oil; cut by the hardware watchdog (SilWatchdog)
+
+    def drive(self) -> tuple[float, bool]:
+        """(u_v, enable) as it reaches the hydraulics for ``plant.step``, after drive faults and the
+        watchdog's power cut (stage supply or pilot oil off: the spool spring-centres and blocks)."""
+        if not self.power_ok:
+            return 0.0, False
+        f = self.drive_fault
+        if f is None:
+            return self.u_v, self.enable
+        if f == "inverted":
+            return -self.u_v, self.enable
+        return self.drive_fault_v, True  # hard_over, frozen
 
     @property
     def state(self) -> int:
@@ -96,6 +114,8 @@ class ValveEmulator(CanEmulator):
         if self._sched.due(now_us):
             if self.plant is not None:
                 spool = float(self.plant.spool)
+                if self.drive_fault == "inverted":
+                    spool = -spool  # the valve's own spool follows the command; the hoses are swapped
             else:
                 spool = self.u_v / _U_HI if self.enable else 0.0
             vals = (0, 0, 0, spool, self.state, 1 if self.enable else 0, self.fault_bits, self.cmd_errors & 0xFF)

@@ -125,3 +125,62 @@ def test_an_exception_in_the_core_is_caught_too():
     assert not core.reset()  # TICK_EXCEPTION stays red for EXC_HOLD_TICKS after the last one
     assert hal.sent[-1][1:] == (0.0, False) and app.stats.hook_errors == 0
     assert app.stats.exceptions == 1 and "ZeroDivisionError" in app.stats.last_error
+
+
+class CountingWatchdog:
+    def __init__(self):
+        self.kicks: list[int] = []
+        self.now = 0
+
+    def kick(self):
+        self.kicks.append(self.now)
+
+
+def make_wd_app():
+    app, core, hal, ticks = make_app()
+    wd = CountingWatchdog()
+    app.watchdog = wd
+    orig_poll = hal.poll
+
+    def poll(now_us):
+        wd.now = now_us
+        orig_poll(now_us)
+    hal.poll = poll
+    return app, core, hal, wd
+
+
+def test_the_watchdog_is_kicked_every_clean_tick_and_stops_on_an_overrun_and_on_safe():
+    app, core, hal, wd = make_wd_app()
+    clock = SimClock()
+    clock.stall_at(100_000, 1000)  # one late period: benign, but that tick is not serviced
+    clock.stall_at(200_000, 3000)  # a 3 ms stall: SAFE
+    run(app, clock, 0.3)
+    kicks = set(wd.kicks)
+    assert {0, 29_000, 50_000} <= kicks  # STANDBY (fresh inputs from the first tick) and ACTIVE: every tick
+    assert 101_000 not in kicks and 102_000 in kicks  # the late tick skipped, the next one serviced
+    assert core.mode == Mode.SAFE and core.sup.trip_us == 203_000
+    assert max(kicks) == 199_000  # never again after the trip
+    assert app.stats.kicks == len(wd.kicks)
+
+
+def test_the_watchdog_stops_on_an_exception():
+    app, core, hal, wd = make_wd_app()
+    hal.raise_from_us, hal.raise_to_us = 100_000, 101_000
+    run(app, SimClock(), 0.2)
+    assert core.mode == Mode.SAFE and max(wd.kicks) == 99_000
+
+
+def test_linux_watchdog_writes_a_keepalive_per_kick_and_the_magic_close(tmp_path):
+    from hal.watchdog import LinuxWatchdog
+    dev = tmp_path / "watchdog"
+    dev.write_bytes(b"")
+    wd = LinuxWatchdog(str(dev))
+    for _ in range(3):
+        wd.kick()
+    wd.close(disarm=True)
+    assert dev.read_bytes() == b"\0\0\0V" and wd.kicks == 3
+    dev.write_bytes(b"")
+    wd2 = LinuxWatchdog(str(dev))
+    wd2.kick()
+    wd2.close(disarm=False)  # a failed loop leaves it armed: the hardware will act
+    assert dev.read_bytes() == b"\0"

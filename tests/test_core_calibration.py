@@ -76,3 +76,22 @@ def test_bad_value_refuses_active():
     c = Core(p, "nrcdc")
     assert not c.arm()
     assert "u_max_v" in c.arm_reason()
+
+
+def test_a_calibration_without_tip_min_is_refused_with_a_clear_message():
+    """issue 12 item 3: the ground-clearance monitor must not be off by omission."""
+    import pytest as _pytest
+
+    from firmware.calibration import CalibrationError, dumps, parse
+    from firmware.params import defaults
+    text = dumps(defaults())
+    parse(text, "cal.toml")
+    without = "\n".join(ln for ln in text.splitlines() if not ln.startswith("tip_min_m"))
+    with _pytest.raises(CalibrationError, match="cal.toml: tip_min_m is missing"):
+        parse(without, "cal.toml")
+
+
+def test_both_plant_sets_give_an_explicit_tip_min():
+    from sim_target.params import load_plant, nominal_calibration
+    for name in ("lab", "field"):
+        assert nominal_calibration(load_plant(name).nominal)["tip_min_m"] == 0.25

@@ -25,7 +25,11 @@ def _resource_tracker():
     resource_tracker.ensure_running()
 
 
-@pytest.mark.parametrize("name", list(F.CASES))
+# the +/-30 % model variants of the runaway cases: seed 1 here, seeds 2 and 3 in `boom-sim faults`
+TESTED = [n for n in F.CASES if not (n.endswith("_pe30_s2") or n.endswith("_pe30_s3"))]
+
+
+@pytest.mark.parametrize("name", TESTED)
 def test_fault_case(name):
     r = F.run_case(name)
     assert r["passed"], r["detail"]
