@@ -8,7 +8,9 @@ One millisecond (docs/architecture.md):
     emulators.step(now_us)                         # frames and IMU bytes due now
     hal.poll(now_us); core.tick(now_us); hal.send(...)
 
-Nothing reads a wall clock, so the same seed gives the same result, byte for byte.
+Nothing in the loop reads a wall clock, so the same seed gives the same result, byte for byte (with
+``log_dir``, seam.bin and imu.sbg too; the CAN log's stamps are the start's wall time plus simulated
+time, ``hal.logdir``).
 
 By hand::
 
@@ -36,6 +38,7 @@ from hal.hal import Hal
 from sim_target.excitation import make_excitation
 from sim_target.faults import FaultKnob
 from sim_target.ionode import IoNodeEmulator
+from sim_target.metrics import roll_metrics_deg
 from sim_target.params import load_plant, nominal_calibration
 from sim_target.plant import Plant
 from sim_target.sbg import Pty, SbgEmulator
@@ -364,7 +367,6 @@ class RunResult:
         self.monitor: dict = {}
 
     def summary(self) -> dict:
-        from host_tools.metrics import roll_metrics_deg
         if len(self.err_true) == 0:
             raise RuntimeError(f"{self.cfg.controller}: no samples in the metric window {self.t0:.1f}-{self.t1:.1f} s")
         m = roll_metrics_deg(self.err_true)
