@@ -34,7 +34,7 @@ class Core:
     __slots__ = ("p", "law_name", "law", "fallback", "est", "ref", "obs", "sup", "inputs", "command",
                  "telemetry", "u_prev", "du_max", "u_max", "float32", "param_error", "gain_min_eig",
                  "th4", "th5", "th6", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null", "v_db2",
-                 "v_comp")
+                 "v_comp", "obs_held")
 
     def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
         if law not in LAW_NAMES + BENCH_LAWS:
@@ -48,6 +48,7 @@ class Core:
         self.tick_count = 0
         self.prev_mode = Mode.INIT
         self.last_now_us = 0
+        self.obs_held = False
         p = defaults()
         self.p = p
         self.est = Estimator(p)
@@ -200,7 +201,13 @@ class Core:
         mode = sup.mode
         ref = self.ref
         ref.update(now_us, est.beta, est.ground_slope, not (sup.tipl_bad or sup.tipr_bad))
-        obs.correct(est.beta_dot, est.x3)
+        if sup.press_lost:
+            self.obs_held = True  # x3 is frozen or bad: hold the observers rather than feed them
+        elif self.obs_held:
+            self.obs_held = False
+            obs.reprime(est.beta_dot, est.x3)  # pressures back: restart from the measurements
+        else:
+            obs.correct(est.beta_dot, est.x3)
         active = mode == _ACTIVE or mode == _DEGRADED
         law = self.law
         if active and sup.press_bad and law.uses_pressures:

@@ -63,6 +63,12 @@ class Observers:
         self.m2 = self.m3 = 0.0
         self.d1 = self.d1dot = self.d2 = 0.0
 
+    def reprime(self, y2: float, y3: float) -> None:
+        """Pressures back after a loss (issue 12 item 7): the observers were held while x3 was frozen or
+        bad; restart their output states from the measurements, keep the disturbance estimates."""
+        self.z0 = y2
+        self.z3 = y3
+
     def prime(self, y2: float, y3: float, m2: float, m3: float) -> None:
         """Bumpless start (not in the paper): seed the estimates with the quasi-static disturbances.
 

@@ -138,6 +138,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("track_err_max_rad", "rad", 0.04, 0.001, 1.0, "|beta - x1d| bound while ACTIVE/DEGRADED (TRACKING); "
        "normal runs peak at 0.019 rad (lab), 0.010 rad (field)"),
     _P("track_window_us", "us", 50_000.0, 1e3, 1e7, "the tracking bound must be exceeded this long"),
+    _P("press_settle_us", "us", 300_000.0, 0.0, 1e7, "after the pressures return, stay DEGRADED (pressure-free "
+       "law) this long while the re-primed observers converge on fresh data (issue 12 item 7)"),
 )
 
 PARAM_TABLE: dict[str, ParamSpec] = {p.name: p for p in CONTROLLER_PARAMS}

@@ -119,6 +119,7 @@ class Supervisor:
         "dir_tol", "fast_k", "fast_tol", "mon_window", "track_max", "track_window", "spool_since",
         "dir_since", "fast_since", "track_since", "peak_spool_err", "peak_dir_us", "peak_track_err", "u_max",
         "spool_res", "spool_res_a", "dir_open", "dir_a", "dir_settle", "active_us", "track_on",
+        "press_lost", "press_ok_since", "press_settle",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -133,6 +134,8 @@ class Supervisor:
         self.terrain = False
         self.u_prev = 0.0
         self.press_bad = self.tipl_bad = self.tipr_bad = False
+        self.press_lost = False  # the pressures are bad now (press_bad also covers the settle after them)
+        self.press_ok_since = -1
         self.seen_all = False
         self.trip_us = 0
         self.arm_reason = ""
@@ -157,6 +160,7 @@ class Supervisor:
         self.beta_max = p["beta_max_rad"]
         self.tip_min = p["tip_min_m"]
         self.zd_max = p["zeta_dot_max_rad_s"]
+        self.press_settle = int(p["press_settle_us"])
         self.stroke_lo = -STROKE_TOL_M
         self.stroke_hi = p["stroke_max_m"] + STROKE_TOL_M
         self.pl_rate_tol = p["plaus_rate_tol_rad_s"]
@@ -293,11 +297,18 @@ class Supervisor:
         if not self.gain_ok:
             f |= F_GAIN
             crit = True
+        # pressures back: stay on the pressure-free law for press_settle while the observers converge
         if pb:
+            self.press_lost = True
+        elif self.press_lost:
+            self.press_lost = False
+            self.press_ok_since = now_us
+        settling = (not pb) and self.press_ok_since >= 0 and now_us - self.press_ok_since < self.press_settle
+        if pb or settling:
             degr = True
         if tl or tr:
             degr = True
-        self.press_bad = pb
+        self.press_bad = pb or settling
         self.tipl_bad = tl
         self.tipr_bad = tr
         self.both_tips_lost = tl and tr

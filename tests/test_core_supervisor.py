@@ -231,3 +231,30 @@ def test_a_stroke_beyond_the_cylinder_goes_safe_and_never_divides_by_zero():
             assert math.isfinite(c.est.zeta_dot) and c.est.g1 > 0.0
         else:
             assert t is not None and c.sup.latched & Fault.BOOM_LIMIT, value
+
+
+def test_pressures_back_settle_in_degraded_with_the_observers_held_then_reprimed():
+    """issue 12 item 7: no observer integration on frozen pressures; DEGRADED for press_settle_us after."""
+    c = armed_core()
+    now = 31_000
+    for k in range(200):  # pressures stale for 200 ms
+        now += 1000
+        feed(c, now, skip=("p_a_pa", "p_b_pa"))
+        c.tick(now)
+    assert c.mode == Mode.DEGRADED and c.sup.press_lost
+    z = (c.obs.z0, c.obs.z1, c.obs.z3, c.obs.z4)
+    now += 1000
+    feed(c, now, skip=("p_a_pa", "p_b_pa"))
+    c.tick(now)
+    assert (c.obs.z0, c.obs.z1, c.obs.z3, c.obs.z4) == z  # held, not fed the frozen x3
+    back = now + 1000
+    settle = int(c.p["press_settle_us"])
+    while now < back + settle + 5000:
+        now += 1000
+        feed(c, now)
+        c.tick(now)
+        if now == back:
+            assert c.obs.z3 == c.est.x3 and c.obs.z1 == z[1]  # re-primed outputs, disturbances kept
+        if now < back + settle - 1000:
+            assert c.mode == Mode.DEGRADED, now - back
+    assert c.mode == Mode.ACTIVE
