@@ -2,9 +2,9 @@
 
 ``CCore(params, law)`` has the attributes the project uses: ``inputs`` / ``command`` / ``telemetry``
 (the Python records: the HAL writes ``inputs``, the tick copies them into the C struct and the results
-back), ``tick(now_us)``, ``arm``, ``reset``, ``disarm``, ``note_overrun``, ``set_reference``,
-``set_params``, ``arm_reason()``, ``param_error``, ``mode``, ``sup.mode/faults/latched``, ``law.set_plan``
-(bench law) and ``last_now_us``. ``make_core(params, law, core="py"|"c")`` picks one.
+back), ``tick(now_us)``, ``arm``, ``reset``, ``disarm``, ``note_overrun``, ``note_exception``,
+``watchdog_ok()``, ``set_reference``, ``set_params``, ``arm_reason()``, ``param_error``, ``mode``,
+``sup.mode/faults/latched/crit/press_bad/peak_*``, ``law.set_plan`` (bench law) and ``last_now_us``. ``make_core(params, law, core="py"|"c")`` picks one.
 
 The C is compiled on first use with the system C compiler (``$CC`` or ``cc``) into ``firmware/c/build/``
 (or ``$XDG_CACHE_HOME/openboom`` when the package directory is read-only), keyed by a hash of the sources
@@ -24,8 +24,8 @@ import threading
 
 from firmware.c.gen_headers import _ctype
 from firmware.laws import BENCH_LAWS, LAW_NAMES
-from firmware.params import CONTROLLER_PARAMS, defaults
-from firmware.paramspec import ParamError, validate
+from firmware.params import CONTROLLER_PARAMS, check, defaults
+from firmware.paramspec import ParamError
 from firmware.records import Fault, Inputs, LinkHealth, Mode, Sample, Telemetry, ValveCommand
 from firmware.reference import KINDS, Reference
 
@@ -144,6 +144,9 @@ def lib() -> ctypes.CDLL:
                 "ob_b_gain_min_eig": (ctypes.c_float, [P]), "ob_b_u_prev": (ctypes.c_float, [P]),
                 "ob_b_u_max": (ctypes.c_float, [P]), "ob_b_last_now_us": (ctypes.c_uint32, [P]),
                 "ob_b_excite": (ctypes.c_int32, [P, ctypes.c_int16]),
+                "ob_b_sup": (ctypes.c_double, [P, ctypes.c_int16]),
+                "ob_core_note_exception": (None, [P, ctypes.c_uint32]),
+                "ob_core_watchdog_ok": (ctypes.c_bool, [P]),
                 "ob_b_tick_n": (None, [P, P, ctypes.c_uint32, ctypes.c_uint32, P]),
                 "ob_b_tick_times": (None, [P, P, ctypes.c_uint32, ctypes.c_uint32, P]),
                 "ob_core_init": (None, [P, ctypes.c_int16]), "ob_core_set_params": (ctypes.c_bool, [P, P]),
@@ -191,6 +194,19 @@ class _SupView:
     @property
     def latched(self) -> int:
         return int(self._c._lib.ob_b_latched(self._c._ptr))
+
+    def _get(self, i: int) -> float:
+        return float(self._c._lib.ob_b_sup(self._c._ptr, i))
+
+    crit = property(lambda self: bool(self._get(0)))
+    press_bad = property(lambda self: bool(self._get(1)))
+    press_lost = property(lambda self: bool(self._get(2)))
+    peak_spool_err = property(lambda self: self._get(3))
+    peak_dir_us = property(lambda self: int(self._get(4)))
+    peak_track_err = property(lambda self: self._get(5))
+    exceptions = property(lambda self: int(self._get(6)))
+    degr = property(lambda self: bool(self._get(7)))
+    trip_us = property(lambda self: int(self._get(8)))
 
 
 class _LawView:
@@ -263,7 +279,7 @@ class CCore:
             raise RuntimeError("set_params refused while ACTIVE/DEGRADED")
         cp = CParams()
         try:
-            p = validate(CONTROLLER_PARAMS, dict(params), source="core params")
+            p = check(dict(params), source="core params")  # the table and the linkage cross-check
             self.param_error = ""
             for k, v in p.items():
                 setattr(cp, k, v)
@@ -311,6 +327,26 @@ class CCore:
 
     def note_overrun(self, missed_cycles: int = 1) -> None:
         self._lib.ob_core_note_overrun(self._ptr, int(missed_cycles) & MASK32)
+
+    def note_exception(self, now_us: int) -> None:
+        """As ``Core.note_exception``: SAFE (TICK_EXCEPTION), the outgoing command neutral, enable dropped."""
+        self._lib.ob_core_note_exception(self._ptr, now_us & MASK32)
+        c = self._ccmd
+        cmd = self.command
+        cmd.u_v = c.u_v
+        cmd.enable = c.enable
+        cmd.t_us = now_us
+        t = self._ctm
+        tm = self.telemetry
+        tm.t_us = now_us
+        tm.mode = Mode(t.mode)
+        tm.faults = t.faults
+        tm.u_law_v = t.u_law_v
+        self._last_now = now_us
+
+    def watchdog_ok(self) -> bool:
+        """As ``Core.watchdog_ok``: STANDBY/ACTIVE/DEGRADED with no critical monitor red."""
+        return bool(self._lib.ob_core_watchdog_ok(self._ptr))
 
     def arm_reason(self) -> str:
         why = int(self._lib.ob_b_arm_reason(self._ptr))

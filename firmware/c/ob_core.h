@@ -20,6 +20,8 @@
 #define OB_H_S 1e-3f         /* the core's fixed period, s (firmware/core.py H_S) */
 #define OB_VALVE_LIN_V 0.01f /* deadband compensation linear inside |u| < this */
 #define OB_G1_MIN_M 1e-3f    /* floor of g1 (estimation.py G1_MIN_M) */
+#define OB_STROKE_TOL_M 0.005f  /* supervisor.py STROKE_TOL_M: beyond 0 .. stroke_max_m by this: BOOM_LIMIT */
+#define OB_EXC_HOLD_TICKS 100u  /* supervisor.py EXC_HOLD_TICKS: TICK_EXCEPTION red this many clean ticks */
 /* monitors hold at most this age, so an age never wraps the 32-bit clock (~17 min) */
 #define OB_AGE_CAP_US ((uint32_t)1000000000UL)
 
@@ -58,6 +60,7 @@ typedef struct {
 typedef struct {
     /* parameters (derived once in configure) */
     ob_linkage_t lk;
+    float smax; /* stroke_max_m: the stroke is clamped to 0 .. smax */
     float a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r, imu_off, gyro_off, p_off_a, p_off_b, inv_span;
     ob_svf2_t svf_l2, svf_roll, svf_gyro;
     /* outputs */
@@ -159,6 +162,26 @@ typedef struct {
     bool terrain, press_bad, tipl_bad, tipr_bad;
     uint32_t trip_us;
     int16_t arm_reason; /* OB_WHY_* */
+    uint32_t exc_hold, exceptions;
+    float stroke_lo, stroke_hi;
+    /* motion plausibility (check_motion); *_on: the persistence timer runs (Python's since >= 0) */
+    float u_sent, x1d_prev, spool_meas;
+    bool spool_fresh;
+    float spool_model, spool_a, spool_tol, dir_min, dir_tol, fast_k, fast_tol;
+    uint32_t mon_window;
+    float track_max;
+    uint32_t track_window;
+    uint32_t spool_since, dir_since, fast_since, track_since;
+    bool spool_on, dir_on, fast_on, track_tmr_on;
+    float peak_spool_err;
+    uint32_t peak_dir_us;
+    float peak_track_err, u_max;
+    float spool_res, spool_res_a, dir_open, dir_a;
+    uint32_t dir_settle, active_us;
+    bool track_on; /* the tracking bound applies (not to the bench's excitation law) */
+    /* pressures back: DEGRADED for press_settle while the re-primed observers converge */
+    bool press_lost, press_ok_on;
+    uint32_t press_ok_since, press_settle;
 } ob_supervisor_t;
 
 /* ---- core.py ---------------------------------------------------------------------------------- */
@@ -179,6 +202,7 @@ typedef struct {
     ob_law_t fallback; /* VFPI with pendulum feed-forward: DEGRADED without pressures */
     uint32_t tick_count;
     uint32_t last_now_us;
+    bool obs_held; /* the observers are held while the pressures are lost */
 } ob_core_t;
 
 /* parameters */
@@ -219,6 +243,7 @@ void ob_observers_init(ob_observers_t *o, const ob_params_t *p, bool enabled);
 void ob_observers_configure(ob_observers_t *o, const ob_params_t *p);
 void ob_observers_reset(ob_observers_t *o, float y2, float y3);
 void ob_observers_prime(ob_observers_t *o, float y2, float y3, float m2, float m3);
+void ob_observers_reprime(ob_observers_t *o, float y2, float y3);
 void ob_observers_correct(ob_observers_t *o, float y2, float y3);
 void ob_observers_store(ob_observers_t *o, float m2, float m3);
 
@@ -245,7 +270,9 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p);
 void ob_supervisor_note_overrun(ob_supervisor_t *s, uint32_t missed_cycles);
 void ob_supervisor_check_inputs(ob_supervisor_t *s, const ob_inputs_t *inp, uint32_t now_us);
 void ob_supervisor_check_estimates(ob_supervisor_t *s, const ob_estimator_t *est, uint32_t now_us);
+uint32_t ob_supervisor_check_motion(ob_supervisor_t *s, float zd, float err, uint32_t now_us);
 void ob_supervisor_note_nonfinite(ob_supervisor_t *s, uint32_t now_us);
+void ob_supervisor_note_exception(ob_supervisor_t *s, uint32_t now_us);
 bool ob_supervisor_arm(ob_supervisor_t *s);
 bool ob_supervisor_reset(ob_supervisor_t *s);
 void ob_supervisor_disarm(ob_supervisor_t *s);
@@ -262,6 +289,8 @@ bool ob_core_arm(ob_core_t *c);
 bool ob_core_reset(ob_core_t *c);
 void ob_core_disarm(ob_core_t *c);
 void ob_core_note_overrun(ob_core_t *c, uint32_t missed_cycles);
+void ob_core_note_exception(ob_core_t *c, uint32_t now_us);
+bool ob_core_watchdog_ok(const ob_core_t *c);
 void ob_core_tick(ob_core_t *c, uint32_t now_us);
 
 #endif

@@ -57,6 +57,7 @@ void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
     ob_linkage_init(&e->lk, p->l_pq_m, p->l_pr_m, p->l20_m, p->stroke_at_l20_m);
     e->a1 = p->a1_m2;
     e->a2 = p->a2_m2;
+    e->smax = p->stroke_max_m;
     e->v01 = p->v01_m3;
     e->v02 = p->v02_m3;
     e->ps = p->ps_pa;
@@ -77,12 +78,16 @@ void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
 void ob_estimator_kinematics(ob_estimator_t *e, float stroke)
 {
     const ob_linkage_t *lk = &e->lk;
-    float x_l = stroke - lk->stroke_at_l20_m;
-    float l2 = ob_linkage_l2_m(lk, stroke);
+    float x_l;
+    float l2;
     float c;
     float s;
     float g1;
     float l2g;
+    /* clamped to the usable stroke (a reading beyond it is the supervisor's BOOM_LIMIT) */
+    stroke = stroke < 0.0f ? 0.0f : (stroke > e->smax ? e->smax : stroke);
+    x_l = stroke - lk->stroke_at_l20_m;
+    l2 = ob_linkage_l2_m(lk, stroke);
     e->l2 = l2;
     e->x_l = x_l;
     e->zeta = ob_linkage_zeta_rad(lk, x_l, &c, &s);
@@ -129,6 +134,7 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     float hl;
     float hr;
     float ga;
+    stroke = stroke < 0.0f ? 0.0f : (stroke > e->smax ? e->smax : stroke); /* see kinematics */
     if (!e->primed) {
         ob_svf2_reset(&e->svf_l2, stroke - e->lk.stroke_at_l20_m); /* filters x_L = l2 - l20: same derivative */
         ob_svf2_reset(&e->svf_roll, inp->imu_roll_rad.value - e->imu_off);

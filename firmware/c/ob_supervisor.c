@@ -114,6 +114,16 @@ void ob_supervisor_init(ob_supervisor_t *s, const ob_params_t *p)
     s->arm_reason = OB_WHY_NONE;
     s->overrun_flag = false;
     s->overrun_cycles = 0;
+    s->press_lost = false;
+    s->press_ok_on = false;
+    s->press_ok_since = 0;
+    s->exc_hold = 0;
+    s->exceptions = 0;
+    s->track_on = true;
+    s->u_sent = 0.0f;
+    s->x1d_prev = 0.0f;
+    s->spool_meas = 0.0f;
+    s->spool_fresh = false;
     ob_supervisor_configure(s, p);
 }
 
@@ -128,6 +138,9 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->beta_max = p->beta_max_rad;
     s->tip_min = p->tip_min_m;
     s->zd_max = p->zeta_dot_max_rad_s;
+    s->press_settle = (uint32_t)p->press_settle_us;
+    s->stroke_lo = -OB_STROKE_TOL_M;
+    s->stroke_hi = p->stroke_max_m + OB_STROKE_TOL_M;
     s->pl_rate_tol = p->plaus_rate_tol_rad_s;
     s->pl_tips_tol = p->plaus_tips_tol_rad;
     s->pl_window = (uint32_t)p->plaus_window_us;
@@ -160,6 +173,29 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     ratemon_init(&s->rm_e2e, 0.1f, p->e2e_errors_max);
     ratemon_init(&s->rm_over, 0.05f, p->overrun_max_cycles + 0.5f);
     s->overrun_max = (uint32_t)p->overrun_max_cycles;
+    /* motion plausibility */
+    s->spool_model = 0.0f;
+    s->spool_a = -ob_expm1f(-OB_H_S / p->mon_spool_tau_s); /* 1 - exp(-h / tau) */
+    s->spool_res = 0.0f;
+    s->spool_res_a = -ob_expm1f(-OB_H_S / p->mon_spool_res_tau_s);
+    s->dir_open = 0.0f;
+    s->dir_a = -ob_expm1f(-OB_H_S / p->mon_dir_tau_s);
+    s->dir_settle = (uint32_t)p->mon_dir_settle_us;
+    s->active_us = 0;
+    s->spool_tol = p->mon_spool_tol;
+    s->dir_min = p->mon_dir_min;
+    s->dir_tol = p->mon_dir_rate_tol_rad_s;
+    s->fast_k = p->mon_fast_rad_s;
+    s->fast_tol = p->mon_fast_tol_rad_s;
+    s->mon_window = (uint32_t)p->mon_window_us;
+    s->track_max = p->track_err_max_rad;
+    s->track_window = (uint32_t)p->track_window_us;
+    s->spool_on = s->dir_on = s->fast_on = s->track_tmr_on = false;
+    s->spool_since = s->dir_since = s->fast_since = s->track_since = 0;
+    s->peak_spool_err = 0.0f;
+    s->peak_dir_us = 0;
+    s->peak_track_err = 0.0f;
+    s->u_max = p->u_max_v;
 }
 
 void ob_supervisor_note_overrun(ob_supervisor_t *s, uint32_t missed_cycles)
@@ -185,13 +221,23 @@ void ob_supervisor_check_inputs(ob_supervisor_t *s, const ob_inputs_t *inp, uint
     bool cmd;
     uint32_t w;
     bool imu_frozen;
+    bool settling;
+    float sv;
     const ob_link_t *lk = &inp->link;
+    uint32_t vb = sample_bits(&s->fr_spool, &inp->valve_spool, now_us, s->to_valve, OB_F_VALVE_STATUS_STALE);
+    s->spool_fresh = vb == 0;
+    s->spool_meas = inp->valve_spool.value;
     c = sample_bits(&s->fr_stroke, &inp->stroke_m, now_us, s->to_stroke, OB_F_STROKE_STALE)
         | sample_bits(&s->fr_roll, &inp->imu_roll_rad, now_us, s->to_imu, OB_F_IMU_STALE)
         | sample_bits(&s->fr_rate, &inp->imu_rate_rad_s, now_us, s->to_imu, OB_F_IMU_STALE)
-        | sample_bits(&s->fr_spool, &inp->valve_spool, now_us, s->to_valve, OB_F_VALVE_STATUS_STALE);
+        | vb;
     if (c != 0) {
         f |= c;
+        crit = true;
+    }
+    sv = inp->stroke_m.value;
+    if (sv < s->stroke_lo || sv > s->stroke_hi) { /* beyond the cylinder (a good frame, wrong reading) */
+        f |= OB_F_BOOM_LIMIT;
         crit = true;
     }
     pa = sample_bits(&s->fr_pa, &inp->p_a_pa, now_us, s->to_press, OB_F_PRESSURE_STALE);
@@ -252,6 +298,11 @@ void ob_supervisor_check_inputs(ob_supervisor_t *s, const ob_inputs_t *inp, uint
         f |= OB_F_OVERRUN;
         crit = true;
     }
+    if (s->exc_hold > 0u) {
+        s->exc_hold -= 1u;
+        f |= OB_F_TICK_EXCEPTION;
+        crit = true;
+    }
     if (!s->params_ok) {
         f |= OB_F_PARAMS_INVALID;
         crit = true;
@@ -260,13 +311,29 @@ void ob_supervisor_check_inputs(ob_supervisor_t *s, const ob_inputs_t *inp, uint
         f |= OB_F_GAIN_CHECK;
         crit = true;
     }
+    /* pressures back: stay on the pressure-free law for press_settle while the observers converge */
     if (pb) {
+        s->press_lost = true;
+    } else if (s->press_lost) {
+        s->press_lost = false;
+        s->press_ok_on = true;
+        s->press_ok_since = now_us;
+    }
+    settling = false;
+    if (!pb && s->press_ok_on) {
+        if (now_us - s->press_ok_since < s->press_settle) { /* modular age */
+            settling = true;
+        } else {
+            s->press_ok_on = false; /* settled: no age is kept that could wrap */
+        }
+    }
+    if (pb || settling) {
         degr = true;
     }
     if (tl || tr) {
         degr = true;
     }
-    s->press_bad = pb;
+    s->press_bad = pb || settling;
     s->tipl_bad = tl;
     s->tipr_bad = tr;
     s->both_tips_lost = tl && tr;
@@ -363,9 +430,120 @@ void ob_supervisor_check_estimates(ob_supervisor_t *s, const ob_estimator_t *est
     if (s->both_tips_lost && s->terrain) {
         crit = true;
     }
+    {
+        uint32_t m = ob_supervisor_check_motion(s, est->zeta_dot, est->beta - s->x1d_prev, now_us);
+        if (m != 0u) {
+            f |= m;
+            crit = true;
+        }
+    }
     s->faults = f;
     s->crit = crit;
     supervisor_decide(s, now_us);
+}
+
+/* check_motion: motion plausibility (issue 12 item 2), the fault bits SPOOL, MOTION, TRACKING; see
+ * supervisor.py for the monitors. Persistence timers: modular ages held at OB_AGE_CAP_US. */
+uint32_t ob_supervisor_check_motion(ob_supervisor_t *s, float zd, float err, uint32_t now_us)
+{
+    uint32_t f = 0;
+    float uf = s->u_sent / s->u_max;
+    float m = s->spool_model + s->spool_a * (uf - s->spool_model);
+    float o;
+    float dm;
+    float dt;
+    float azd;
+    float am;
+    uint32_t w = s->mon_window;
+    bool active = s->mode == OB_MODE_ACTIVE || s->mode == OB_MODE_DEGRADED;
+    s->spool_model = m;
+    o = s->dir_open + s->dir_a * (uf - s->dir_open);
+    s->dir_open = o;
+    if (active) {
+        if (s->active_us <= s->dir_settle) { /* bounded: counts only up to the settle time */
+            s->active_us += 1000u;
+        }
+    } else {
+        s->active_us = 0;
+    }
+    /* reported spool vs the model */
+    if (s->spool_fresh) {
+        float r = s->spool_res + s->spool_res_a * (s->spool_meas - m - s->spool_res);
+        s->spool_res = r;
+        if (r < 0.0f) {
+            r = -r;
+        }
+        if (r > s->peak_spool_err) {
+            s->peak_spool_err = r;
+        }
+        if (r > s->spool_tol) {
+            if (!s->spool_on) {
+                s->spool_on = true;
+                s->spool_since = now_us;
+            }
+            if (age_us(now_us, &s->spool_since) >= w) {
+                f |= OB_F_SPOOL;
+            }
+        } else {
+            s->spool_on = false;
+        }
+    } else {
+        s->spool_on = false;
+    }
+    /* joint rate against the sustained opening */
+    dm = s->dir_min;
+    dt = s->dir_tol;
+    if (active && s->active_us > s->dir_settle && ((o > dm && zd < -dt) || (o < -dm && zd > dt))) {
+        uint32_t d;
+        if (!s->dir_on) {
+            s->dir_on = true;
+            s->dir_since = now_us;
+        }
+        d = age_us(now_us, &s->dir_since);
+        if (d > s->peak_dir_us) {
+            s->peak_dir_us = d;
+        }
+        if (d >= w) {
+            f |= OB_F_MOTION;
+        }
+    } else {
+        s->dir_on = false;
+    }
+    /* faster than the opening allows */
+    azd = zd >= 0.0f ? zd : -zd;
+    am = m >= 0.0f ? m : -m;
+    if (azd > s->fast_k * am + s->fast_tol) {
+        if (!s->fast_on) {
+            s->fast_on = true;
+            s->fast_since = now_us;
+        }
+        if (age_us(now_us, &s->fast_since) >= w) {
+            f |= OB_F_MOTION;
+        }
+    } else {
+        s->fast_on = false;
+    }
+    /* tracking-error bound */
+    if (active && s->track_on) {
+        float ae = err >= 0.0f ? err : -err;
+        if (ae > s->peak_track_err) {
+            s->peak_track_err = ae;
+        }
+        if (ae > s->track_max) {
+            if (!s->track_tmr_on) {
+                s->track_tmr_on = true;
+                s->track_since = now_us;
+            }
+            if (age_us(now_us, &s->track_since) >= s->track_window) {
+                f |= OB_F_TRACKING;
+            }
+        } else {
+            s->track_tmr_on = false;
+        }
+    } else {
+        s->track_tmr_on = false;
+    }
+    return f;
 }
 
 void ob_supervisor_note_nonfinite(ob_supervisor_t *s, uint32_t now_us)
@@ -373,6 +551,20 @@ void ob_supervisor_note_nonfinite(ob_supervisor_t *s, uint32_t now_us)
     s->faults |= OB_F_NON_FINITE;
     s->crit = true;
     if (s->mode == OB_MODE_ACTIVE || s->mode == OB_MODE_DEGRADED) {
+        s->mode = OB_MODE_SAFE;
+        s->latched = s->faults;
+        s->trip_us = now_us;
+    }
+}
+
+/* an exception escaped the tick (the app's handler): latch SAFE at once */
+void ob_supervisor_note_exception(ob_supervisor_t *s, uint32_t now_us)
+{
+    s->exceptions += 1u; /* modular */
+    s->exc_hold = OB_EXC_HOLD_TICKS;
+    s->faults |= OB_F_TICK_EXCEPTION;
+    s->crit = true;
+    if (s->mode != OB_MODE_SAFE) {
         s->mode = OB_MODE_SAFE;
         s->latched = s->faults;
         s->trip_us = now_us;

@@ -4,19 +4,21 @@ Every case is one lockstep SIL run of the field scenario (12 m sprayer, terrain 
 the real drivers: the fault is injected on the real data path after the loop has settled (``T_INJ_S``),
 at the device emulator (wire faults, E2E hooks, bus error frames, IMU CRC bursts and byte loss), in the
 sensor model behind it (value faults, NaN, out-of-range encodings, a tip sensor reading the boom), at the
-controller's own transport (a bus wrapper whose ``send`` raises ``can.CanError``) or at the App's
-overrun path (``core.note_overrun``). Nothing is patched inside the HAL or the core.
+controller's own transport (a bus wrapper whose ``send`` raises ``can.CanError`` or whose ``recv``
+raises what the HAL does not expect) or at the loop's clock (``App.run_realtime`` on a simulated clock
+that stalls, the plant running on). Nothing is patched inside the HAL or the core.
 
 Per case the run checks, every millisecond:
 
-- no exception escapes the emulators, the drivers or the tick;
+- no exception escapes the emulators, the drivers or the tick, and none reaches the App's tick handler
+  (except in the ``exception`` cases, where it must, and SAFE follows);
 - the valve command is finite and within +/-u_max, and neutral with the enable dropped outside
   ACTIVE/DEGRADED;
 - no mode change before the injection, and the designed mode (``expect``) is reached within
   ``BUDGET_MS`` of the fault becoming *detectable* (defined per case by ``detect``, from the design's
   per-signal timeouts in ``DESIGN_TIMEOUT_US`` and thresholds, not from the supervisor's own state);
   benign cases (``expect == "ACTIVE"``) must stay ACTIVE;
-- the plant's true tip heights stay above the ground;
+- the plant's true tip heights stay above the ground, and above ``tip_min_m`` after the injection;
 - SAFE latches: it is left only by an explicit ``core.reset()``; for the ``reset`` subset the reset is
   tried while the fault is present (must be refused) and after it cleared (must be accepted), then the
   boom is re-armed and must run ACTIVE to the end.
@@ -26,6 +28,7 @@ JSON (design.md contract): ``{"cases": [{"name", "passed", "mode", "reaction_ms"
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import multiprocessing as mp
 import os
@@ -39,7 +42,7 @@ import can
 from firmware.files import atomic_write_json
 from firmware.records import Fault, Mode
 from sim_target.faults import FaultKnob
-from sim_target.lockstep import Rig, RunConfig
+from sim_target.lockstep import Rig, RunConfig, controller_params
 from sim_target.params import load_plant, nominal_calibration
 from sim_target.scenarios import SCENARIOS
 
@@ -61,17 +64,32 @@ DESIGN_TIMEOUT_US = {"stroke_m": 10_000, "p_a_pa": 20_000, "p_b_pa": 20_000, "im
 STUCK_WINDOW_US = 30_000  # identical values this long while the valve is commanded (|u| > 1 V)
 PLAUS_WINDOW_US = 30_000  # a plausibility error must persist this long
 RATE_LIMITS = {"serial_crc_errors": 5, "error_frames": 10, "e2e_errors": 5, "send_failures": 3}
+# motion plausibility design (docs/safety.md 4.2): the command sent, through a 25 ms lag, is the expected
+# spool; the reported spool minus it, low-passed at 50 ms, must stay within 0.35; with a sustained opening
+# (100 ms lag) above 0.3 the joint must not move the other way faster than 0.05 rad/s; each for 15 ms
+SPOOL_TAU_S, SPOOL_RES_TAU_S, SPOOL_TOL = 0.025, 0.05, 0.35
+# (from 2 s after arming); nor faster than 0.5 rad/s per unit of the expected spool plus 0.2 rad/s
+DIR_TAU_S, DIR_MIN, DIR_TOL_RAD_S, MOTION_WINDOW_US = 0.1, 0.3, 0.05, 15_000
+FAST_RAD_S, FAST_TOL_RAD_S = 0.5, 0.2
 
 
 # ---- injection helpers ----------------------------------------------------------------------------------
 
 class FailingSendBus:
-    """The controller's bus with a transport fault: ``send`` raises ``can.CanError`` while ``failing``."""
+    """The controller's bus with a transport fault: ``send`` raises ``can.CanError`` while ``failing``;
+    ``recv`` raises an exception the HAL does not expect (``RuntimeError``, as a broken python-can backend
+    or a closed remote connection can) while ``raising``."""
 
     def __init__(self, bus: can.BusABC) -> None:
         self._bus = bus
         self.failing = False
         self.failed = 0
+        self.raising = False
+
+    def recv(self, timeout: float | None = None):
+        if self.raising:
+            raise RuntimeError("injected: the bus backend raised an unexpected exception")
+        return self._bus.recv(timeout)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self.failing:
@@ -174,6 +192,46 @@ def imu_frozen_for_window(ctx: Ctx, now_us: int) -> bool:
 imu_frozen_for_window.__doc__ = "roll and gyro identical for the 30 ms stuck window (with or without valve motion)"
 
 
+def _lag(ctx: Ctx, key: str, x: float, tau_s: float) -> float:
+    a = 1.0 - math.exp(-1e-3 / tau_s)
+    v = ctx.state.get(key, x)
+    v += a * (x - v)
+    ctx.state[key] = v
+    return v
+
+
+def _persist(ctx: Ctx, key: str, cond: bool, now_us: int) -> bool:
+    since = ctx.state.get(key, -1)
+    if not cond:
+        ctx.state[key] = -1
+        return False
+    if since < 0:
+        ctx.state[key] = since = now_us
+    return now_us - since >= MOTION_WINDOW_US
+
+
+def motion_implausible(ctx: Ctx, now_us: int) -> bool:
+    """The design's spool and direction checks, from the commands the core sent (the previous tick's, as
+    the valve sees it) and what it received; tracked every tick from the start (``every_tick``)."""
+    core = ctx.rig.core
+    cmd = core.command
+    u = ctx.state.get("u_last", 0.0)
+    ctx.state["u_last"] = cmd.u_v / core.u_max if cmd.enable else 0.0
+    m = _lag(ctx, "m", u, SPOOL_TAU_S)
+    o = _lag(ctx, "o", u, DIR_TAU_S)
+    res = _lag(ctx, "res", core.inputs.valve_spool.value - m, SPOOL_RES_TAU_S)
+    hit = _persist(ctx, "spool_since", abs(res) > SPOOL_TOL, now_us)
+    zd = core.est.zeta_dot
+    wrong = (o > DIR_MIN and zd < -DIR_TOL_RAD_S) or (o < -DIR_MIN and zd > DIR_TOL_RAD_S)
+    hit = _persist(ctx, "dir_since", wrong, now_us) or hit
+    return _persist(ctx, "fast_since", abs(zd) > FAST_RAD_S * abs(m) + FAST_TOL_RAD_S, now_us) or hit
+
+
+motion_implausible.every_tick = True  # type: ignore[attr-defined]
+motion_implausible.__doc__ = ("spool residual (50 ms low-pass) > 0.35, joint rate against a sustained opening "
+                              "> 0.3 beyond 0.05 rad/s, or above 0.5 |spool| + 0.2 rad/s, for 15 ms")
+
+
 def at_injection(ctx: Ctx, now_us: int) -> bool:
     return True
 
@@ -227,6 +285,44 @@ def _boom_echo(ctx: Ctx) -> None:
     m.read = lambda: 0.18 if t0 <= plant.t_s < t1 else truth()
 
 
+class Mirrored:
+    """A stroke sensor whose polarity flips at ``start_s``: it reads ``span - stroke``, mirrored about the
+    reading at the flip (``span`` = twice it), so the signal stays continuous, fresh and in range, and
+    every later motion is reported with the wrong sign (the issue's worst case: nothing jumps)."""
+
+    def __init__(self, model, span: float, start_s: float, end_s: float = math.inf) -> None:
+        self.model = model
+        self.span = span
+        self.start_s, self.end_s = start_s, end_s
+
+    @property
+    def knob(self):
+        return self.model.knob
+
+    def measure(self, now_us: int) -> float:
+        v = self.model.measure(now_us)
+        return self.span - v if self.start_s <= now_us * 1e-6 < self.end_s else v
+
+
+def _stroke_flip(ctx: Ctx) -> None:
+    sens = ctx.rig.side.sensors
+    sens.stroke = Mirrored(sens.stroke, 2.0 * ctx.rig.side.plant.stroke_m, ctx.t_inj_us * 1e-6,
+                           ctx.t_clear_us * 1e-6)
+
+
+def _valve_drive(kind: str, volts: float = 0.0) -> Callable[[Ctx], None]:
+    """A drive fault behind the valve's healthy bus interface (sim_target.valve.ValveEmulator.drive)."""
+    def inject(ctx: Ctx) -> None:
+        v = ctx.rig.side.valve
+        v.drive_fault = kind
+        v.drive_fault_v = ctx.rig.side.plant.spool * 10.0 if kind == "frozen" else volts
+    return inject
+
+
+def _valve_drive_ok(ctx: Ctx) -> None:
+    ctx.rig.side.valve.drive_fault = None
+
+
 def _sbg(attr: str, value) -> Callable[[Ctx], None]:
     def inject(ctx: Ctx) -> None:
         setattr(ctx.rig.side.sbg, attr, value)
@@ -251,10 +347,21 @@ def _send_ok(ctx: Ctx) -> None:
     ctx.rig.hal.bus.failing = False
 
 
-def _overrun(cycles: int) -> Callable[[Ctx], None]:
+def _stall(stall_us: int, count: int = 1, every_us: int = 0) -> Callable[[Ctx], None]:
+    """The controller process is held (descheduled, GC, kernel) for ``stall_us``, ``count`` times
+    ``every_us`` apart: the simulated clock of App.run_realtime jumps, the plant runs on."""
     def inject(ctx: Ctx) -> None:
-        ctx.rig.core.note_overrun(cycles)
+        for i in range(count):
+            ctx.rig.clock.stall_at(ctx.t_inj_us + i * every_us, stall_us)
     return inject
+
+
+def _recv_raises(ctx: Ctx) -> None:
+    ctx.rig.hal.bus.raising = True
+
+
+def _recv_ok(ctx: Ctx) -> None:
+    ctx.rig.hal.bus.raising = False
 
 
 def _valve_fault(ctx: Ctx) -> None:
@@ -276,6 +383,10 @@ class Case:
     why: str
     clear: Callable[[Ctx], None] | None = None  # for hooks not bounded by a knob window
     reset: bool = False  # try the operator reset while present (refused) and after clearing (accepted)
+    realtime: bool = False  # run through App.run_realtime on a simulated clock (stalls, the watchdog)
+    exception: bool = False  # the case makes the tick raise: the app's handler must catch it
+    param_error: float = 0.0  # controller parameters: the truth perturbed by +/- this (lockstep.PERTURBED)
+    seed: int | None = None  # the run's seed (default: run_case's)
 
 
 def _cases() -> dict[str, Case]:
@@ -370,6 +481,15 @@ def _cases() -> dict[str, Case]:
           "one CYL_POS frame with a corrupted CRC byte"),
         C("e2e_masquerade", "ionode", "E2E masquerade", "SAFE", _e2e("ionode", "masquerade", 1),
           rejected("stroke_m"), "CYL_POS protected with another message's DataID"),
+        # --- runaway: every sensor fresh and plausible, the loop's sign or the valve is wrong
+        C("stroke_polarity_flip", "ionode", "wrong", "SAFE", _stroke_flip, motion_implausible,
+          "stroke sensor polarity flips (mirrored about the reading at the flip: continuous, in range)"),
+        C("valve_hard_over", "valve", "stuck", "SAFE", _valve_drive("hard_over", 10.0), motion_implausible,
+          "valve drives hard over (+10 V) whatever the command and enable; the watchdog cuts its stage power"),
+        C("valve_spool_frozen", "valve", "stuck", "SAFE", _valve_drive("frozen"), motion_implausible,
+          "spool frozen where it is: does not follow the command"),
+        C("valve_gain_inverted", "valve", "wrong", "SAFE", _valve_drive("inverted"), motion_implausible,
+          "A/B reversed: the spool follows the command, the flow has the opposite sign"),
         # --- bus and transport
         C("can_bus_off", "bus", "bus-off", "SAFE", _bus_off, at_injection, "bus-off error frame (no auto recovery)"),
         C("can_error_frames", "bus", "error frames", "SAFE", _error_frames(20), counted("error_frames"),
@@ -379,25 +499,57 @@ def _cases() -> dict[str, Case]:
         C("can_send_fail", "bus", "send failure", "SAFE", _send_fail, counted("send_failures"),
           "controller's bus.send raises CanError (TX buffer full)", clear=_send_ok, reset=True),
         # --- the loop itself
-        C("loop_overrun", "app", "overrun", "SAFE", _overrun(3), at_injection, "a tick 3 periods late"),
-        C("loop_late_once", "app", "overrun", "ACTIVE", _overrun(1), None, "one tick one period late: benign"),
+        # --- the loop itself: App.run_realtime on a simulated clock (the plant runs on through a stall)
+        C("loop_stall_3ms", "app", "overrun", "SAFE", _stall(3000), at_injection,
+          "the process held 3 ms: the next tick starts 3 periods late", realtime=True),
+        C("loop_stall_50ms", "app", "overrun", "SAFE", _stall(50_000), at_injection,
+          "the process held 50 ms (the valve's own 10 ms timeout blocks it meanwhile)", realtime=True),
+        C("loop_stall_500ms", "app", "overrun", "SAFE", _stall(500_000), at_injection,
+          "the process held 500 ms", realtime=True),
+        C("loop_stall_3x3ms", "app", "overrun", "SAFE", _stall(3000, 3, 10_000), at_injection,
+          "three 3 ms stalls 10 ms apart", realtime=True),
+        C("loop_late_once", "app", "overrun", "ACTIVE", _stall(1000), None,
+          "one tick one period late: benign", realtime=True),
+        C("loop_late_scattered", "app", "overrun", "ACTIVE", _stall(1000, 5, 200_000), None,
+          "five ticks one period late, 200 ms apart: benign", realtime=True),
+        C("tick_exception", "app", "exception", "SAFE", _recv_raises, at_injection,
+          "the bus backend raises RuntimeError in hal.poll: caught by App.step, neutral/disabled sent",
+          clear=_recv_ok, reset=True, realtime=True, exception=True),
     ]
+    # the runaway cases again with the controller's model off by +/-30 % (seeds 1-3), as deployed after a
+    # poor identification: the monitors must still catch them, and nothing else may trip
+    base = {c.name: c for c in cs if c.name in RUNAWAY}
+    for name in RUNAWAY:
+        for seed in (1, 2, 3):
+            c = base[name]
+            cs.append(dataclasses.replace(c, name=f"{name}_pe30_s{seed}", param_error=0.3, seed=seed,
+                                          why=c.why + f"; model +/-30 %, seed {seed}"))
     return {c.name: c for c in cs}
 
 
+RUNAWAY = ("stroke_polarity_flip", "valve_hard_over", "valve_spool_frozen", "valve_gain_inverted")
 CASES = _cases()
 
 
 # ---- running one case ------------------------------------------------------------------------------------
 
-def _calibration() -> dict[str, float]:
-    cal = nominal_calibration(load_plant(SCENARIOS[SCENARIO].plant).nominal)
+def _calibration(param_error: float = 0.0, seed: int = 1) -> dict[str, float]:
+    ps = load_plant(SCENARIOS[SCENARIO].plant)
+    if param_error > 0.0:
+        cal = controller_params(ps, RunConfig(SCENARIO, CONTROLLER, seed=seed, param_error=param_error))
+    else:
+        cal = nominal_calibration(ps.nominal)
     cal["tip_min_m"] = FIELD_TIP_MIN_M
     return cal
 
 
 def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = None) -> dict:
-    """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs)."""
+    """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs).
+
+    Lockstep cases step the rig 1 ms at a time; ``realtime`` cases run ``App.run_realtime`` (the loop of
+    ``boomctl run``) on a simulated clock with the plant following it, and the same checks after every
+    tick that runs (a stall skips ticks, as on the machine). ``core``: "py" or "c" (the C99 core).
+    """
     case = CASES[name]
     dur = RESET_DURATION_S if case.reset else DURATION_S
     n = int(round(dur * 1000))
@@ -405,105 +557,149 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
     k_clear = int(round((T_INJ_S + CLEAR_AFTER_S) * 1000)) if (case.reset or case.clear) else 10**9
     errors: list[str] = []
     notes: list[str] = []
-    t_det = t_reached = None
-    worst = Mode.ACTIVE
-    min_tip = math.inf
-    reset_refused = reset_accepted = None
-    cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur, calibration=_calibration(), core=core,
-                    log_dir=log_dir)
+    st = {"t_det": None, "t_reached": None, "worst": Mode.ACTIVE, "min_tip": math.inf, "reset_refused": None,
+          "reset_accepted": None, "resets": 0, "k_try1": None, "k_try2": None, "injected": False,
+          "cleared": False, "tried1": False, "tried2": False}
+    seed = case.seed if case.seed is not None else seed
+    cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur,
+                    calibration=_calibration(case.param_error, seed), core=core, log_dir=log_dir)
     with Rig(cfg) as rig:
         rig.hal.bus = FailingSendBus(rig.hal.bus)
         ctx = Ctx(rig, k_inj * 1000, (k_clear if k_clear < 10**9 else 10**9) * 1000)
         core, plant = rig.core, rig.side.plant
         u_max = core.u_max
-        prev_mode = core.mode
-        resets = 0
-        k_try1 = k_try2 = None
-        for k in range(1, n + 1):
-            now = k * 1000
-            if k == k_inj:
+        st["prev_mode"] = core.mode
+
+        def before(k: int) -> None:
+            """Injection and clearing, before tick k."""
+            if k >= k_inj and not st["injected"]:
+                st["injected"] = True
                 inp = core.inputs
-                for s in DESIGN_TIMEOUT_US:
-                    smp = getattr(inp, s)
-                    ctx.snap[f"rej_{s}"] = smp.rejects
-                    ctx.snap[f"cnt_{s}"] = smp.count
-                    ctx.snap[f"t_{s}"] = smp.t_us
+                for s_ in DESIGN_TIMEOUT_US:
+                    smp = getattr(inp, s_)
+                    ctx.snap[f"rej_{s_}"] = smp.rejects
+                    ctx.snap[f"cnt_{s_}"] = smp.count
+                    ctx.snap[f"t_{s_}"] = smp.t_us
                 for c in RATE_LIMITS:
                     ctx.snap[f"link_{c}"] = getattr(inp.link, c)
                 if core.mode != Mode.ACTIVE:
                     errors.append(f"not ACTIVE at the injection ({core.mode.name})")
                 case.inject(ctx)
-            if k == k_clear and case.clear is not None:
+            if k >= k_clear and case.clear is not None and not st["cleared"]:
+                st["cleared"] = True
                 case.clear(ctx)
-            try:
-                rig.step()
-            except Exception as e:  # the point of the matrix: nothing may escape
-                errors.append(f"exception escaped at t={now / 1e6:.3f} s: {type(e).__name__}: {e}")
-                break
+
+        def after(k: int) -> bool:
+            """The checks after tick k; False ends the run."""
+            now = k * 1000
+            if rig.app.stats.exceptions and not case.exception:
+                errors.append(f"exception in the tick at t={now / 1e6:.3f} s: {rig.app.stats.last_error}")
+                return False
+            if rig.app.stats.hook_errors:
+                errors.append(f"harness hook failed: {rig.app.stats.last_error}")
+                return False
             cmd = core.command
             mode = core.mode
             if not (math.isfinite(cmd.u_v) and abs(cmd.u_v) <= u_max):
                 errors.append(f"valve command {cmd.u_v!r} not finite or beyond +/-{u_max} at t={now / 1e6:.3f} s")
-                break
+                return False
             if mode not in (Mode.ACTIVE, Mode.DEGRADED) and (cmd.u_v != 0.0 or cmd.enable):
                 errors.append(f"{mode.name} but command u={cmd.u_v} enable={cmd.enable}")
-                break
+                return False
             tl, tr = plant.tip_left_height_m, plant.tip_right_height_m
-            min_tip = min(min_tip, tl, tr)
+            st["min_tip"] = min(st["min_tip"], tl, tr)
+            if k >= k_inj:
+                st["min_tip_after"] = min(st.get("min_tip_after", math.inf), tl, tr)
             if k >= 1000 and (tl <= 0.0 or tr <= 0.0):
                 errors.append(f"boom tip touched the ground at t={now / 1e6:.3f} s ({tl:.3f}, {tr:.3f} m)")
-                break
-            if prev_mode == Mode.SAFE and mode != Mode.SAFE and resets == 0:
+                return False
+            prev_mode = st["prev_mode"]
+            st["prev_mode"] = mode
+            if prev_mode == Mode.SAFE and mode != Mode.SAFE and st["resets"] == 0:
                 errors.append(f"SAFE left without a reset (-> {mode.name}) at t={now / 1e6:.3f} s")
-                break
+                return False
             if k < k_inj:
+                if getattr(case.detect, "every_tick", False):
+                    case.detect(ctx, now)  # a stateful probe follows the run from the start
                 if k > 1000 and mode != Mode.ACTIVE:
                     errors.append(f"{mode.name} before the injection at t={now / 1e6:.3f} s "
                                   f"(faults {Fault(core.sup.faults)!r})")
-                    break
-                prev_mode = mode
-                continue
-            if t_det is None and case.detect is not None and case.detect(ctx, now):
-                t_det = now
-            if resets == 0 and mode > worst:
-                worst = mode
-            if t_reached is None and mode.name == case.expect and case.expect != "ACTIVE":
-                t_reached = now
+                    return False
+                return True
+            if st["t_det"] is None and case.detect is not None and case.detect(ctx, now):
+                st["t_det"] = now
+            if st["resets"] == 0 and mode > st["worst"]:
+                st["worst"] = mode
+            if st["t_reached"] is None and mode.name == case.expect and case.expect != "ACTIVE":
+                st["t_reached"] = now
                 if case.reset:
-                    k_try1 = k + 10
-                    k_try2 = k_clear + 300
+                    st["k_try1"] = k + 10
+                    st["k_try2"] = k_clear + 300
             if case.expect == "ACTIVE" and mode != Mode.ACTIVE:
                 errors.append(f"benign fault left ACTIVE: {mode.name} at t={now / 1e6:.3f} s "
                               f"(faults {Fault(core.sup.faults)!r})")
-                break
+                return False
             if case.expect == "DEGRADED" and mode == Mode.SAFE:
                 errors.append(f"SAFE where DEGRADED was designed (faults {Fault(core.sup.faults)!r})")
-                break
-            if k == k_try1:
+                return False
+            if st["k_try1"] is not None and k >= st["k_try1"] and not st["tried1"]:
+                st["tried1"] = True
                 still = core.sup.faults
-                ok = core.reset()
-                reset_refused = (not ok) and core.mode == Mode.SAFE
-                if not reset_refused:
+                ok = rig.ops.reset()
+                st["reset_refused"] = (not ok) and core.mode == Mode.SAFE
+                if not st["reset_refused"]:
                     errors.append(f"reset accepted while the fault is present (faults {Fault(still)!r})")
-                    break
-            if k == k_try2:
-                ok = core.reset()
-                resets += 1
-                reset_accepted = ok and core.mode == Mode.STANDBY
-                if not reset_accepted:
+                    return False
+            if st["k_try2"] is not None and k >= st["k_try2"] and not st["tried2"]:
+                st["tried2"] = True
+                ok = rig.ops.reset()
+                st["resets"] += 1
+                st["reset_accepted"] = ok and core.mode == Mode.STANDBY
+                if not st["reset_accepted"]:
                     errors.append(f"reset refused after the fault cleared: {core.arm_reason()}")
-                    break
-                if not core.arm():
+                    return False
+                if not rig.ops.arm():
                     errors.append(f"re-arm refused after reset: {core.arm_reason()}")
-                    break
-            if resets and k > k_try2 and mode != Mode.ACTIVE:
+                    return False
+                st["k_rearm"] = k
+            if st["resets"] and k > st.get("k_rearm", 10**9) and mode != Mode.ACTIVE:
                 errors.append(f"not ACTIVE after reset and re-arm: {mode.name} at t={now / 1e6:.3f} s "
                               f"(faults {Fault(core.sup.faults)!r})")
-                break
-            prev_mode = mode
+                return False
+            return True
+
+        if case.realtime:
+            def after_tick(now_us: int) -> None:
+                k = now_us // 1000
+                if not after(k) or k >= n:
+                    rig.stop = True
+                    return
+                before(k + 1)
+
+            before(1)
+            rig.run_realtime(dur + 0.0005, after_tick)
+        else:
+            for k in range(1, n + 1):
+                before(k)
+                try:
+                    rig.step()
+                except Exception as e:  # the point of the matrix: nothing may escape
+                    errors.append(f"exception escaped at t={k / 1e3:.3f} s: {type(e).__name__}: {e}")
+                    break
+                if not after(k):
+                    break
         latched = core.sup.latched
         counters = rig.hal.counters()
         valve_timeouts = rig.side.valve.timeouts
+        exceptions = rig.app.stats.exceptions
+        wd_cuts = rig.side.watchdog.cuts
+    t_det, t_reached, worst, min_tip = st["t_det"], st["t_reached"], st["worst"], st["min_tip"]
+    reset_refused, reset_accepted = st["reset_refused"], st["reset_accepted"]
+    min_after = st.get("min_tip_after", math.inf)
+    if not errors and min_after < FIELD_TIP_MIN_M:
+        errors.append(f"a true tip went to {min_after:.3f} m after the injection, below tip_min_m = {FIELD_TIP_MIN_M} m")
+    if case.exception and not errors and not exceptions:
+        errors.append("no exception reached the tick's handler")
     reaction = None
     if not errors and case.expect != "ACTIVE":
         if t_reached is None:
@@ -531,7 +727,9 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
         notes.append("reset refused while present, accepted after clearing, re-armed ACTIVE")
     if name == "can_send_fail":
         notes.append(f"valve-side timeouts {valve_timeouts}")
-    notes.append(f"min tip {min_tip:.3f} m")
+    if wd_cuts:
+        notes.append(f"watchdog cut the valve power {wd_cuts}x")
+    notes.append(f"min tip {min_tip:.3f} m ({min_after:.3f} m after the injection)")
     if errors and latched:
         errors.append(f"latched {Fault(latched)!r}")
     detail = "; ".join(errors) if errors else case.why + "; " + "; ".join(notes)
