@@ -96,13 +96,14 @@ def test_fmath_error_within_documented_bound(name):
 def test_two_cores_side_by_side_are_independent():
     a, b = ccore.CCore({}, "vfpi"), ccore.CCore({"vfpi_kp": 10.0}, "vfpi")
     for c in (a, b):
-        c.set_reference("step", amplitude_rad=0.05)
+        c.set_reference("step", amplitude_rad=0.03)  # inside the tracking bound: the joint here never moves
     for k in range(1, 300):
         for c in (a, b):
             i = c.inputs
+            spool = c.command.u_v / c.u_max if c.command.enable else 0.0  # a valve that follows (SPOOL)
             for s, v in ((i.stroke_m, 0.09), (i.p_a_pa, 3e6), (i.p_b_pa, 4e6), (i.tip_left_m, 1.0),
-                         (i.tip_right_m, 1.0), (i.imu_roll_rad, 0.0), (i.imu_rate_rad_s, 0.0), (i.valve_spool, 0.0)):
-                s.update(v + 1e-6 * (k % 7), k * 1000)
+                         (i.tip_right_m, 1.0), (i.imu_roll_rad, 0.0), (i.imu_rate_rad_s, 0.0), (i.valve_spool, spool)):
+                s.update(v + (1e-6 + 1e-6 * v) * (k % 7), k * 1000)  # changes a float32 sees (not stuck)
             c.tick(k * 1000)
             if k == 20:
                 assert c.arm(), c.arm_reason()
@@ -167,8 +168,10 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
 
 
 # a fault of each kind of reaction: critical (SAFE, latched), degrading pressure (VFPI fallback), both
-# tips lost while following terrain, the overrun monitor
-FAULT_CASES = ("stroke_stuck", "press_a_off", "tips_both_off", "loop_overrun")
+# tips lost while following terrain, the overrun monitor (run_realtime on a simulated clock), and runaways the
+# motion monitors catch (MOTION from a flipped stroke polarity, SPOOL from a frozen spool)
+FAULT_CASES = ("stroke_stuck", "press_a_off", "tips_both_off", "loop_stall_3x3ms", "stroke_polarity_flip",
+               "valve_spool_frozen")
 
 
 @pytest.mark.parametrize("case", FAULT_CASES)
@@ -177,7 +180,7 @@ def test_replay_equivalence_fault_run(tmp_path, case):
     from host_tools.sim import faults
     r = faults.run_case(case, log_dir=str(tmp_path))
     assert r["passed"], r["detail"]
-    _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=case in ("stroke_stuck", "press_a_off"))
+    _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=case in ("stroke_stuck", "press_a_off", "stroke_polarity_flip"))
 
 
 def test_boomctl_runs_the_c_core_and_its_log_replays(tmp_path):
@@ -186,12 +189,17 @@ def test_boomctl_runs_the_c_core_and_its_log_replays(tmp_path):
     import pty
     import sys
 
+    from firmware.calibration import save
+    from firmware.params import defaults
     from host_tools.bench import replay
+    cal = tmp_path / "cal.toml"
+    save(cal, {**defaults(), "tip_min_m": 0.0}, comment="defaults, the bench's ground-clearance monitor off")
     m, s = pty.openpty()
     try:
         r = subprocess.run([sys.executable, "-m", "hal.boomctl", "run", "--can", "interface=virtual,channel=cc",
                             "--serial", os.ttyname(s), "--duration", "0.4", "--quiet", "--core", "c", "--log",
-                            str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
+                            str(tmp_path / "run"), "--calibration", str(cal)],
+                           capture_output=True, text=True, timeout=120)
     finally:
         os.close(m)
         os.close(s)
@@ -208,7 +216,10 @@ def test_replay_equivalence_bench_excitation(tmp_path, scenario, kind):
 
     from host_tools.bench import excite_cli as bench_excite
     from host_tools.bench import sil_ident
-    plan = dataclasses.replace(sil_ident.default_plan(scenario, 1, duration_s=3.0), settle_s=0.5, kind=kind)
+    # the chirp from 0.5 Hz (as tests/test_bench_excite.py): from the default 0.05 Hz the field boom's slow swing
+    # now meets the plant set's ground-clearance limit (tip_min_m 0.25, BOOM_LIMIT) within the 3 s
+    plan = dataclasses.replace(sil_ident.default_plan(scenario, 1, duration_s=3.0), settle_s=0.5, kind=kind,
+                               f0_hz=0.5)
     s = bench_excite.run_sil(scenario, plan, str(tmp_path), seed=1)
     assert s["completed"], s
     r = _check(seamlog.read(str(tmp_path / "seam.bin")))
