@@ -122,6 +122,25 @@ def test_binding_interface_matches_core():
     assert py.param_error == c.param_error and not c.arm() and "invalid parameters" in c.arm_reason()
     with pytest.raises(ValueError, match="unknown reference kind"):
         c.set_reference("square")
+    assert py.watchdog_ok() == c.watchdog_ok()  # INIT/STANDBY with PARAMS_INVALID red: both False
+    assert not c.watchdog_ok()
+
+
+@pytest.mark.parametrize("bad", [{"l20_m": 1.235}, {"stroke_at_l20_m": 0.2}, {"l20_m": 0.06, "stroke_at_l20_m": 0.1}])
+def test_c_core_checks_the_linkage_itself(bad):
+    """params.check_linkage in C (a target loads its parameters without the Python binding): a geometry the
+    Python check refuses is refused by ob_core_set_params on its own, and ACTIVE stays refused."""
+    from firmware.params import check, defaults
+    from firmware.paramspec import ParamError
+    p = {**defaults(), **bad}
+    with pytest.raises(ParamError):
+        check(p)
+    c = ccore.CCore()
+    assert c.set_params({}) and c.sup.mode == 0
+    cp = ccore.CParams(**p)
+    assert not c._lib.ob_core_set_params(c._ptr, ctypes.byref(cp))  # straight to C, past the Python check
+    cp = ccore.CParams(**defaults())
+    assert c._lib.ob_core_set_params(c._ptr, ctypes.byref(cp))  # and the defaults pass the same check
     with pytest.raises(ValueError, match="unknown law"):
         ccore.CCore({}, "pid")
 
