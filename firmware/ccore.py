@@ -4,7 +4,8 @@
 (the Python records: the HAL writes ``inputs``, the tick copies them into the C struct and the results
 back), ``tick(now_us)``, ``arm``, ``reset``, ``disarm``, ``note_overrun``, ``note_exception``,
 ``watchdog_ok()``, ``set_reference``, ``set_params``, ``arm_reason()``, ``param_error``, ``mode``,
-``sup.mode/faults/latched/crit/press_bad/peak_*``, ``law.set_plan`` (bench law) and ``last_now_us``. ``make_core(params, law, core="py"|"c")`` picks one.
+``sup.mode/faults/latched/crit/press_bad/peak_*``, ``est.zeta_dot/beta/...``, ``law.set_plan`` (bench
+law) and ``last_now_us``. ``make_core(params, law, core="py"|"c")`` picks one.
 
 The C is compiled on first use with the system C compiler (``$CC`` or ``cc``) into ``firmware/c/build/``
 (or ``$XDG_CACHE_HOME/openboom`` when the package directory is read-only), keyed by a hash of the sources
@@ -145,6 +146,7 @@ def lib() -> ctypes.CDLL:
                 "ob_b_u_max": (ctypes.c_float, [P]), "ob_b_last_now_us": (ctypes.c_uint32, [P]),
                 "ob_b_excite": (ctypes.c_int32, [P, ctypes.c_int16]),
                 "ob_b_sup": (ctypes.c_double, [P, ctypes.c_int16]),
+                "ob_b_est": (ctypes.c_float, [P, ctypes.c_int16]),
                 "ob_core_note_exception": (None, [P, ctypes.c_uint32]),
                 "ob_core_watchdog_ok": (ctypes.c_bool, [P]),
                 "ob_b_tick_n": (None, [P, P, ctypes.c_uint32, ctypes.c_uint32, P]),
@@ -209,6 +211,27 @@ class _SupView:
     trip_us = property(lambda self: int(self._get(8)))
 
 
+class _EstView:
+    """``core.est``: the estimator outputs the tools read (zeta_dot, zeta, beta, beta_dot, x3, tips, slope)."""
+
+    __slots__ = ("_c",)
+
+    def __init__(self, c: CCore) -> None:
+        self._c = c
+
+    def _get(self, i: int) -> float:
+        return float(self._c._lib.ob_b_est(self._c._ptr, i))
+
+    zeta_dot = property(lambda self: self._get(0))
+    zeta = property(lambda self: self._get(1))
+    beta = property(lambda self: self._get(2))
+    beta_dot = property(lambda self: self._get(3))
+    x3 = property(lambda self: self._get(4))
+    tip_l = property(lambda self: self._get(5))
+    tip_r = property(lambda self: self._get(6))
+    ground_slope = property(lambda self: self._get(7))
+
+
 class _LawView:
     """``core.law``: the bench law's plan and progress (``set_plan``, ``k``, ``settle``, ``run``, ``done``)."""
 
@@ -262,6 +285,7 @@ class CCore:
         self.command = ValveCommand()
         self.telemetry = Telemetry()
         self.sup = _SupView(self)
+        self.est = _EstView(self)
         self.law = _LawView(self)
         self._refcheck = Reference(defaults())
         self.param_error = ""

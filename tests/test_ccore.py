@@ -13,6 +13,7 @@ import pytest
 
 from firmware import ccore, seamlog
 from firmware.c import gen_headers
+from firmware.records import Fault, Mode
 from host_tools.dev import core_equiv
 from sim_target import lockstep
 
@@ -118,6 +119,15 @@ def test_binding_interface_matches_core():
         core.tick(1000)
     assert py.gain_min_eig == pytest.approx(c.gain_min_eig, rel=1e-5)
     assert (py.arm(), py.arm_reason()[:40]) == (c.arm(), c.arm_reason()[:40])
+    for n in ("zeta_dot", "zeta", "beta", "beta_dot", "x3", "tip_l", "tip_r", "ground_slope"):  # core.est view
+        assert getattr(c.est, n) == pytest.approx(getattr(py.est, n), rel=1e-5, abs=1e-6), n
+    for n in ("crit", "press_bad", "press_lost", "peak_spool_err", "peak_dir_us", "peak_track_err", "exceptions"):
+        assert getattr(c.sup, n) == getattr(py.sup, n), n
+    for core in (py, c):  # the app's exception path: SAFE, TICK_EXCEPTION, neutral, enable dropped
+        core.note_exception(2000)
+    assert (py.mode, py.command.enable, py.command.u_v, py.telemetry.faults, py.sup.exceptions) == \
+        (c.mode, c.command.enable, c.command.u_v, c.telemetry.faults, c.sup.exceptions)
+    assert c.mode == Mode.SAFE and c.telemetry.faults & Fault.TICK_EXCEPTION and not c.watchdog_ok()
     py, c = Core({"theta1": -1.0}), ccore.CCore({"theta1": -1.0})
     assert py.param_error == c.param_error and not c.arm() and "invalid parameters" in c.arm_reason()
     with pytest.raises(ValueError, match="unknown reference kind"):

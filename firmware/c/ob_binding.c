@@ -23,6 +23,7 @@ float ob_b_u_max(const ob_core_t *c);
 uint32_t ob_b_last_now_us(const ob_core_t *c);
 int32_t ob_b_excite(const ob_core_t *c, int16_t what);
 double ob_b_sup(const ob_core_t *c, int16_t what);
+float ob_b_est(const ob_core_t *c, int16_t what);
 void ob_b_tick_n(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, float *u_out);
 void ob_b_tick_times(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, uint32_t *ns_out);
 
@@ -141,6 +142,32 @@ double ob_b_sup(const ob_core_t *c, int16_t what)
         return (double)s->trip_us;
     default:
         return 0.0;
+    }
+}
+
+/* estimator outputs the tools read (core.est.*) */
+float ob_b_est(const ob_core_t *c, int16_t what)
+{
+    const ob_estimator_t *e = &c->est;
+    switch (what) {
+    case 0:
+        return e->zeta_dot;
+    case 1:
+        return e->zeta;
+    case 2:
+        return e->beta;
+    case 3:
+        return e->beta_dot;
+    case 4:
+        return e->x3;
+    case 5:
+        return e->tip_l;
+    case 6:
+        return e->tip_r;
+    case 7:
+        return e->ground_slope;
+    default:
+        return 0.0f;
     }
 }
 
