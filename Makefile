@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup test test-vcan sim bench lint vcan soak robust faults clean
+.PHONY: setup test test-vcan sim bench lint vcan soak robust faults ident-sweep clean
 
 setup: $(STAMP)
 
@@ -51,6 +51,11 @@ vcan:
 
 robust: setup
 	$(VPY) -m host_tools.sim.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+
+# Bench identification on every machine (lab, field, field24, compact15) and seeds 1-3, through the real
+# drivers, with the verdict and NRCDC on the identified calibration (issue 17); about 15 min on 2 cores.
+ident-sweep: setup
+	$(VPY) -m host_tools.bench.ident_sweep --seeds $${SEEDS:-1-3} --json out/ident_sweep.json
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json

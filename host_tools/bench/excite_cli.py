@@ -40,10 +40,17 @@ def plan_args(plan: excite.Plan) -> dict:
 class ExciteSession:
     """State machine run after every tick: wait STANDBY -> arm -> run -> (done | abort) -> safe tail."""
 
-    def __init__(self, core, ops, plan: excite.Plan, arm_timeout_ms: int = 3000, tail_ms: int = 50) -> None:
+    def __init__(self, core, ops, plan: excite.Plan, arm_timeout_ms: int = 3000, tail_ms: int = 50,
+                 extend=None, flush=None) -> None:
         self.core = core
         self.ops = ops  # the seam writer (records operator calls) or the core
         self.plan = plan
+        # extend(plan, elapsed_s, flush) -> a continuation plan or None (host_tools.bench.information); called
+        # between ticks when the excitation ends, while the hold loop holds the boom
+        self.extend = extend
+        self.flush = flush or (lambda: None)
+        self.excited_s = 0.0
+        self.segments = [plan]
         self.state = "wait"
         self.reason = ""
         self.ticks = 0
@@ -96,6 +103,13 @@ class ExciteSession:
             self._stop(why)
             return
         if core.law.done:
+            self.excited_s += self.plan.duration_s
+            nxt = self.extend(self.plan, self.excited_s, self.flush) if self.extend is not None else None
+            if nxt is not None:
+                self.plan = nxt
+                self.segments.append(nxt)
+                self.ops.set_excitation(**plan_args(nxt))
+                return
             self._stop("plan complete", completed=True)
 
     @property
@@ -103,6 +117,10 @@ class ExciteSession:
         if self.state == "wait":
             return 0.0
         return min(1.0, self.core.law.k / max(1, self.core.law.settle + self.core.law.run))
+
+    @property
+    def total_s(self) -> float:
+        return sum(p.total_s for p in self.segments)
 
 
 def _install_sigint(session: ExciteSession):
@@ -119,17 +137,19 @@ def _restore_sigint(old) -> None:
 
 def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, params_path: str | None = None,
             calibration: dict | None = None, progress=None, sigint: bool = True, faults=None,
-            can_name: str = "can.log") -> dict:
-    """Run the plan on the lockstep SIL (still platform, real drivers); returns a summary dict."""
+            can_name: str = "can.log", check=None) -> dict:
+    """Run the plan on the lockstep SIL (still platform, real drivers); returns a summary dict. ``check``
+    (host_tools.bench.information.InformationCheck) may extend the run when the plan's excitation ends."""
     from sim_target import lockstep as L
     cfg = L.RunConfig(scenario, "excite", seed=seed, still=True, log_dir=log_dir, plant_file=params_path,
                       calibration=calibration, faults=faults or {}, log_can_name=can_name)
-    max_ticks = int((plan.total_s + 5.0) * 1000)
     with L.Rig(cfg) as rig:
-        sess = ExciteSession(rig.core, rig.ops, plan)
+        flush = rig.logdir.flush if rig.logdir is not None else None
+        first = getattr(check, "first", plan)   # a probe first (information.ProbeThenCheck), or the plan
+        sess = ExciteSession(rig.core, rig.ops, first, extend=check, flush=flush)
         old = _install_sigint(sess) if sigint else None
         try:
-            while not sess.finished and rig.k < max_ticks:
+            while not sess.finished and rig.k < int((sess.total_s + 5.0) * 1000):
                 rig.step()
                 sess.check(rig.now_us)
                 if progress is not None and rig.k % 500 == 0:
@@ -142,8 +162,15 @@ def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, param
                 rig.step()
         summary = {"target": f"sil:{scenario}", "seed": seed, "completed": sess.completed, "reason": sess.reason,
                    "ticks": rig.k, "valve_enable": bool(rig.side.valve.enable), "valve_u_v": rig.side.valve.u_v,
-                   "mode": Mode(rig.core.telemetry.mode).name}
-        rig.logdir.meta.update({"excite": {**summary, "plan": dataclasses.asdict(plan)}})
+                   "mode": Mode(rig.core.telemetry.mode).name, "excited_s": sess.excited_s,
+                   "segments": len(sess.segments)}
+        if check is not None:
+            inner = getattr(check, "check", check)
+            summary["information"] = inner.history if inner is not None else []
+            if getattr(check, "probe", None):
+                summary["probe"] = check.probe
+        rig.logdir.meta.update({"excite": {**summary, "plan": dataclasses.asdict(plan),
+                                           "extensions": [dataclasses.asdict(p) for p in sess.segments[1:]]}})
     return summary
 
 
@@ -201,9 +228,40 @@ def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, 
     return summary
 
 
-def plan_from_args(args) -> excite.Plan:
-    from host_tools.bench import sil_ident
-    base = sil_ident.default_plan(args.sil or "lab", args.seed, duration_s=args.duration)
+def machine_plan(scenario: str | None, seed: int, duration_s: float, params_path: str | None = None,
+                 calibration: dict | None = None, valve_hz: float | None = None):
+    """(plan, design or None): sized from the machine's calibration (host_tools.bench.design) for a plant file
+    or a calibration; the shipped SIL scenarios keep the plans they were commissioned with
+    (sil_ident.default_plan), which their identification tests were measured on."""
+    from host_tools.bench import design, sil_ident
+    if calibration is None and params_path is None:
+        return sil_ident.default_plan(scenario or "lab", seed, duration_s=duration_s), None
+    if calibration is None:
+        from firmware.params import defaults
+        from sim_target.params import load_plant, nominal_calibration
+        ps = load_plant(params_path)
+        calibration = {**defaults(), **nominal_calibration(ps.nominal)}
+        valve_hz = valve_hz or ps.nominal["spool_freq_hz"]   # the valve's data sheet
+    d = design.design_plan(calibration, valve_hz=valve_hz, duration_s=duration_s, seed=seed)
+    return d.plan, d
+
+
+def sil_checks(log_dir: str, plan: excite.Plan, des, calibration: dict | None, check_s: float, target_ci: float,
+               echo=None):
+    """The SIL run's extend hook: a probe when the plan was sized from the calibration (its amplitude is a
+    linear prediction), then the information check when ``check_s`` > 0 (host_tools.bench.information)."""
+    from host_tools.bench import design, information
+    path = information.seam_path(log_dir)
+    check = information.InformationCheck(path, target_ci, check_s, echo=echo) if check_s > 0 else None
+    if des is None:
+        return check
+    return information.ProbeThenCheck(path, plan, calibration or {}, design.JOINT_RATE_TARGET_RAD_S, check, echo)
+
+
+def plan_from_args(args, calibration: dict | None = None):
+    """(plan, design or None) from the command line: the machine's plan, then any explicit overrides."""
+    base, des = machine_plan(args.sil, args.seed, args.duration, args.params, calibration,
+                             getattr(args, "valve_hz", None))
     kw = {}
     if args.kind:
         kw["kind"] = args.kind
@@ -215,7 +273,7 @@ def plan_from_args(args) -> excite.Plan:
         kw["steps_rad"] = tuple(float(s) * DEG for s in args.steps_deg.split(","))
     if args.limit_deg is not None:
         kw["angle_limit_rad"] = args.limit_deg * DEG
-    return dataclasses.replace(base, **kw)
+    return dataclasses.replace(base, **kw), des
 
 
 def describe(plan: excite.Plan, target: str) -> str:
@@ -228,19 +286,6 @@ def describe(plan: excite.Plan, target: str) -> str:
 
 def cmd_excite(args: argparse.Namespace) -> int:
     from host_tools.bench.progress import Progress
-    try:
-        plan = plan_from_args(args)
-    except excite.ExciteError as e:
-        print(f"boom-bench excite: {e}", file=sys.stderr)
-        return 2
-    if not args.sil and not (args.can and args.serial):
-        print("boom-bench excite: give --sil SCENARIO or both --can CONFIG and --serial PORT", file=sys.stderr)
-        return 2
-    target = f"SIL {args.sil}" if args.sil else f"bus {args.can}, IMU {args.serial}"
-    print(describe(plan, target))
-    if not args.arm:
-        print("not armed: nothing was sent. Add --arm to run it (the valve will move).", file=sys.stderr)
-        return 2
     cal = None
     if args.calibration:
         from firmware import calibration
@@ -249,10 +294,33 @@ def cmd_excite(args: argparse.Namespace) -> int:
         except calibration.CalibrationError as e:
             print(f"boom-bench excite: {e}", file=sys.stderr)
             return 2
+    try:
+        plan, des = plan_from_args(args, cal)
+    except excite.ExciteError as e:
+        print(f"boom-bench excite: {e}", file=sys.stderr)
+        return 2
+    if not args.sil and not (args.can and args.serial) and not args.dry_run:
+        print("boom-bench excite: give --sil SCENARIO or both --can CONFIG and --serial PORT", file=sys.stderr)
+        return 2
+    target = f"SIL {args.sil}" if args.sil else (f"bus {args.can}, IMU {args.serial}" if args.can else "(dry run)")
+    if des is not None:
+        print(des.describe())
+    print(describe(plan, target))
+    check = None
+    if args.check_s > 0:
+        print(f"information check: when the excitation ends, identify from the recording; extend the run up to "
+              f"{args.check_s:g} s in all until theta4..6 and I_P are within +-{100 * args.target_ci:g} % (95 %)"
+              + ("" if args.sil else " (on a bus: after the run, as advice: the 1 kHz loop cannot wait)"))
+    if args.dry_run:
+        return 0
+    if not args.arm:
+        print("not armed: nothing was sent. Add --arm to run it (the valve will move).", file=sys.stderr)
+        return 2
     with Progress("excite") as bar:
         if args.sil:
+            check = sil_checks(args.log_dir, plan, des, cal, args.check_s, args.target_ci)
             summary = run_sil(args.sil, plan, args.log_dir, seed=args.seed, params_path=args.params,
-                              calibration=cal, progress=bar, can_name=can_name(args.can_format))
+                              calibration=cal, progress=bar, can_name=can_name(args.can_format), check=check)
         else:
             if cal is None:
                 print("boom-bench excite: a real bus needs --calibration FILE (geometry for the joint angle)",
@@ -276,6 +344,13 @@ def register(subparsers) -> None:
     p.add_argument("--can", metavar="CONFIG", help="python-can config string, e.g. interface=socketcan,channel=can0")
     p.add_argument("--serial", metavar="PORT", help="IMU serial port (pyserial URL)")
     p.add_argument("--arm", action="store_true", help="really move the valve (without it: print the plan, exit 2)")
+    p.add_argument("--dry-run", action="store_true", help="print the plan sized for the machine and exit 0")
+    p.add_argument("--valve-hz", type=float, help="the valve's bandwidth (-90 deg), Hz, from its data sheet (sizes "
+                   "the PRBS clock; default: the plant file's, else 10 Hz)")
+    p.add_argument("--check-s", type=float, default=0.0, metavar="S",
+                   help="information check: extend the run up to S seconds in all until theta4..6 and I_P are "
+                        "within --target-ci (SIL; 0: off, the default)")
+    p.add_argument("--target-ci", type=float, default=0.05, help="target relative 95 %% interval (default 0.05)")
     p.add_argument("--log-dir", default="excite-log", metavar="DIR")
     p.add_argument("--can-format", choices=tuple(CAN_FORMATS), default="log",
                    help="CAN log format: candump text (log, default), Vector ASC or BLF")

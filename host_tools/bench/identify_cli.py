@@ -24,6 +24,7 @@ import tempfile
 import numpy as np
 
 from host_tools.bench import identify as ident
+from host_tools.bench.ident.verdict import verdict
 
 
 def calibration_from(base: dict[str, float], res: ident.Identification, levant_safety: float = 2.0) -> tuple[dict, dict]:
@@ -148,25 +149,32 @@ def sil_zero_pressures(scenario: str, seed: int, log_dir: str, params_path: str 
 
 
 def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None = None,
-               duration_s: float = 60.0, progress: bool = True, zero_pressures: bool = True) -> dict:
+               duration_s: float = 60.0, progress: bool = True, zero_pressures: bool = True,
+               check_s: float = 0.0, target_ci: float = 0.05) -> dict:
     """The bench sequence on the lockstep SIL (still platform, real drivers): ``boom-bench zero --pump-off``
     (pressure offsets into the calibration, as one does before identifying: a 0.2 MPa offset is 2 % on
-    theta4 through sqrt(Ps - P)), then ``boom-bench excite`` with the identification plan into ``log_dir``."""
+    theta4 through sqrt(Ps - P)), then ``boom-bench excite`` with the identification plan into ``log_dir``
+    (the machine's plan: ``excite_cli.machine_plan``). ``check_s`` > 0: the information check extends the run
+    up to that many seconds of excitation (host_tools.bench.information)."""
     from firmware.params import defaults
     from host_tools.bench import excite_cli as bench_excite
-    from host_tools.bench import sil_ident
     from host_tools.bench.progress import Progress
     from sim_target.params import load_plant, nominal_calibration
-    plan = sil_ident.default_plan(scenario, seed, duration_s=duration_s)
+    plan, des = bench_excite.machine_plan(scenario, seed, duration_s, params_path)
+    if des is not None and progress:
+        print(des.describe(), file=sys.stderr)
     cal = None
     offsets: dict[str, float] = {}
     if zero_pressures:
         offsets = sil_zero_pressures(scenario, seed, os.path.join(log_dir, "zero"), params_path)
         cal = {**defaults(), **nominal_calibration(load_plant(params_path or scenario).nominal), **offsets}
+    check = bench_excite.sil_checks(log_dir, plan, des, cal, check_s, target_ci,
+                                    echo=None if progress else (lambda s: None))
     with Progress("sil excite", enabled=None if progress else False) as bar:
         out = bench_excite.run_sil(scenario, plan, log_dir, seed=seed, params_path=params_path, calibration=cal,
-                                   progress=bar)
+                                   progress=bar, check=check)
     out["pressure_offsets_pa"] = offsets
+    out["plan"] = plan
     return out
 
 
@@ -178,7 +186,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if args.sil:
         from sim_target.params import load_plant
         log_dir = args.log_dir or tempfile.mkdtemp(prefix="boom-identify-")
-        summary = sil_excite(args.scenario, args.seed, log_dir, args.params, args.duration)
+        summary = sil_excite(args.scenario, args.seed, log_dir, args.params, args.duration,
+                             check_s=args.max_duration, target_ci=args.target_ci)
         if not summary["completed"]:
             raise ident.IdentificationError(f"SIL excitation aborted: {summary['reason']} (log in {log_dir})")
         rec, base = recording_from_seam(os.path.join(log_dir, "seam.bin"))
@@ -200,9 +209,18 @@ def cmd_identify(args: argparse.Namespace) -> int:
     doc = res.to_json(truth)
     cal, rep = calibration_from(base, res)
     doc["calibration"] = rep
-    if args.out:
-        calibration.save(args.out, cal, comment=f"identified by boom-bench identify from {rec.source}")
+    v = verdict(res, args.target_ci, rec.duration_s)
+    doc["verdict"] = v.to_json()
+    if args.sil:
+        doc["excite"] = {k: summary[k] for k in ("excited_s", "segments", "information", "probe") if k in summary}
+    refused = None
+    if args.out and (v.usable or args.write_unusable):
+        calibration.save(args.out, cal, comment=f"identified by boom-bench identify from {rec.source}"
+                         + ("" if v.usable else "; NOT USABLE (written with --write-unusable): "
+                            + "; ".join(f"{k} {w}" for k, w in v.weak.items())))
         doc["calibration"]["path"] = args.out
+    elif args.out:
+        refused = args.out
     print(f"{'param':10s} {'value':>12s} {'ci95 lo':>12s} {'ci95 hi':>12s}" + ("  true" if truth else ""))
     for name, p in doc["params"].items():
         line = f"{name:10s} {p['value']:12.5g} {p['ci95'][0]:12.5g} {p['ci95'][1]:12.5g}"
@@ -212,12 +230,20 @@ def cmd_identify(args: argparse.Namespace) -> int:
     print(f"fit R^2: x2 {res.mech.r2:.5f}, x3 {res.hyd.r2:.5f}; cond {res.mech.cond:.3g}, {res.hyd.cond:.3g}; "
           f"Levant L1 {rep['ftdo_l1']:.3g}, L2 {rep['ftdo_l2']:.3g}; eq. 29 min eig {rep['eq29_lambda_min']:.3g}")
     print(nuisance_line(res.options))
+    for line in v.lines(args.target_ci):
+        print(line)
     if args.report:
         from host_tools.report import write_identify_report
         print(f"boom-bench identify: wrote {write_identify_report(res, args.report, base, truth)}", file=sys.stderr)
     if args.json:
         from host_tools.bench.cli import write_json
         write_json(doc, args.json)
+    if refused:
+        print(f"boom-bench identify: calibration not written to {refused}: not usable ("
+              + "; ".join(f"{k} {w}" for k, w in {**v.weak, **v.edges}.items())
+              + "). " + ("Would help: " + "; ".join(v.advice) if v.advice else "")
+              + " (--write-unusable writes it anyway)", file=sys.stderr)
+        return 5
     return 0
 
 
@@ -259,7 +285,14 @@ def register(subparsers) -> None:
     p.add_argument("--dead-volume-cm3", type=float, default=None, metavar="CM3",
                    help="a measured correction to both chamber volumes against the data sheet, cm^3 (default: "
                         "profiled from the recording)")
-    p.add_argument("--out", metavar="FILE", help="write the identified calibration TOML here")
+    p.add_argument("--out", metavar="FILE", help="write the identified calibration TOML here (only if it is usable: "
+                   "exit 5 and nothing written otherwise)")
+    p.add_argument("--write-unusable", action="store_true", help="write --out even when the verdict is not usable")
+    p.add_argument("--target-ci", type=float, default=0.05,
+                   help="target relative 95 %% interval on theta4..6 and I_P (default 0.05)")
+    p.add_argument("--max-duration", type=float, default=180.0, metavar="S",
+                   help="with --sil: the information check may extend the run up to S s of excitation (default "
+                        "180; 0: no check)")
     p.add_argument("--save-signals", metavar="DIR", help="also write the recording as DIR/signals.npz")
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--report", metavar="DIR", help="write report.md with plots (fits, residual spectra, estimates, "

@@ -61,6 +61,10 @@ class Estimate:
     value: float
     std: float
     unit: str = ""
+    # what the std is made of (name -> std): "regression" (the fit's own, shrinks as 1/sqrt(run length)),
+    # each profiled nuisance ("dead_volume_add_m3", "imu_delay_s", "coulomb_eps_rad_s") and
+    # "coulomb_prefilter" (model structure); the verdict names the largest (host_tools.bench.ident.verdict)
+    parts: dict[str, float] = field(default_factory=dict)
 
     @property
     def ci95(self) -> tuple[float, float]:
@@ -109,6 +113,8 @@ class Identification:
         params = {}
         for name, e in self.estimates.items():
             d: dict = {"value": e.value, "ci95": list(e.ci95), "std": e.std, "unit": e.unit}
+            if e.parts:
+                d["std_parts"] = dict(e.parts)
             if truth is not None and name in truth:
                 d["true"] = float(truth[name])
             params[name] = d
@@ -176,6 +182,10 @@ class Options:
     min_u_rms_v: float = 0.05      # V
     use_spool: bool = True
     p_min_pa: float = 0.3e6        # samples with a chamber below this (cavitation) are not used
+    # samples with a chamber within this fraction of Ps - Pr of the supply are not used either: there the
+    # orifice's pressure drop vanishes and its flow leaves the turbulent sqrt law of eq. 8-9 (laminar
+    # transition, overrunning); a 15 m set driven to 0.9 Ps put theta4 11 % high with a 3 % interval
+    p_supply_margin: float = 0.05
     sf_slope: float = SF_SLOPE
     imu_delay_s: float | None = None        # None: chosen by profile least squares
     # correction to both chamber volumes (fittings, hoses) against the data sheet. None: profiled (the
@@ -285,14 +295,16 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
     idx = np.arange(sl.start, sl.stop, step)
     # drop samples near cavitation (the chamber equation does not hold at the pressure floor), widened by
     # the filter's impulse-response length
-    bad = (prep.p_a_pa < opts.p_min_pa) | (prep.p_b_pa < opts.p_min_pa)
+    p_hi = g["ps_pa"] - opts.p_supply_margin * (g["ps_pa"] - g["pr_pa"])
+    bad = (prep.p_a_pa < opts.p_min_pa) | (prep.p_b_pa < opts.p_min_pa) | (prep.p_a_pa > p_hi) | (prep.p_b_pa > p_hi)
     if np.any(bad):
         w = int(round(fs / fc))
         bad = np.convolve(bad.astype(float), np.ones(2 * w + 1), mode="same") > 0
         idx = idx[~bad[idx]]
     if idx.size < 20 * len(CHANNELS):
         raise NotExcitingError(f"only {idx.size} usable samples after removing cavitation (pressure < "
-                               f"{opts.p_min_pa / 1e6:.2f} MPa) and the ends; reduce the --amplitude")
+                               f"{opts.p_min_pa / 1e6:.2f} MPa), near the supply (> {p_hi / 1e6:.2f} MPa) and the ends; reduce "
+                               "the --amplitude")
     fs_reg = fs / step
     one = np.ones(idx.size)
 

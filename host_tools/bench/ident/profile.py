@@ -201,14 +201,25 @@ def identify(rec: Recording, calib: Mapping[str, float], opts: Options | None = 
                                                                 dead_volume_add_m3=dv, coulomb_prefilter_k=k))
            for k in COULOMB_PREFILTER_SPREAD]
     for e in best.estimates.values():
-        extra = 0.0
-        for sigma, lo, hi, hh in spreads.values():
+        parts = {"regression": e.std}
+        for key, (sigma, lo, hi, hh) in spreads.items():
             slope = (hi.estimates[e.name].value - lo.estimates[e.name].value) / (2 * hh)
-            extra += (slope * sigma) ** 2
+            parts[key] = abs(slope * sigma)
         vals = [e.value] + [a.estimates[e.name].value for a in alt]
-        extra += (0.5 * (max(vals) - min(vals))) ** 2
-        e.std = math.sqrt(e.std ** 2 + extra)
+        parts["coulomb_prefilter"] = 0.5 * (max(vals) - min(vals))
+        e.parts = parts
+        e.std = math.sqrt(sum(v * v for v in parts.values()))
     best.options["dead_volume_note"] = dv_note
+    edges = {}
+    if opts.imu_delay_s is None and (dly <= IMU_DELAY_GRID_S[0] or dly >= IMU_DELAY_GRID_S[-1]):
+        edges["imu_delay_s"] = (f"IMU delay {dly * 1e3:.1f} ms is on the edge of its grid "
+                                f"({IMU_DELAY_GRID_S[0] * 1e3:.0f}..{IMU_DELAY_GRID_S[-1] * 1e3:.0f} ms)")
+    if opts.coulomb_eps_rad_s is None and eps >= COULOMB_EPS_GRID_RAD_S[-1]:
+        edges["coulomb_eps_rad_s"] = (f"friction eps {eps * 1e3:.1f} mrad/s is on the upper edge of its grid "
+                                      "(the friction is smoother than the model allows)")
+    if dv_note != "profiled" and dv_note != "given":
+        edges["dead_volume_add_m3"] = ("dead-volume profile: " + dv_note)
+    best.options["grid_edges"] = edges
     if profile:
         best.options["dead_volume_profile"] = profile
     best.options["nuisance_std"] = {k: v[0] for k, v in spreads.items()}
