@@ -255,7 +255,8 @@ def sil_checks(log_dir: str, plan: excite.Plan, des, calibration: dict | None, c
     check = information.InformationCheck(path, target_ci, check_s, echo=echo) if check_s > 0 else None
     if des is None:
         return check
-    return information.ProbeThenCheck(path, plan, calibration or {}, design.JOINT_RATE_TARGET_RAD_S, check, echo)
+    return information.ProbeThenCheck(path, plan, calibration or {}, design.JOINT_RATE_TARGET_RAD_S, check, echo,
+                                      usable_rad=des.usable_rad)
 
 
 def plan_from_args(args, calibration: dict | None = None):

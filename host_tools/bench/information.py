@@ -77,6 +77,7 @@ def seam_path(log_dir: str) -> str:
 
 
 PROBE_S = 10.0
+Z99 = 2.576
 PROBE_SCALE = (0.25, 4.0)     # the probe rescales the amplitude at most this much either way
 PRESSURE_MARGIN = 0.10        # of Ps - Pr at each end: the band the rescaled run's 1..99 % pressures may use
 
@@ -93,9 +94,10 @@ class ProbeThenCheck:
     the main plan runs (no settle), then the information check (``check``) may extend it."""
 
     def __init__(self, seam_path: str, main: excite.Plan, calib: dict, rate_target_rad_s: float,
-                 check: InformationCheck | None = None, echo=None) -> None:
+                 check: InformationCheck | None = None, echo=None, usable_rad: float | None = None) -> None:
         self.seam_path = seam_path
         self.main = main
+        self.usable_rad = usable_rad   # the design's usable joint range (the staircase is resized with it)
         self.calib = calib
         self.rate_target = rate_target_rad_s
         self.check = check
@@ -116,11 +118,22 @@ class ProbeThenCheck:
         k = rescale(self.probe, self.calib, self.rate_target, plan.amplitude_v, plan.u_limit_v)
         amp = round(plan.amplitude_v * k["factor"], 3)
         self.probe.update(k, amplitude_v=amp)
+        # the staircase and the abort limit for the rescaled excursion (measured, times the factor)
+        sz = self.probe["z_std"] * k["factor"]
+        kw = {}
+        if self.usable_rad:
+            step = max(0.5 * self.usable_rad - Z99 * sz, 0.0)
+            steps = (0.0, step, -step, 0.0) if step > 0.005 else (0.0,)
+            kw = {"steps_rad": tuple(round(x, 4) for x in steps),
+                  "angle_limit_rad": round(min(max(1.3 * step, step + 5.0 * sz + 0.01), 0.2), 4)}
+        out = dataclasses.replace(self.main, amplitude_v=amp, settle_s=0.0, **kw)
         self.echo(f"probe ({PROBE_S:g} s at {plan.amplitude_v:.2f} V): joint rate RMS {self.probe['zd_rms']:.3f} "
-                  f"rad/s, pressures A {self.probe['pa'][0] / 1e6:.2f}..{self.probe['pa'][1] / 1e6:.2f}, "
-                  f"B {self.probe['pb'][0] / 1e6:.2f}..{self.probe['pb'][1] / 1e6:.2f} MPa (1..99 %); amplitude "
-                  f"x{k['factor']:.2f} -> {amp:.2f} V (bound by {k['binding']})")
-        return dataclasses.replace(self.main, amplitude_v=amp, settle_s=0.0)
+                  f"rad/s, excursion RMS {math.degrees(self.probe['z_std']):.2f} deg, pressures A "
+                  f"{self.probe['pa'][0] / 1e6:.2f}..{self.probe['pa'][2] / 1e6:.2f}, B {self.probe['pb'][0] / 1e6:.2f}.."
+                  f"{self.probe['pb'][2] / 1e6:.2f} MPa (1..99 %); amplitude x{k['factor']:.2f} -> {amp:.2f} V (bound "
+                  f"by {k['binding']}); hold offsets +-{math.degrees(max(out.steps_rad)):.2f} deg, abort beyond "
+                  f"+-{math.degrees(out.angle_limit_rad):.2f} deg")
+        return out
 
 
 def measure_probe(seam: str, calib: dict) -> dict:
@@ -138,7 +151,7 @@ def measure_probe(seam: str, calib: dict) -> dict:
     sl = slice(int(1.0 * fs), None)      # the first second: the excitation's taper in
     pa = rec.p_a_pa - float(base.get("p_a_offset_pa", 0.0))
     pb = rec.p_b_pa - float(base.get("p_b_offset_pa", 0.0))
-    return {"zd_rms": float(np.std(zd[sl])), "pa": tuple(float(x) for x in np.percentile(pa[sl], [1, 50, 99])),
+    return {"zd_rms": float(np.std(zd[sl])), "z_std": float(np.std(z[sl])), "pa": tuple(float(x) for x in np.percentile(pa[sl], [1, 50, 99])),
             "pb": tuple(float(x) for x in np.percentile(pb[sl], [1, 50, 99])), "ps_pa": g["ps_pa"], "pr_pa": g["pr_pa"]}
 
 

@@ -1,0 +1,72 @@
+"""Bench identification on two machines unlike the shipped ones (issue 17), through the path a user runs:
+``boom-bench identify --sil --params FILE`` (pump-off zero, excite with the plan sized from the data sheet,
+the probe and the information check, identify from the log alone, the verdict, ``--out`` only if usable).
+
+field24: the 24 m trailed set (50 mm bore, 6.5 Hz valve, 250 cm^3 hoses, +15 % dead volume in the truth);
+compact15: a 15 m compact suspension (other linkage, 32 mm bore, 35 Hz valve, 16 MPa, +40 % dead volume).
+One seed each here (the suite stays fast); seeds 1-3 of every machine: ``make ident-sweep``.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+
+import pytest
+
+from host_tools.bench import ident_sweep
+
+CASES = [("field24", 1), ("compact15", 2)]
+_CACHE: dict = {}
+
+
+def _runs(tmp):
+    if not _CACHE:
+        ctx = mp.get_context("fork")
+        with ctx.Pool(2) as pool:
+            rows = pool.map(ident_sweep.identify_one, [(m, s, tmp) for m, s in CASES])
+            pool.close()
+            pool.join()
+        _CACHE.update({(r["machine"], r["seed"]): r for r in rows})
+    return _CACHE
+
+
+@pytest.fixture(scope="module")
+def tmp(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("machines"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("machine,seed", CASES)
+def test_identified_within_5_percent_with_tight_intervals(machine, seed, tmp):
+    r = _runs(tmp)[(machine, seed)]
+    assert r["rc"] == 0 and r["usable"], r
+    for k in ("theta4", "theta5", "theta6", "i_p_kgm2"):
+        assert abs(r["err_pct"][k]) <= 5.0, (k, r["err_pct"])
+    for k in ("theta4", "theta5"):
+        assert r["ci_pct"][k] <= 10.0, (k, r["ci_pct"])
+    # the written calibration is the one the verdict judged
+    assert r["calibration"] and os.path.getsize(r["calibration"]) > 0
+
+
+@pytest.mark.slow
+def test_the_run_was_sized_and_checked(tmp):
+    r = _runs(tmp)[("field24", 1)]
+    doc = json.load(open(os.path.join(tmp, "field24-1", "identify.json"), encoding="utf-8"))
+    probe = doc["excite"]["probe"]
+    assert probe["factor"] != 1.0 and probe["amplitude_v"] > 0     # the probe rescaled the designed amplitude
+    info = doc["excite"]["information"]
+    assert info and "usable" in info[-1]                          # the information check ran on the recording
+    assert r["excited_s"] >= 60.0
+
+
+@pytest.mark.slow
+def test_nrcdc_on_the_identified_calibration_within_1p2_of_true(tmp):
+    r = _runs(tmp)[("field24", 1)]
+    ctx = mp.get_context("fork")
+    with ctx.Pool(2) as pool:
+        me_id, me_true = pool.map(ident_sweep.nrcdc_me, [("field24", r["calibration"]), ("field24", "truth")])
+        pool.close()
+        pool.join()
+    assert me_id <= 1.2 * me_true, (me_id, me_true)
