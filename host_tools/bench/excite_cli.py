@@ -329,6 +329,13 @@ def cmd_excite(args: argparse.Namespace) -> int:
                 return 2
             summary = run_bus(args.can, args.serial, plan, args.log_dir, cal, progress=bar,
                               can_name=can_name(args.can_format))
+            if args.check_s > 0 and summary["completed"]:
+                # after the run (the 1 kHz loop could not wait): the verdict and its advice, no extension
+                from host_tools.bench.information import InformationCheck, seam_path
+                chk = InformationCheck(seam_path(args.log_dir), args.target_ci, max_total_s=0.0,
+                                       calibration=cal)
+                chk(plan, plan.duration_s, lambda: None)
+                summary["information"] = chk.history
     print(f"{'completed' if summary['completed'] else 'ABORTED'}: {summary['reason']}; "
           f"log in {args.log_dir}; final mode {summary['mode']}")
     if args.json:

@@ -78,11 +78,15 @@ added in quadrature. In the SIL (tests/test_identify_sil.py, lab and field, seed
 interval then contains its true value; the lab's theta2, theta3 and kappa intervals are wide (+-50..150 %)
 because the stiff lab mount barely lets the pendulum move on a still platform: they are honest, not tight.
 
-Refusal
--------
+Refusal and verdict
+-------------------
 The data is refused (:class:`NotExcitingError`) if either regressor matrix, with its columns scaled to
 unit RMS, has a condition number above ``cond_max`` (the message names the most collinear columns), or
-if the joint rate or the valve command barely moved.
+if the joint rate or the valve command barely moved. Samples with a chamber near cavitation or within 5 %
+of the supply are not used (the orifice law of eq. 8-9 does not hold there). Each estimate keeps the
+parts of its std (``Estimate.parts``: regression, each nuisance, the Coulomb pre-filter spread); the
+verdict (``host_tools.bench.ident.verdict``) judges the law's parameters against a target interval and
+names the measurement that would help.
 
 Where the code is
 -----------------
