@@ -38,6 +38,7 @@ def tmp(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)   # the first test runs both machines (about 2 min on an idle 2-core box)
 @pytest.mark.parametrize("machine,seed", CASES)
 def test_identified_within_5_percent_with_tight_intervals(machine, seed, tmp):
     r = _runs(tmp)[(machine, seed)]

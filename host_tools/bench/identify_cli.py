@@ -175,6 +175,8 @@ def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None =
                                    progress=bar, check=check)
     out["pressure_offsets_pa"] = offsets
     out["plan"] = plan
+    inner = getattr(check, "check", check)
+    out["last_check"] = inner.last if inner is not None else None   # (Identification, Verdict, duration_s)
     return out
 
 
@@ -205,7 +207,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
         np.savez(os.path.join(args.save_signals, "signals.npz"),
                  **{k: getattr(rec, k) for k in ("t_s", *ident.CHANNELS)}, **({"spool": rec.spool} if rec.spool is not None else {}))
     dv = None if args.dead_volume_cm3 is None else args.dead_volume_cm3 * 1e-6
-    res = ident.identify(rec, base, ident.Options(progress=True, fc_hz=args.fc, dead_volume_add_m3=dv))
+    last = summary.get("last_check") if args.sil else None
+    if last is not None and args.fc is None and dv is None and abs(last[2] - rec.duration_s) < 0.01:
+        # the information check identified this very log (flushed when the excitation ended; the disarm
+        # adds at most a tick or two): the same default options, so its result is the answer
+        res = last[0]
+    else:
+        res = ident.identify(rec, base, ident.Options(progress=True, fc_hz=args.fc, dead_volume_add_m3=dv))
     doc = res.to_json(truth)
     cal, rep = calibration_from(base, res)
     doc["calibration"] = rep

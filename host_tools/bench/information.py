@@ -52,7 +52,7 @@ class InformationCheck:
             self.history.append({"elapsed_s": elapsed_s, "error": str(e)})
             return None
         v = verdict(res, self.target, rec.duration_s)
-        self.last = (res, v)
+        self.last = (res, v, rec.duration_s)
         self.history.append({"elapsed_s": elapsed_s, **v.to_json()})
         self.echo(f"information check after {elapsed_s:.0f} s of excitation:")
         for line in v.lines(self.target):
