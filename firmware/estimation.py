@@ -46,7 +46,7 @@ class Estimator:
 
     __slots__ = (
         # parameters (derived once in configure)
-        "lk", "a1", "a2", "v01", "v02", "ps", "pr",
+        "lk", "smax", "a1", "a2", "v01", "v02", "ps", "pr",
         "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span",
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
@@ -76,6 +76,7 @@ class Estimator:
     def configure(self, p: dict[str, float]) -> None:
         """Derived constants (only when parameters change)."""
         self.lk = Linkage.from_params(p)
+        self.smax = p["stroke_max_m"]
         self.a1 = p["a1_m2"]
         self.a2 = p["a2_m2"]
         self.v01 = p["v01_m3"]
@@ -94,20 +95,21 @@ class Estimator:
         self.primed = False
 
     def kinematics(self, stroke: float) -> None:
-        """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke (firmware.linkage)."""
-        lk = self.lk
-        l2 = lk.l2_m(stroke)
-        self.l2 = l2
-        self.x_l = l2 - lk.l20_m
-        ang = lk.angle_rad(l2)  # zeta + zeta0
-        self.zeta = ang - lk.zeta0_rad
-        g1 = lk.g1_m_rad(math.sin(ang), l2)  # eq. 5 (= dl2/dzeta)
-        self.g1 = g1
-        self.dg1 = lk.dg1_m(math.cos(ang), g1, l2)  # d g1 / d zeta
+        """eq. 1 (corrected #1) and eq. 5 with dg1/dzeta: zeta, g1, dg1 from the stroke (firmware.linkage).
+
+        The stroke is clamped to the usable 0 .. stroke_max_m (a reading beyond it is the supervisor's
+        stroke range fault): with the linkage checked at load (params.check_linkage), l2 > 0 and
+        g1 >= its end-of-stroke value > 0, so the divisions here and by g1 downstream are bounded.
+        """
+        smax = self.smax
+        stroke = 0.0 if stroke < 0.0 else (smax if stroke > smax else stroke)
+        self.lk.joint_into(stroke, self)  # l2, x_l, zeta, g1 (eq. 5, = dl2/dzeta), dg1 = d g1 / d zeta
 
     def update(self, inp: Inputs) -> None:
         """One estimation step from the latest samples (eq. 1-3, 5, 12, 13)."""
         stroke = inp.stroke_m.value
+        smax = self.smax
+        stroke = 0.0 if stroke < 0.0 else (smax if stroke > smax else stroke)  # see kinematics()
         if not self.primed:
             self.svf_l2.reset(self.lk.l2_m(stroke))
             self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)
