@@ -94,14 +94,6 @@ def main(argv=None) -> int:
         return 2
     tmp = tempfile.mkdtemp(prefix="ident-sweep-")
     rows = pool_map(identify_one, [(m, s, tmp) for m in machines for s in seeds])
-    me_jobs = []
-    for r in rows:
-        if r["seed"] == seeds[0] and r["calibration"]:
-            me_jobs += [(r["machine"], r["calibration"]), (r["machine"], "truth")]
-    mes = pool_map(nrcdc_me, me_jobs) if me_jobs else []
-    me = {}
-    for (m, which), v in zip(me_jobs, mes):
-        me.setdefault(m, {})["identified" if which != "truth" else "truth"] = v
     print(f"{'machine':10s} {'seed':>4s} {'usable':>6s} {'run s':>5s}  " + "  ".join(f"{k:>16s}" for k in LAW))
     for r in rows:
         if "err_pct" not in r:
@@ -114,6 +106,15 @@ def main(argv=None) -> int:
                 print(f"{'':17s}weak {line[0]}: {line[1]}")
             for adv in r["verdict"]["advice"]:
                 print(f"{'':17s}would help: {adv}")
+    sys.stdout.flush()
+    me_jobs = []
+    for r in rows:
+        if r["seed"] == seeds[0] and r["calibration"]:
+            me_jobs += [(r["machine"], r["calibration"]), (r["machine"], "truth")]
+    mes = pool_map(nrcdc_me, me_jobs) if me_jobs else []
+    me = {}
+    for (m, which), v in zip(me_jobs, mes):
+        me.setdefault(m, {})["identified" if which != "truth" else "truth"] = v
     for m, d in me.items():
         if "identified" in d and "truth" in d:
             print(f"NRCDC Me {m}: identified {d['identified']:.4f} deg, truth {d['truth']:.4f} deg "
