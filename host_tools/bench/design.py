@@ -46,6 +46,7 @@ Z99 = 2.576  # two-sided 99 %: the pressure and excursion bounds are on this man
 HOLD_BANDWIDTH_RAD_S = 2 * math.pi * 0.25
 STROKE_MARGIN = 0.10      # of the stroke, at each end: the end-stop cushions and the staircase's overshoot
 AMPLITUDE_MAX = 0.4       # of u_max_v: the valve's linear range
+TIP_MARGIN_M = 0.10       # above tip_min_m at the largest tilt (the pendulum swings a little on top of zeta)
 DEFAULT_VALVE_HZ = 10.0   # a proportional valve's -90 deg frequency when the data sheet gives none
 # joint-rate RMS the excitation aims at: 15x the Coulomb smoothing width the profile tries (2e-3 rad/s), so
 # the friction reversals are short, and well above the stroke-derived rate noise (about 1e-3 rad/s RMS
@@ -95,8 +96,11 @@ def _hold_pressures(a1: float, a2: float, ps: float, pr: float) -> tuple[float, 
 
 
 def design_plan(calib: Mapping[str, float], valve_hz: float | None = None, duration_s: float = 60.0,
-                seed: int = 1, kind: str = "prbs", rate_limit_rad_s: float = 0.5) -> Design:
-    """The identification plan for this calibration (see the module doc for each choice)."""
+                seed: int = 1, kind: str = "prbs", rate_limit_rad_s: float = 0.5,
+                tip_height_m: float | None = None) -> Design:
+    """The identification plan for this calibration (see the module doc for each choice). ``tip_height_m``:
+    the tips' height above the ground with the boom level; the tilt then stays TIP_MARGIN_M above the
+    calibration's ``tip_min_m`` (the core's BOOM_LIMIT fault), which bounds the hold offsets too."""
     need = ("theta1", "theta2", "theta4", "theta5", "theta6", "i_p_kgm2", "a1_m2", "a2_m2", "v01_m3", "v02_m3",
             "ps_pa", "pr_pa", "u_max_v", "stroke_max_m", "stroke_at_l20_m", "l_pq_m", "l_pr_m", "l20_m")
     missing = [k for k in need if k not in calib]
@@ -132,6 +136,11 @@ def design_plan(calib: Mapping[str, float], valve_hz: float | None = None, durat
     z_lo = lk.zeta_rad(STROKE_MARGIN * smax)
     z_hi = lk.zeta_rad((1.0 - STROKE_MARGIN) * smax)
     usable = max(min(-z_lo, z_hi), 0.0) if z_lo < 0 < z_hi else 0.0
+    if tip_height_m is not None and float(calib.get("half_span_m", 0.0)) > 0:
+        # a long boom at a low boom line touches the ground long before the stroke ends (24 m boom 0.7 m up:
+        # 1.7 deg): the tilt, hence the offsets plus the excursion, stays above tip_min_m + TIP_MARGIN_M
+        room = float(tip_height_m) - float(calib.get("tip_min_m", 0.0)) - TIP_MARGIN_M
+        usable = min(usable, 2.0 * math.asin(min(max(room, 0.0) / float(calib["half_span_m"]), 1.0)))
     if usable < 0.01 or s0 <= 0 or s0 >= smax:
         raise ExciteError(f"cannot size the plan: the usable joint range is {usable:.3f} rad (stroke_at_l20_m "
                           f"{s0} m of stroke_max_m {smax} m); hold the boom near mid-stroke")

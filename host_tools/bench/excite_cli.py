@@ -229,7 +229,8 @@ def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, 
 
 
 def machine_plan(scenario: str | None, seed: int, duration_s: float, params_path: str | None = None,
-                 calibration: dict | None = None, valve_hz: float | None = None):
+                 calibration: dict | None = None, valve_hz: float | None = None,
+                 tip_height_m: float | None = None):
     """(plan, design or None): sized from the machine's calibration (host_tools.bench.design) for a plant file
     or a calibration; the shipped SIL scenarios keep the plans they were commissioned with
     (sil_ident.default_plan), which their identification tests were measured on."""
@@ -242,7 +243,11 @@ def machine_plan(scenario: str | None, seed: int, duration_s: float, params_path
         ps = load_plant(params_path)
         calibration = {**defaults(), **nominal_calibration(ps.nominal)}
         valve_hz = valve_hz or ps.nominal["spool_freq_hz"]   # the valve's data sheet
-    d = design.design_plan(calibration, valve_hz=valve_hz, duration_s=duration_s, seed=seed)
+        # the level boom line above the ground (what --tip-height-m says on a real machine)
+        n = ps.nominal
+        tip_height_m = tip_height_m or (n["pivot_height_m"] - n["pendulum_length_m"] + n["floor_below_axis_m"])
+    d = design.design_plan(calibration, valve_hz=valve_hz, duration_s=duration_s, seed=seed,
+                           tip_height_m=tip_height_m)
     return d.plan, d
 
 
@@ -262,7 +267,7 @@ def sil_checks(log_dir: str, plan: excite.Plan, des, calibration: dict | None, c
 def plan_from_args(args, calibration: dict | None = None):
     """(plan, design or None) from the command line: the machine's plan, then any explicit overrides."""
     base, des = machine_plan(args.sil, args.seed, args.duration, args.params, calibration,
-                             getattr(args, "valve_hz", None))
+                             getattr(args, "valve_hz", None), getattr(args, "tip_height_m", None))
     kw = {}
     if args.kind:
         kw["kind"] = args.kind
@@ -355,6 +360,8 @@ def register(subparsers) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the plan sized for the machine and exit 0")
     p.add_argument("--valve-hz", type=float, help="the valve's bandwidth (-90 deg), Hz, from its data sheet (sizes "
                    "the PRBS clock; default: the plant file's, else 10 Hz)")
+    p.add_argument("--tip-height-m", type=float, help="the tips' height above the ground with the boom level, m "
+                   "(bounds the tilt of the hold offsets by the calibration's tip_min_m)")
     p.add_argument("--check-s", type=float, default=0.0, metavar="S",
                    help="information check: extend the run up to S seconds in all until theta4..6 and I_P are "
                         "within --target-ci (SIL; 0: off, the default)")
