@@ -46,7 +46,8 @@ Z99 = 2.576  # two-sided 99 %: the pressure and excursion bounds are on this man
 HOLD_BANDWIDTH_RAD_S = 2 * math.pi * 0.25
 STROKE_MARGIN = 0.10      # of the stroke, at each end: the end-stop cushions and the staircase's overshoot
 AMPLITUDE_MAX = 0.4       # of u_max_v: the valve's linear range
-TIP_MARGIN_M = 0.10       # above tip_min_m at the largest tilt (the pendulum swings a little on top of zeta)
+TIP_MARGIN_M = 0.15       # above tip_min_m at the largest tilt (the pendulum swings and the boom sags on top of
+                          # zeta: the SIL's 24 m boom sits 0.03 m lower on one tip than the other at rest)
 DEFAULT_VALVE_HZ = 10.0   # a proportional valve's -90 deg frequency when the data sheet gives none
 # joint-rate RMS the excitation aims at: 15x the Coulomb smoothing width the profile tries (2e-3 rad/s), so
 # the friction reversals are short, and well above the stroke-derived rate noise (about 1e-3 rad/s RMS

@@ -78,6 +78,9 @@ def seam_path(log_dir: str) -> str:
 
 PROBE_S = 10.0
 Z99 = 2.576
+# the excursion's extreme over a run, in sigmas of the probe's (the SIL's 24 m boom tipped 0.4 m, 4.3 sigma,
+# below its level height with 2.6-sigma sizing and hit the tip_min_m limit)
+EXCURSION_SIGMAS = 4.5
 PROBE_SCALE = (0.25, 4.0)     # the probe rescales the amplitude at most this much either way
 PRESSURE_MARGIN = 0.10        # of Ps - Pr at each end: the band the rescaled run's 1..99 % pressures may use
 
@@ -115,14 +118,15 @@ class ProbeThenCheck:
         self.phase = "main"
         flush()
         self.probe = measure_probe(self.seam_path, self.calib)
-        k = rescale(self.probe, self.calib, self.rate_target, plan.amplitude_v, plan.u_limit_v)
+        k = rescale(self.probe, self.calib, self.rate_target, plan.amplitude_v, plan.u_limit_v,
+                    0.5 * self.usable_rad if self.usable_rad else None)
         amp = round(plan.amplitude_v * k["factor"], 3)
         self.probe.update(k, amplitude_v=amp)
         # the staircase and the abort limit for the rescaled excursion (measured, times the factor)
         sz = self.probe["z_std"] * k["factor"]
         kw = {}
         if self.usable_rad:
-            step = max(0.5 * self.usable_rad - Z99 * sz, 0.0)
+            step = max(0.5 * self.usable_rad - EXCURSION_SIGMAS * sz, 0.0)
             steps = (0.0, step, -step, 0.0) if step > 0.005 else (0.0,)
             kw = {"steps_rad": tuple(round(x, 4) for x in steps),
                   "angle_limit_rad": round(min(max(1.3 * step, step + 5.0 * sz + 0.01), 0.2), 4)}
@@ -155,12 +159,16 @@ def measure_probe(seam: str, calib: dict) -> dict:
             "pb": tuple(float(x) for x in np.percentile(pb[sl], [1, 50, 99])), "ps_pa": g["ps_pa"], "pr_pa": g["pr_pa"]}
 
 
-def rescale(probe: dict, calib: dict, rate_target: float, amp: float, u_limit: float) -> dict:
-    """The amplitude factor from a probe (see ProbeThenCheck) and which bound set it."""
+def rescale(probe: dict, calib: dict, rate_target: float, amp: float, u_limit: float,
+            tilt_max_rad: float | None = None) -> dict:
+    """The amplitude factor from a probe (see ProbeThenCheck) and which bound set it; ``tilt_max_rad``: the
+    largest joint excursion the stroke and the tips' ground clearance allow (EXCURSION_SIGMAS of it)."""
     ps, pr = probe["ps_pa"], probe["pr_pa"]
     lo, hi = pr + PRESSURE_MARGIN * (ps - pr), ps - PRESSURE_MARGIN * (ps - pr)
     bounds = {"joint-rate target": rate_target / max(probe["zd_rms"], 1e-9),
               "valve range": u_limit / amp}
+    if tilt_max_rad is not None and probe.get("z_std", 0.0) > 0:
+        bounds["excursion"] = tilt_max_rad / (EXCURSION_SIGMAS * probe["z_std"])
     for name, (p1, p50, p99) in (("pressure A", probe["pa"]), ("pressure B", probe["pb"])):
         down, up = max(p50 - p1, 1.0), max(p99 - p50, 1.0)
         bounds[name] = max(min((p50 - lo) / down, (hi - p50) / up), 0.0)
