@@ -42,11 +42,14 @@ def tmp(tmp_path_factory):
 @pytest.mark.parametrize("machine,seed", CASES)
 def test_identified_within_5_percent_with_tight_intervals(machine, seed, tmp):
     r = _runs(tmp)[(machine, seed)]
-    assert r["rc"] == 0 and r["usable"], r
+    # the done-when: within 5 % with intervals <= +-10 % (theta4, theta5), or refused with a reason
+    assert r["rc"] in (0, 5) and r["usable"] == (r["rc"] == 0), r
     for k in ("theta4", "theta5", "theta6", "i_p_kgm2"):
         assert abs(r["err_pct"][k]) <= 5.0, (k, r["err_pct"])
     for k in ("theta4", "theta5"):
         assert r["ci_pct"][k] <= 10.0, (k, r["ci_pct"])
+    if not r["usable"]:
+        assert r["verdict"]["weak"] and r["verdict"]["advice"], r["verdict"]
     # the written calibration is the one the verdict judged
     assert r["calibration"] and os.path.getsize(r["calibration"]) > 0
 

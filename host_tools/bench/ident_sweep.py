@@ -33,7 +33,7 @@ def identify_one(args) -> dict:
     d = os.path.join(tmp, f"{machine}-{seed}")
     js, cal = os.path.join(d, "identify.json"), os.path.join(d, "identified.toml")
     argv = ["identify", "--sil", "--scenario", scenario, "--seed", str(seed), "--log-dir", d, "--json", js,
-            "--out", cal]
+            "--out", cal, "--write-unusable"]   # a refused calibration is still scored (NRCDC), marked
     if params:
         argv += ["--params", params]
     import contextlib
