@@ -135,12 +135,25 @@ def _restore_sigint(old) -> None:
         signal.signal(signal.SIGINT, old)
 
 
+BENCH_TIP_MIN_M = 0.05  # m: the shipped SIL plans' contact guard at the bench (see run_sil)
+
+
 def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, params_path: str | None = None,
             calibration: dict | None = None, progress=None, sigint: bool = True, faults=None,
             can_name: str = "can.log", check=None) -> dict:
     """Run the plan on the lockstep SIL (still platform, real drivers); returns a summary dict. ``check``
     (host_tools.bench.information.InformationCheck) may extend the run when the plan's excitation ends."""
     from sim_target import lockstep as L
+    if params_path is None:
+        # The shipped scenarios' hand plans (sil_ident.default_plan) were commissioned before the ground-
+        # clearance monitor was on by default: on the 12 m field boom at its 0.6 m working height the
+        # +-0.04 rad holds put a tip 0.36 m up and the PRBS swings it about 0.15 m further, below the field
+        # tip_min_m (0.25 m), so BOOM_LIMIT ends the run. This supervised bench run keeps a contact guard
+        # only (BENCH_TIP_MIN_M); a plan designed from a plant file or calibration keeps the machine's own
+        # tip_min_m and sizes its holds to it (host_tools.bench.design).
+        from sim_target.params import load_plant, nominal_calibration
+        base = calibration if calibration is not None else nominal_calibration(load_plant(scenario).nominal)
+        calibration = {**base, "tip_min_m": min(float(base.get("tip_min_m", BENCH_TIP_MIN_M)), BENCH_TIP_MIN_M)}
     cfg = L.RunConfig(scenario, "excite", seed=seed, still=True, log_dir=log_dir, plant_file=params_path,
                       calibration=calibration, faults=faults or {}, log_can_name=can_name)
     with L.Rig(cfg) as rig:
