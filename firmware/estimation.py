@@ -52,7 +52,7 @@ class Estimator:
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
         # outputs
-        "l2", "x_l", "zeta", "zeta_dot", "g1", "dg1", "vartheta", "vartheta_dot", "beta", "beta_dot",
+        "l2", "x_l", "zeta", "zeta_dot", "g1", "dg1", "vartheta", "vartheta_dot", "vartheta_ddot", "beta", "beta_dot",
         "p1", "p2", "x3", "f31_pos", "f31_neg", "c32", "f33",
         "tip_l", "tip_r", "ground_angle", "ground_slope", "roll_rate_diff",
         "primed",
@@ -66,7 +66,7 @@ class Estimator:
         self.l2 = self.x_l = self.zeta = self.zeta_dot = 0.0
         self.g1 = 0.5
         self.dg1 = 0.0
-        self.vartheta = self.vartheta_dot = self.beta = self.beta_dot = 0.0
+        self.vartheta = self.vartheta_dot = self.vartheta_ddot = self.beta = self.beta_dot = 0.0
         self.p1 = self.p2 = self.x3 = 0.0
         self.f31_pos = self.f31_neg = 1.0
         self.c32 = self.f33 = 0.0
@@ -144,6 +144,7 @@ class Estimator:
         sg = self.svf_gyro
         sg.step(thd)
         self.roll_rate_diff = sg.y - sr.yd
+        self.vartheta_ddot = sg.yd  # the gyro low-pass's derivative: pendulum acceleration (zeta'' for the law)
         # pressures, x3 = (A1 P1 - A2 P2)/I_P (eq. 12, I_P per model_notes #6b)
         # transducer offsets (zeroed with the pump off) removed here, so x3, f31 and f33 see the corrected
         # pressures; the supervisor's over-pressure check stays on the raw reading (what the transmitter sent)

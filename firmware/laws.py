@@ -4,12 +4,16 @@ NRCDC: eq. 20-27 corrected (model_notes 1.2 #13 sign(u) = sign(u_a + u_s), #17 +
   x1d', #25 alpha2c uses the estimated x2' and D1', d alpha2/d x2 = (th2 + th3 Sf' - k1 - k2)/g1, plus the
   dg1/dzeta term #6, #27 Sf range +-1). f32 uses the measured zeta_dot (f32_mode 1, our fix) or beta_dot
   (0, the paper).
+  The friction term's derivative in alpha2c' is th3 Sf'(xs) xs' with xs' = zeta'' estimated (x2' hat less
+  the filtered gyro derivative) under the fix, beta'' (x2' hat) in the paper's form.
 FLC: the same law without disturbance compensation (D1 = D1' = D2 = 0); f32 form from baseline_f32_mode
-  (default the paper's beta_dot, like the paper's baselines).
+  (default 1: the fix, the same as NRCDC, so the comparison is fair; 0: the paper's beta_dot).
 RFC: robust feedback only: alpha2 = -k2 z2 / g1, u = -k3 z3 / (th4 f31) (no model, no disturbance terms;
   dividing by the nominal valve gain th4 f31 is a scaling, kept so k3 has the same meaning).
 VFPI: u = kp e + ki int e + kf x1d' (e = x1d - beta), or kf (x1d' - vartheta_dot) with vfpi_pendulum_ff
-  (model_notes 4.1); integrator clamped while saturated (anti-windup).
+  (model_notes 4.1; default on, as the core's DEGRADED fallback); integrator clamped while saturated.
+Named variants (LAW_VARIANTS): a law plus parameter overrides; the "-paper" ones are the paper's forms of
+  the baselines (flc-paper, rfc-paper: f32 with beta_dot; vfpi-paper: feed-forward kf x1d' only).
 """
 
 from __future__ import annotations
@@ -23,6 +27,13 @@ from firmware.reference import Reference
 H_S = 1e-3
 
 LAW_NAMES = ("nrcdc", "flc", "rfc", "vfpi")
+# variant name -> (law, parameter overrides). RFC has no model terms, so its f32 form only reaches the m2/m3
+# it hands the (unused) observers: rfc-paper and rfc run the same feedback; the name keeps the paper's list.
+LAW_VARIANTS: dict[str, tuple[str, dict[str, float]]] = {
+    "flc-paper": ("flc", {"baseline_f32_mode": 0.0}),
+    "rfc-paper": ("rfc", {"baseline_f32_mode": 0.0}),
+    "vfpi-paper": ("vfpi", {"vfpi_pendulum_ff": 0.0}),
+}
 BENCH_LAWS = ("excite",)  # bench-only laws (firmware/excitelaw.py), not controllers
 
 
@@ -117,7 +128,11 @@ class Backstepping(Law):
         alpha2 = n * inv_g1
         # eq. 26 corrected: alpha2c' with x2' estimated, D1' estimated and the dg1/dzeta term (#6)
         x2eq_ddot = ref.r3 - k1 * (x2dot_hat - r2)
-        ndot = x2eq_ddot + th1 * x2 + (th2 + th3 * sd) * x2dot_hat - d1dot - k2 * (x2dot_hat - x2eq_dot)
+        # d/dt th3 Sf(xs) = th3 Sf'(xs) xs': with the fix xs = zeta_dot, so xs' = zeta'' = x2' - vartheta''
+        # (the estimated x2' less the filtered gyro derivative), not beta''
+        xs_dot = x2dot_hat - est.vartheta_ddot if self.zeta_f32 else x2dot_hat
+        ndot = (x2eq_ddot + th1 * x2 + th2 * x2dot_hat + th3 * sd * xs_dot - d1dot
+                - k2 * (x2dot_hat - x2eq_dot))
         alpha2c_dot = (ndot - n * est.dg1 * zd * inv_g1) * inv_g1
         z3 = x3 - alpha2
         # eq. 27: u = (u_a + u_s) / (th4 f31), f31 branch by sign(u_a + u_s) (#13)

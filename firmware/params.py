@@ -69,7 +69,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "and the lab theta2 (46.5 with the paper's theta)"),
     _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
     _P("f32_mode", "-", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
-    _P("baseline_f32_mode", "-", 0.0, 0.0, 1.0, "FLC/RFC f32 form: 0 paper (as the paper's baselines), 1 fix"),
+    _P("baseline_f32_mode", "-", 1.0, 0.0, 1.0, "FLC/RFC f32 form: 1 fix (default: the same as NRCDC, a fair "
+       "baseline), 0 paper (the paper's baselines, variants flc-paper/rfc-paper)"),
     # --- observers, eq. 18 corrected ---------------------------------------------------------------
     _P("observer", "-", 0.0, 0.0, 2.0, "0 implicit FTDO, 1 linear ESO, 2 explicit FTDO (paper, fails at 1 ms)"),
     _P("ftdo_l1", "rad/s^4", 0.5, 1e-6, 1e9, "Levant bound on |D1''|: a1,a2,a3 = 2 L1^(1/3), 1.5 L1^(1/2), 1.1 L1"),
@@ -84,7 +85,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("vfpi_kp", "V/rad", 40.0, 0.0, 1e4, "VFPI proportional (paper 140 without units; model_notes #30)"),
     _P("vfpi_ki", "V/(rad s)", 8.9, 0.0, 1e4, "VFPI integral"),
     _P("vfpi_kf", "V/(rad/s)", 25.2, 0.0, 1e4, "VFPI velocity feed-forward (ideal 1/valve velocity gain)"),
-    _P("vfpi_pendulum_ff", "-", 0.0, 0.0, 1.0, "1: feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1)"),
+    _P("vfpi_pendulum_ff", "-", 1.0, 0.0, 1.0, "1 (default): feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1); "
+       "0: the paper's kf x1d' (variant vfpi-paper)"),
     # --- reference, Hypothesis 2 -----------------------------------------------------------------
     _P("ref_prefilter_rad_s", "rad/s", 10.0, 0.1, 200.0, "3rd-order prefilter triple pole"),
     _P("terrain_lpf_rad_s", "rad/s", 2.0, 0.01, 100.0, "low-pass of the ground-slope estimate before the prefilter"),

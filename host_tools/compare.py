@@ -17,7 +17,15 @@ from firmware.files import atomic_write_json
 from sim_target import lockstep
 from sim_target.scenarios import SCENARIOS
 
+# the default list: the fair baselines (same f32 fix and estimation as NRCDC; VFPI with the pendulum
+# feed-forward) and the two references. The paper's forms are named variants, selectable by name.
 CONTROLLERS = ("nrcdc", "flc", "rfc", "vfpi", "rigid", "passive")
+PAPER_VARIANTS = lockstep.VARIANTS  # flc-paper, rfc-paper, vfpi-paper
+ALL_CONTROLLERS = CONTROLLERS + PAPER_VARIANTS
+KIND = {"nrcdc": "NRCDC (observers, f32 fix)", "flc": "fair: f32 fix", "rfc": "fair: shared estimation",
+        "vfpi": "fair: pendulum feed-forward", "flc-paper": "paper: f32 with beta_dot",
+        "rfc-paper": "paper (same law as rfc)", "vfpi-paper": "paper: kf x1d' only",
+        "rigid": "reference: no suspension", "passive": "reference: valve blocked"}
 
 
 def _worker(args: tuple) -> tuple[str, dict]:
@@ -60,21 +68,26 @@ class _Bar:
 
 def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s: float | None = None,
             seed: int = 1, param_error: float = 0.0, jobs: int | None = None,
-            progress: bool | None = None, keep_series: bool = False) -> dict:
+            progress: bool | None = None, keep_series: bool = False, truth_error: float = 0.0) -> dict:
     """Run every controller on ``scenario``; return the design.md JSON document (plus series if asked)."""
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
-    bad = [c for c in controllers if c not in CONTROLLERS]
+    bad = [c for c in controllers if c not in ALL_CONTROLLERS]
     if bad:
-        raise ValueError(f"unknown controller(s) {', '.join(bad)}; choose from {', '.join(CONTROLLERS)}")
-    if not 0.0 <= param_error < 1.0:
-        raise ValueError(f"--param-error {param_error} must be in [0, 1) (a fraction: 0.3 = +/-30 %)")
+        raise ValueError(f"unknown controller(s) {', '.join(bad)}; choose from {', '.join(ALL_CONTROLLERS)}")
+    for flag, v in (("--param-error", param_error), ("--truth-error", truth_error)):
+        if not 0.0 <= v < 1.0:
+            raise ValueError(f"{flag} {v} must be in [0, 1) (a fraction: 0.3 = +/-30 %)")
+    if param_error and truth_error:
+        raise ValueError("--param-error (around the data sheet) and --truth-error (around the truth) exclude "
+                         "each other")
     if duration_s is not None and not duration_s > 0:
         raise ValueError(f"--duration {duration_s} must be positive (seconds)")
     sc = SCENARIOS[scenario]
     duration = sc.duration_s if duration_s is None else duration_s
     cfgs = [lockstep.RunConfig(scenario=scenario, controller=c, seed=seed, duration_s=duration,
-                               param_error=param_error, keep_series=keep_series) for c in controllers]
+                               param_error=param_error, truth_error=truth_error, keep_series=keep_series)
+            for c in controllers]
     if progress is None:
         progress = sys.stderr.isatty()
     bar = _Bar(list(controllers), f"{scenario:5s}", progress)
@@ -110,18 +123,19 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
             if mgr is not None:
                 mgr.shutdown()
     bar.close()
-    return assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers])
+    return assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers],
+                    truth_error=truth_error)
 
 
 def assemble(scenario: str, seed: int, duration: float, param_error: float,
-             runs: Sequence[tuple[str, dict]]) -> dict:
+             runs: Sequence[tuple[str, dict]], truth_error: float = 0.0) -> dict:
     """Build the design.md JSON document from per-run summaries (order preserved)."""
     doc: dict = {"scenario": scenario, "seed": seed, "duration_s": duration, "param_error": param_error,
-                 "excitation": {}, "controllers": {}}
+                 "truth_error": truth_error, "excitation": {}, "controllers": {}}
     spray: dict = {}
     for name, s in runs:
         doc["excitation"] = s["excitation"]
-        doc["controllers"][name] = s["metrics"]
+        doc["controllers"][name] = {**s["metrics"], "kind": KIND.get(name, "")}
         if s.get("spray") is not None:
             spray[name] = s["spray"]
         if "series" in s:
@@ -132,16 +146,30 @@ def assemble(scenario: str, seed: int, duration: float, param_error: float,
 
 
 def table(doc: dict) -> str:
-    """The paper-style table (Tables 2 and 3) as text, true and measured error."""
-    lines = [f"scenario {doc['scenario']}  seed {doc['seed']}  duration {doc['duration_s']:.1f} s  "
-             f"param error +/-{100 * doc['param_error']:.0f} %  excitation roll max "
+    """The paper-style table (Tables 2 and 3) as text, true and measured error, saturation and its kind."""
+    err = (f"param error +/-{100 * doc['param_error']:.0f} % about the data sheet" if doc.get("param_error") else
+           f"truth error +/-{100 * doc['truth_error']:.0f} % about the truth" if doc.get("truth_error") else
+           "data-sheet calibration")
+    head = f"scenario {doc['scenario']}"
+    if doc.get("plant"):
+        head += f"  plant {doc['plant']}"
+    if doc.get("excitation", {}).get("name"):
+        head += f"  excitation {doc['excitation']['name']}"
+    lines = [f"{head}  seed {doc['seed']}  duration {doc['duration_s']:.1f} s  {err}  roll max "
              f"{doc['excitation'].get('roll_max_deg', float('nan')):.2f} deg",
              f"{'controller':10s} {'Me/deg':>8s} {'mu/deg':>8s} {'sigma/deg':>9s} {'rms/deg':>8s} {'sat/%':>6s}"
-             f"   measured: {'Me':>7s} {'mu':>7s} {'sigma':>7s}"]
+             f" {'>50ms':>5s} {'LC':>3s} {'u Hz':>5s}   measured: {'Me':>7s} {'mu':>7s} {'sigma':>7s}   kind"]
     for name, m in doc["controllers"].items():
         ms = m["measured"]
+        lc = "yes" if m.get("limit_cycle") else "no"
         lines.append(f"{name:10s} {m['Me_deg']:8.3f} {m['mu_deg']:8.3f} {m['sigma_deg']:9.3f} {m['rms_deg']:8.3f} "
-                     f"{m['sat_pct']:6.1f}   {'':9s} {ms['Me_deg']:7.3f} {ms['mu_deg']:7.3f} {ms['sigma_deg']:7.3f}")
+                     f"{m['sat_pct']:6.1f} {m.get('sat_episodes', 0):5d} {lc:>3s} {m.get('u_dom_hz', 0.0):5.2f}   "
+                     f"{'':9s} {ms['Me_deg']:7.3f} {ms['mu_deg']:7.3f} {ms['sigma_deg']:7.3f}   {m.get('kind', '')}")
+    ranked = [n for n in doc["controllers"] if n not in ("rigid", "passive")]
+    if ranked:
+        best = min(ranked, key=lambda n: doc["controllers"][n]["Me_deg"])
+        lines.append(f"best (smallest Me): {best}; LC = limit cycle (saturated, command dominated above 2 Hz); "
+                     ">50ms = saturation episodes longer than 50 ms")
     if "spray" in doc:
         keys = ("L4", "L3", "L2", "R2", "R3", "R4")
         lines.append("spray CV/% " + " ".join(f"{k:>6s}" for k in keys))

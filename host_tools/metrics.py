@@ -13,6 +13,11 @@ the indices are sample statistics, so a non-uniform time base weights every samp
   ``f10`` and ``f25`` are this fraction for band = 0.10 m and 0.25 m of tip-height error (the field's
   "share of samples within 10 cm / 25 cm of target").
 
+- ``saturation_indices(u, u_max)``: ``sat_pct`` (share of samples with |u| >= 0.999 u_max), the number of
+  saturation episodes longer than 50 ms, the command's dominant frequency and its share of variance above
+  2 Hz, and ``limit_cycle``: the valve saturated (>= 1 % of the time) while the command's dominant
+  oscillation is above 2 Hz or most of its variance is (a bang-bang cycle, not tracking a slow disturbance).
+
 Units are whatever the error is in (rad for roll, m for tip height); convert to degrees only for display
 (:func:`to_deg`). A window ``(t_start_s, t_end_s)`` selects samples with t_start <= t <= t_end (either end
 may be None for open). Non-finite samples are an error by default (``nan="raise"``); ``nan="omit"`` drops
@@ -40,6 +45,8 @@ __all__ = [
     "share_within",
     "tip_height_metrics",
     "roll_metrics_deg",
+    "saturation_indices",
+    "command_spectrum",
     "window_mask",
     "to_deg",
 ]
@@ -163,3 +170,45 @@ def roll_metrics_deg(err_rad, t=None, window=None, nan: str = "raise") -> dict[s
     """The paper's table row for a roll error in rad: ``Me_deg, mu_deg, sigma_deg, rms_deg``."""
     d = error_indices(err_rad, t, window, nan).scaled(180.0 / math.pi)
     return {"Me_deg": d.me, "mu_deg": d.mu, "sigma_deg": d.sigma, "rms_deg": d.rms}
+
+
+SAT_EPISODE_S = 0.050
+LIMIT_CYCLE_HZ = 2.0
+LIMIT_CYCLE_SAT_PCT = 1.0
+
+
+def command_spectrum(u, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum (Hann window, mean removed) of a uniformly sampled command: (f_hz, amp)."""
+    uu = np.asarray(u, dtype=float)
+    if uu.ndim != 1 or uu.size < 8:
+        raise MetricsError(f"command needs at least 8 samples, got {uu.size}")
+    w = np.hanning(uu.size)
+    amp = np.abs(np.fft.rfft((uu - uu.mean()) * w)) * 2.0 / w.sum()
+    return np.fft.rfftfreq(uu.size, dt_s), amp
+
+
+def saturation_indices(u, u_max: float, dt_s: float = 1e-3, episode_s: float = SAT_EPISODE_S,
+                       lc_hz: float = LIMIT_CYCLE_HZ) -> dict[str, float | int | bool]:
+    """sat_pct, sat_episodes (longer than episode_s), u_dom_hz, u_hf_share (variance above lc_hz) and the
+    limit_cycle flag of a command sampled every dt_s (see the module doc)."""
+    uu = np.asarray(u, dtype=float)
+    if uu.size == 0:
+        raise MetricsError("empty command")
+    sat = np.abs(uu) >= 0.999 * u_max
+    n_sat = int(np.count_nonzero(sat))
+    # run lengths of saturated stretches
+    edges = np.diff(np.concatenate(([0], sat.astype(np.int8), [0])))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)
+    episodes = int(np.count_nonzero((ends - starts) * dt_s > episode_s))
+    dom, hf = 0.0, 0.0
+    if uu.size >= 8:
+        f, a = command_spectrum(uu, dt_s)
+        p = a * a
+        keep = f > 0.05
+        if np.any(keep) and float(p[keep].sum()) > 0.0:
+            dom = float(f[keep][int(np.argmax(p[keep]))])
+            hf = float(p[f > lc_hz].sum() / p[keep].sum())
+    sat_pct = 100.0 * n_sat / uu.size
+    lc = bool(sat_pct >= LIMIT_CYCLE_SAT_PCT and (dom > lc_hz or hf > 0.5))
+    return {"sat_pct": sat_pct, "sat_episodes": episodes, "u_dom_hz": dom, "u_hf_share": hf, "limit_cycle": lc}

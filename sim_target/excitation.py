@@ -268,12 +268,214 @@ class PaddyField(Excitation):
         return phi, phid, phidd, heave, heavedd, gl, gr
 
 
+class TerrainField(PaddyField):
+    """A seeded terrain class: PaddyField's random ruts and cross slope, plus optional deterministic events.
+
+    Events (smooth in space; derivatives by central differences of the analytic shape, h = 1 ms, so chunks
+    stay bit-identical however they are cut):
+    - ditch: a ``ditch_depth_m`` deep, ``ditch_width_m`` wide (raised cosine, tyre footprint included)
+      ditch crossed at ``ditch_angle_deg`` to the driving line from ``ditch_at_s`` on: the left wheel
+      drops first, the right one ``track tan(angle) / v`` later (chassis roll (zr - zl)/track and heave);
+      the ground under each tip dips when the boom passes the ditch there.
+    - slope change: the field's cross slope changes by ``slope_step_deg`` over ``slope_step_m`` of travel
+      from ``slope_step_at_s`` on (chassis and ground tilt alike, as on a headland turn onto a side slope).
+    """
+
+    def __init__(self, seed: int = 1, half_span_m: float = 6.0, name: str = "terrain",
+                 ditch_at_s: float | None = None, ditch_depth_m: float = 0.15, ditch_width_m: float = 2.0,
+                 ditch_angle_deg: float = 30.0, slope_step_at_s: float | None = None,
+                 slope_step_deg: float = 5.0, slope_step_m: float = 10.0, **kw) -> None:
+        super().__init__(seed=seed, half_span_m=half_span_m, **kw)
+        self.name = name
+        self.ditch = None if ditch_at_s is None else (ditch_at_s, ditch_depth_m, ditch_width_m,
+                                                      math.tan(math.radians(ditch_angle_deg)))
+        self.step = None if slope_step_at_s is None else (slope_step_at_s, math.radians(slope_step_deg),
+                                                          slope_step_m / self.speed_m_s)
+
+    def _dip(self, t: np.ndarray, t_enter: float) -> np.ndarray:
+        """Depth (negative height) of the ditch under a point that enters it at t_enter."""
+        _, depth, width, _ = self.ditch
+        x = (t - t_enter) * self.speed_m_s / width          # 0..1 across the ditch
+        inside = (x > 0.0) & (x < 1.0)
+        return np.where(inside, -0.5 * depth * (1.0 - np.cos(2.0 * math.pi * np.clip(x, 0.0, 1.0))), 0.0)
+
+    def _events(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(roll, heave, ground left, ground right) added by the events."""
+        z = np.zeros_like(t)
+        roll, heave, gl, gr = z.copy(), z.copy(), z.copy(), z.copy()
+        v = self.speed_m_s
+        if self.ditch is not None:
+            t0, _, _, tan_a = self.ditch
+            zl = self._dip(t, t0)
+            zr = self._dip(t, t0 + self.track_m * tan_a / v)
+            roll += (zr - zl) / self.track_m
+            heave += 0.5 * (zl + zr)
+            # the ditch line reaches the tips (left first: the diagonal runs from left to right)
+            gl += self._dip(t, t0 - (self.half_span_m - 0.5 * self.track_m) * tan_a / v)
+            gr += self._dip(t, t0 + (self.half_span_m + 0.5 * self.track_m) * tan_a / v)
+        if self.step is not None:
+            t0, a, dur = self.step
+            x = np.clip((t - t0) / dur, 0.0, 1.0)
+            sl = a * x * x * (3.0 - 2.0 * x)                  # smoothstep
+            roll += sl
+            tan_s = np.tan(sl)
+            gl -= self.half_span_m * tan_s
+            gr += self.half_span_m * tan_s
+        return roll, heave, gl, gr
+
+    def _compute(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        phi, phid, phidd, heave, heavedd, gl, gr = super()._compute(t)
+        if self.ditch is None and self.step is None:
+            return phi, phid, phidd, heave, heavedd, gl, gr
+        h = DT_S
+        r0, h0, l0, g0 = self._events(t)
+        rm, hm, _, _ = self._events(t - h)
+        rp, hp, _, _ = self._events(t + h)
+        return (phi + r0, phid + (rp - rm) / (2 * h), phidd + (rp - 2 * r0 + rm) / (h * h),
+                heave + h0, heavedd + (hp - 2 * h0 + hm) / (h * h), gl + l0, gr + g0)
+
+
+# Seeded terrain classes (``--excitation NAME``). "rough" is the shipped field profile (paddy ruts, ISO 8608
+# class D-E, 5.36 deg peak roll as the paper's field test); "smooth" a well-kept arable field (peak roll 2 deg,
+# assumed class B-C); "headland" the smooth field with a 15 cm ditch crossed at 30 deg at 20 s; "slope" the
+# smooth field turning onto a 5 deg side slope over 10 m at 20 s.
+_SMOOTH = {"roll_peak_deg": 2.0, "slope_deg": 0.5, "tip_rough_m": 0.01}
+TERRAIN_CLASSES: dict[str, dict] = {
+    "rough": {},
+    "smooth": dict(_SMOOTH),
+    "headland": {**_SMOOTH, "ditch_at_s": 20.0},
+    "slope": {**_SMOOTH, "slope_step_at_s": 20.0},
+}
+SHIPPED = ("lab", "field")
+
+
+class MeasuredRoll(Excitation):
+    """A measured chassis-roll record (time, roll) resampled to the 1 ms plant step.
+
+    Linear interpolation onto the grid, then a zero-phase (forward-backward) critically damped 2nd-order
+    low-pass at ``fc_hz`` (the plant needs phi'' and a raw record's second difference is noise); phi' and
+    phi'' by central differences. Before the record's start and after its end the roll is held (phi' = 0).
+    The ground is level (a roll record says nothing about the terrain), so terrain following holds level.
+    """
+
+    def __init__(self, t_s, roll_rad, name: str = "measured", fc_hz: float = 5.0) -> None:
+        super().__init__()
+        t = np.asarray(t_s, dtype=float)
+        r = np.asarray(roll_rad, dtype=float)
+        if t.ndim != 1 or t.size != r.size or t.size < 2:
+            raise ValueError(f"{name}: need at least 2 (time, roll) samples, got {t.size}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
+            raise ValueError(f"{name}: the record has non-finite time or roll values")
+        if np.any(np.diff(t) <= 0):
+            k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+            raise ValueError(f"{name}: time must increase; sample {k + 1} ({t[k + 1]} s) is not after {t[k]} s")
+        if np.max(np.abs(r)) > 0.5:
+            raise ValueError(f"{name}: |roll| reaches {np.max(np.abs(r)):.3g} rad ({math.degrees(np.max(np.abs(r))):.1f}"
+                             " deg); a chassis roll record above 0.5 rad is a unit mistake (degrees given as rad?)")
+        self.name = name
+        t = t - t[0]
+        self.record_s = float(t[-1])
+        grid = np.arange(int(math.floor(self.record_s / DT_S)) + 1) * DT_S
+        y = np.interp(grid, t, r)
+        y = _filtfilt2(y, fc_hz, DT_S)
+        self._phi = y
+        self._phid = np.gradient(y, DT_S)
+        self._phidd = np.gradient(self._phid, DT_S)
+
+    def _compute(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        k = np.rint(t / DT_S).astype(np.int64)
+        n = self._phi.size
+        inside = (k >= 0) & (k < n)
+        kk = np.clip(k, 0, n - 1)
+        z = np.zeros_like(t)
+        return (self._phi[kk], np.where(inside, self._phid[kk], 0.0), np.where(inside, self._phidd[kk], 0.0),
+                z, z, z, z)
+
+
+def _filtfilt2(x: np.ndarray, fc_hz: float, dt: float) -> np.ndarray:
+    """Zero-phase critically damped 2nd-order low-pass (two passes of a bilinear 1st-order pair each way)."""
+    w = math.tan(math.pi * fc_hz * dt)
+    a = (1.0 - w) / (1.0 + w)
+    b = w / (1.0 + w)
+
+    def first(v: np.ndarray) -> np.ndarray:
+        out = np.empty_like(v)
+        y = v[0]
+        prev = v[0]
+        for i, xi in enumerate(v.tolist()):
+            y = a * y + b * (xi + prev)
+            prev = xi
+            out[i] = y
+        return out
+
+    y = first(first(x))
+    return first(first(y[::-1]))[::-1]
+
+
+def load_roll_record(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(t_s, roll_rad) from a CSV (header naming a time column t/t_s/time/time_s and a roll column
+    roll_deg or roll_rad) or from an SBG log (a raw sbgECom capture, or a log directory's imu.sbg) that
+    ``boom-bench decode`` reads (EKF_EULER roll and its 32-bit microsecond time stamp, unwrapped)."""
+    import csv
+    import os
+    if os.path.isdir(path):
+        cand = os.path.join(path, "imu.sbg")
+        if not os.path.exists(cand):
+            raise ValueError(f"{path}: a directory, but it holds no imu.sbg (an SBG log written by --log)")
+        path = cand
+    if not os.path.exists(path):
+        raise ValueError(f"excitation file {path!r} does not exist")
+    if path.lower().endswith(".csv"):
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+        if not rows:
+            raise ValueError(f"{path}: empty CSV")
+        head = [h.strip().lower() for h in rows[0]]
+        tcol = next((i for i, h in enumerate(head) if h in ("t", "t_s", "time", "time_s")), None)
+        rcol = next((i for i, h in enumerate(head) if h in ("roll_deg", "roll_rad")), None)
+        if tcol is None or rcol is None:
+            raise ValueError(f"{path}: header {rows[0]!r} needs a time column (t, t_s, time or time_s, seconds) "
+                             "and a roll column named with its unit (roll_deg or roll_rad)")
+        scale = math.pi / 180.0 if head[rcol] == "roll_deg" else 1.0
+        t, r = [], []
+        for n, row in enumerate(rows[1:], start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            try:
+                t.append(float(row[tcol]))
+                r.append(float(row[rcol]) * scale)
+            except (ValueError, IndexError):
+                raise ValueError(f"{path}: line {n}: {row!r} is not a number in columns "
+                                 f"{rows[0][tcol]!r}, {rows[0][rcol]!r}") from None
+        return np.asarray(t), np.asarray(r)
+    from host_tools.cli import decode_file   # the same decoder as `boom-bench decode`
+    frames = [f["fields"] for f in decode_file(path)["frames"] if f["name"] == "EKF_EULER"]
+    if len(frames) < 2:
+        raise ValueError(f"{path}: not a CSV, and as an SBG log it has {len(frames)} EKF_EULER frame(s) "
+                         "(need a roll record)")
+    ts = np.unwrap(np.asarray([f["ts_us"] for f in frames], dtype=float), period=2.0 ** 32)
+    return (ts - ts[0]) * 1e-6, np.asarray([f["roll_rad"] for f in frames], dtype=float)
+
+
+def excitation_names() -> tuple[str, ...]:
+    return SHIPPED + tuple(TERRAIN_CLASSES)
+
+
 def make_excitation(scenario: str, seed: int = 1, half_span_m: float | None = None, **kw) -> Excitation:
-    """``lab`` (LabPlatform), ``field`` (PaddyField, seeded) or ``none``."""
+    """``lab`` (LabPlatform), ``field`` (PaddyField, seeded), a terrain class (TERRAIN_CLASSES, seeded),
+    ``none``, or a file: a chassis-roll CSV or an SBG log (``load_roll_record``)."""
+    hs = 6.0 if half_span_m is None else half_span_m
     if scenario == "lab":
         return LabPlatform(**kw)
     if scenario == "field":
-        return PaddyField(seed=seed, half_span_m=6.0 if half_span_m is None else half_span_m, **kw)
+        return PaddyField(seed=seed, half_span_m=hs, **kw)
+    if scenario in TERRAIN_CLASSES:
+        return TerrainField(seed=seed, half_span_m=hs, name=scenario, **{**TERRAIN_CLASSES[scenario], **kw})
     if scenario == "none":
         return NoExcitation()
-    raise ValueError(f"unknown scenario {scenario!r} (lab, field, none)")
+    if "/" in scenario or "." in scenario:
+        import os
+        t, r = load_roll_record(scenario)
+        return MeasuredRoll(t, r, name=os.path.basename(os.path.normpath(scenario)), **kw)
+    raise ValueError(f"unknown excitation {scenario!r}: one of {', '.join(excitation_names())}, "
+                     "or a roll-record file (CSV with t_s and roll_deg/roll_rad columns, or an SBG log)")

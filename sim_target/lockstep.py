@@ -30,6 +30,7 @@ import serial
 
 from firmware.app import App
 from firmware.core import Core
+from firmware.laws import LAW_VARIANTS
 from firmware.records import Mode
 from hal.bus import open_bus
 from hal.hal import Hal
@@ -45,6 +46,7 @@ from sim_target.ultrasonic import UltrasonicEmulator
 from sim_target.valve import ValveEmulator
 
 LAWS = ("nrcdc", "flc", "rfc", "vfpi")
+VARIANTS = tuple(LAW_VARIANTS)  # the paper's forms of the baselines (firmware.laws.LAW_VARIANTS)
 REFERENCES = ("rigid", "passive")  # no controller: unsuspended boom, and the suspension with the valve blocked
 BENCH = ("excite",)  # bench law (firmware/excitelaw.py); the caller arms and configures it
 # Model parameters that --param-error perturbs: the paper's "unknown parameters" theta1..theta6 (its
@@ -62,7 +64,8 @@ class RunConfig:
     controller: str
     seed: int = 1
     duration_s: float | None = None
-    param_error: float = 0.0
+    param_error: float = 0.0  # +/-F around the nominal (data-sheet) calibration: what a user has before identify
+    truth_error: float = 0.0  # +/-F around the plant's truth instead (an identified calibration's residual)
     keep_series: bool = False
     series_every_ms: int = 10
     faults: dict[str, FaultKnob] = field(default_factory=dict)  # sensor channel or device name -> knob
@@ -76,15 +79,22 @@ class RunConfig:
 
 
 def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
-    """The controller's parameters: the nominal (data-sheet) set, or the truth perturbed by +/-param_error."""
+    """The controller's parameters: the nominal (data-sheet) set, perturbed by +/-param_error (seeded), or the
+    truth perturbed by +/-truth_error; a named variant's overrides (firmware.laws.LAW_VARIANTS) on top."""
     if cfg.calibration is not None:
-        return dict(cfg.calibration)
-    if cfg.param_error <= 0.0:
-        return nominal_calibration(ps.nominal)
-    cal = nominal_calibration(ps.truth)
-    rng = random.Random(7919 * cfg.seed + 17)
-    for k in PERTURBED:
-        cal[k] *= 1.0 + rng.uniform(-cfg.param_error, cfg.param_error)
+        cal = dict(cfg.calibration)
+    else:
+        if cfg.param_error > 0.0 and cfg.truth_error > 0.0:
+            raise ValueError("param_error (around the data sheet) and truth_error (around the truth) exclude "
+                             "each other; give one")
+        base, f = (ps.truth, cfg.truth_error) if cfg.truth_error > 0.0 else (ps.nominal, cfg.param_error)
+        cal = nominal_calibration(base)
+        if f > 0.0:
+            rng = random.Random(7919 * cfg.seed + 17)
+            for k in PERTURBED:
+                cal[k] *= 1.0 + rng.uniform(-f, f)
+    if cfg.controller in LAW_VARIANTS:
+        cal.update(LAW_VARIANTS[cfg.controller][1])
     return cal
 
 
@@ -136,9 +146,9 @@ class Rig:
     def __init__(self, cfg: RunConfig) -> None:
         if cfg.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
-        if cfg.controller not in LAWS + REFERENCES + BENCH:
+        if cfg.controller not in LAWS + VARIANTS + REFERENCES + BENCH:
             raise ValueError(f"unknown controller {cfg.controller!r}; choose one of "
-                             f"{', '.join(LAWS + REFERENCES + BENCH)}")
+                             f"{', '.join(LAWS + VARIANTS + REFERENCES + BENCH)}")
         self.cfg = cfg
         self.scenario = SCENARIOS[cfg.scenario]
         channel = f"sil-{os.getpid()}-{next(_channel_ids)}"
@@ -154,7 +164,10 @@ class Rig:
             self._closers.insert(0, self.serial.close)
             self.side = PlantSide(self.bus_plant, self.pty.master, self.scenario, cfg.seed, cfg.controller,
                                   cfg.plant_file, cfg.faults, cfg.still, cfg.pump_off)
-            law = cfg.controller if cfg.controller in LAWS + BENCH else "nrcdc"
+            if cfg.controller in LAW_VARIANTS:
+                law = LAW_VARIANTS[cfg.controller][0]
+            else:
+                law = cfg.controller if cfg.controller in LAWS + BENCH else "nrcdc"
             params = controller_params(self.side.ps, cfg)
             self.core = Core(params, law=law)
             sc = self.scenario
@@ -179,7 +192,7 @@ class Rig:
         self.serial_stalls = 0
         self.armed = False
         self.arm_refusals = 0
-        self.wants_arm = cfg.controller in LAWS
+        self.wants_arm = cfg.controller in LAWS + VARIANTS
 
     @property
     def now_us(self) -> int:
@@ -244,6 +257,8 @@ class RunResult:
         self.t0, self.t1 = scenario.window(duration_s)
         self.err_true = array("d")  # within the metric window, 1 ms
         self.err_meas = array("d")
+        self.u_win = array("d")  # the command handed to the valve, within the window, 1 ms
+        self.u_max = 10.0
         self.sat = 0
         self.n = 0
         self.series: dict[str, array] = {k: array("d") for k in (
@@ -256,14 +271,14 @@ class RunResult:
         self.tips: tuple[array, array] = (array("d"), array("d"))
 
     def summary(self) -> dict:
-        from host_tools.metrics import roll_metrics_deg
+        from host_tools.metrics import roll_metrics_deg, saturation_indices
         if len(self.err_true) == 0:
             raise RuntimeError(f"{self.cfg.controller}: no samples in the metric window {self.t0:.1f}-{self.t1:.1f} s")
         m = roll_metrics_deg(self.err_true)
         mm = roll_metrics_deg(self.err_meas)
+        sat = saturation_indices(self.u_win, self.u_max)
         out = {"excitation": {"roll_max_deg": math.degrees(self.roll_max_rad)},
-               "metrics": {**{k: m[k] for k in ("Me_deg", "mu_deg", "sigma_deg", "rms_deg")},
-                           "sat_pct": 100.0 * self.sat / max(1, self.n),
+               "metrics": {**{k: m[k] for k in ("Me_deg", "mu_deg", "sigma_deg", "rms_deg")}, **sat,
                            "measured": {k: mm[k] for k in ("Me_deg", "mu_deg", "sigma_deg")},
                            "modes": self.modes, "arm_refusals": self.arm_refusals},
                "spray": self.spray}
@@ -286,6 +301,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
         plant, tel, core = rig.side.plant, rig.core.telemetry, rig.core
         t0_k, t1_k = int(res.t0 * 1000), int(res.t1 * 1000)
         u_lim = 0.999 * core.u_max
+        res.u_max = core.u_max
         modes: dict[int, int] = {}
         tl, tr = res.tips
         for k in range(1, n_steps + 1):
@@ -303,6 +319,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
                 res.err_meas.append(e_meas)
                 res.n += 1
                 res.sat += abs(core.command.u_v) >= u_lim
+                res.u_win.append(core.command.u_v)
                 if sc.spray and k % 10 == 0:
                     tl.append(plant.tip_left_height_m)
                     tr.append(plant.tip_right_height_m)
