@@ -48,14 +48,14 @@ class Estimator:
     __slots__ = (
         # parameters (derived once in configure)
         "lpq", "lpr", "l20", "s20", "a_pp", "two_a", "zeta0", "a1", "a2", "v01", "v02", "ps", "pr",
-        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span",
+        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span", "bias_a",
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
         # outputs
         "l2", "x_l", "zeta", "zeta_dot", "g1", "dg1", "vartheta", "vartheta_dot", "vartheta_ddot", "beta", "beta_dot",
         "p1", "p2", "x3", "f31_pos", "f31_neg", "c32", "f33",
         "tip_l", "tip_r", "ground_angle", "ground_slope", "roll_rate_diff",
-        "primed",
+        "primed", "gyro_bias",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -72,6 +72,7 @@ class Estimator:
         self.c32 = self.f33 = 0.0
         self.tip_l = self.tip_r = 0.0
         self.ground_angle = self.ground_slope = self.roll_rate_diff = 0.0
+        self.gyro_bias = 0.0
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
@@ -98,6 +99,8 @@ class Estimator:
         self.p_off_a = p["p_a_offset_pa"]
         self.p_off_b = p["p_b_offset_pa"]
         self.inv_span = 0.5 / p["half_span_m"]
+        tau = p["gyro_bias_tau_s"]
+        self.bias_a = H_S / tau if tau > 0.0 else 0.0
         self.svf_l2 = SVF2(p["svf_rad_s"])
         self.primed = False
 
@@ -122,6 +125,7 @@ class Estimator:
             self.svf_l2.reset(self.l20 + (stroke - self.s20))
             self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)
             self.svf_gyro.reset(inp.imu_rate_rad_s.value - self.gyro_off)
+            self.gyro_bias = 0.0
             self.primed = True
         self.kinematics(stroke)
         svf = self.svf_l2
@@ -133,7 +137,7 @@ class Estimator:
         th = inp.imu_roll_rad.value - self.imu_off
         thd = inp.imu_rate_rad_s.value - self.gyro_off
         self.vartheta = th
-        self.vartheta_dot = thd
+        self.vartheta_dot = thd - self.gyro_bias  # residual bias (drift since `zero`) tracked below
         self.beta = self.zeta + th  # eq. 3
         self.beta_dot = zd + thd
         # gyro vs differentiated roll (plausibility), both through the same 2nd-order filter so a real
@@ -145,6 +149,10 @@ class Estimator:
         sg.step(thd)
         self.roll_rate_diff = sg.y - sr.yd
         self.vartheta_ddot = sg.yd  # the gyro low-pass's derivative: pendulum acceleration (zeta'' for the law)
+        # gyro bias drift: the gyro minus the differentiated roll (equal filters, so real motion cancels) is the
+        # residual bias plus noise; a first-order low-pass (gyro_bias_tau_s) of it is subtracted next tick.
+        # Not fed back into this difference, so the plausibility check above still sees the raw gyro.
+        self.gyro_bias += self.bias_a * (self.roll_rate_diff - self.gyro_bias)
         # pressures, x3 = (A1 P1 - A2 P2)/I_P (eq. 12, I_P per model_notes #6b)
         # transducer offsets (zeroed with the pump off) removed here, so x3, f31 and f33 see the corrected
         # pressures; the supervisor's over-pressure check stays on the raw reading (what the transmitter sent)

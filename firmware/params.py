@@ -57,6 +57,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("tip_right_offset_m", "m", 0.0, -2.0, 2.0, "subtracted from the right ultrasonic reading"),
     _P("imu_offset_rad", "rad", 0.0, -0.2, 0.2, "IMU mounting roll offset, subtracted from imu_roll"),
     _P("imu_rate_offset_rad_s", "rad/s", 0.0, -0.1, 0.1, "gyro bias, subtracted from imu_rate"),
+    _P("gyro_bias_tau_s", "s", 20.0, 0.0, 1e4, "time constant of the online gyro-bias tracker (gyro minus the "
+       "differentiated IMU roll, low-passed; follows drift after `zero`); 0 disables it"),
     _P("p_a_offset_pa", "Pa", 0.0, -1e6, 1e6, "subtracted from the chamber A (piston side) pressure reading; "
        "measured by `boom-bench zero --pump-off`"),
     _P("p_b_offset_pa", "Pa", 0.0, -1e6, 1e6, "subtracted from the chamber B (rod side) pressure reading; "

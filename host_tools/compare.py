@@ -68,7 +68,8 @@ class _Bar:
 
 def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s: float | None = None,
             seed: int = 1, param_error: float = 0.0, jobs: int | None = None,
-            progress: bool | None = None, keep_series: bool = False, truth_error: float = 0.0) -> dict:
+            progress: bool | None = None, keep_series: bool = False, truth_error: float = 0.0,
+            plant: str | None = None, excitation: str | None = None, plant_options: dict | None = None) -> dict:
     """Run every controller on ``scenario``; return the design.md JSON document (plus series if asked)."""
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
@@ -86,7 +87,8 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
     sc = SCENARIOS[scenario]
     duration = sc.duration_s if duration_s is None else duration_s
     cfgs = [lockstep.RunConfig(scenario=scenario, controller=c, seed=seed, duration_s=duration,
-                               param_error=param_error, truth_error=truth_error, keep_series=keep_series)
+                               param_error=param_error, truth_error=truth_error, keep_series=keep_series,
+                               plant_file=plant, excitation=excitation, plant_options=dict(plant_options or {}))
             for c in controllers]
     if progress is None:
         progress = sys.stderr.isatty()
@@ -123,8 +125,10 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
             if mgr is not None:
                 mgr.shutdown()
     bar.close()
-    return assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers],
-                    truth_error=truth_error)
+    doc = assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers],
+                   truth_error=truth_error)
+    doc["plant"] = plant or sc.plant
+    return doc
 
 
 def assemble(scenario: str, seed: int, duration: float, param_error: float,

@@ -390,13 +390,13 @@ CASES = _cases()
 
 # ---- running one case ------------------------------------------------------------------------------------
 
-def _calibration() -> dict[str, float]:
-    cal = nominal_calibration(load_plant(SCENARIOS[SCENARIO].plant).nominal)
+def _calibration(plant_file: str | None = None) -> dict[str, float]:
+    cal = nominal_calibration(load_plant(plant_file or SCENARIOS[SCENARIO].plant).nominal)
     cal["tip_min_m"] = FIELD_TIP_MIN_M
     return cal
 
 
-def run_case(name: str, seed: int = 1) -> dict:
+def run_case(name: str, seed: int = 1, plant_file: str | None = None, excitation: str | None = None) -> dict:
     """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs)."""
     case = CASES[name]
     dur = RESET_DURATION_S if case.reset else DURATION_S
@@ -409,7 +409,8 @@ def run_case(name: str, seed: int = 1) -> dict:
     worst = Mode.ACTIVE
     min_tip = math.inf
     reset_refused = reset_accepted = None
-    cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur, calibration=_calibration())
+    cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur, calibration=_calibration(plant_file),
+                    plant_file=plant_file, excitation=excitation)
     with Rig(cfg) as rig:
         rig.hal.bus = FailingSendBus(rig.hal.bus)
         ctx = Ctx(rig, k_inj * 1000, (k_clear if k_clear < 10**9 else 10**9) * 1000)
@@ -541,28 +542,29 @@ def run_case(name: str, seed: int = 1) -> dict:
 
 # ---- the matrix CLI --------------------------------------------------------------------------------------
 
-def _worker(name: str) -> dict:
+def _worker(arg) -> dict:
+    name, plant_file, excitation = arg if isinstance(arg, tuple) else (arg, None, None)
     try:
-        return run_case(name)
+        return run_case(name, plant_file=plant_file, excitation=excitation)
     except Exception as e:  # harness failure: report the case as failed, keep going
         return {"name": name, "passed": False, "mode": "-", "reaction_ms": None,
                 "detail": f"harness error: {type(e).__name__}: {e}"}
 
 
-def run_matrix(names: list[str], jobs: int | None = None, progress: Callable[[int, int, dict], None] | None = None
-               ) -> list[dict]:
+def run_matrix(names: list[str], jobs: int | None = None, progress: Callable[[int, int, dict], None] | None = None,
+               plant_file: str | None = None, excitation: str | None = None) -> list[dict]:
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(names)))
     out: dict[str, dict] = {}
     if jobs == 1:
         for i, n in enumerate(names, 1):
-            out[n] = _worker(n)
+            out[n] = _worker((n, plant_file, excitation))
             if progress:
                 progress(i, len(names), out[n])
     else:
         ctx = mp.get_context("spawn")
         pool = ctx.Pool(jobs)
         try:
-            for i, r in enumerate(pool.imap_unordered(_worker, names), 1):
+            for i, r in enumerate(pool.imap_unordered(_worker, [(n, plant_file, excitation) for n in names]), 1):
                 out[r["name"]] = r
                 if progress:
                     progress(i, len(names), r)
@@ -600,7 +602,8 @@ def main(args) -> int:
         print(f"[{i:>2}/{total}] {r['name']:<24} {'pass' if r['passed'] else 'FAIL'} "
               f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    cases = run_matrix(names, getattr(args, "jobs", None), progress)
+    cases = run_matrix(names, getattr(args, "jobs", None), progress, getattr(args, "plant", None),
+                       getattr(args, "excitation", None))
     print(table(cases))
     for c in cases:
         if not c["passed"]:

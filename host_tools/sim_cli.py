@@ -10,16 +10,72 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host_tools.compare import CONTROLLERS
+from host_tools.compare import ALL_CONTROLLERS, CONTROLLERS
 
 
 def _controllers(text: str) -> list[str]:
     names = [c.strip() for c in text.split(",") if c.strip()]
-    bad = [c for c in names if c not in CONTROLLERS]
+    bad = [c for c in names if c not in ALL_CONTROLLERS]
     if bad or not names:
         raise argparse.ArgumentTypeError(
-            f"unknown controller(s) {', '.join(bad) or repr(text)}; choose from {','.join(CONTROLLERS)}")
+            f"unknown controller(s) {', '.join(bad) or repr(text)}; choose from {','.join(ALL_CONTROLLERS)}")
     return names
+
+
+def _plant(text: str) -> str:
+    """A shipped plant set name or a TOML file, validated now (the error names the bad key and value)."""
+    from firmware.paramspec import ParamError
+    from sim_target.params import load_plant
+    try:
+        load_plant(text)
+    except FileNotFoundError:
+        raise argparse.ArgumentTypeError(f"plant file {text!r} not found (a TOML file, or one of the shipped "
+                                         "sets: lab, field, field24)") from None
+    except (ParamError, ValueError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    except Exception as exc:  # tomllib.TOMLDecodeError and friends: say which file
+        raise argparse.ArgumentTypeError(f"{text}: {exc}") from None
+    return text
+
+
+def _excitation(text: str) -> str:
+    """A shipped profile, a terrain class or a roll-record file (loaded now, so its errors come first)."""
+    from sim_target.excitation import excitation_names, load_roll_record
+    if text in excitation_names():
+        return text
+    try:
+        load_roll_record(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{exc} (names: {', '.join(excitation_names())})") from None
+    return text
+
+
+def _add_machine(c: argparse.ArgumentParser) -> None:
+    c.add_argument("--plant", type=_plant, default=None, metavar="FILE",
+                   help="the machine: a plant TOML (schema of sim_target/data/*.toml, docs/own_machine.md) or "
+                        "a shipped set (lab, field, field24); default: the scenario's")
+    c.add_argument("--excitation", type=_excitation, default=None, metavar="NAME|FILE",
+                   help="chassis roll: lab, field (the shipped profiles), rough, smooth, headland, slope "
+                        "(seeded terrain classes), or a roll record (CSV t_s,roll_deg|roll_rad, or an SBG log)")
+
+
+def _sensor_options(args) -> dict:
+    import math
+    opt: dict = {}
+    if getattr(args, "imu_offset", None) is not None:
+        opt["imu_mount_offset_rad"] = math.radians(args.imu_offset)
+    if getattr(args, "gyro_bias", None) is not None:
+        opt["gyro_bias_rad_s"] = math.radians(args.gyro_bias)
+    if getattr(args, "canopy", None) is not None:
+        h, _, share = args.canopy.partition(",")
+        try:
+            opt["canopy_m"] = float(h)
+            opt["canopy_share"] = float(share) if share else 0.5
+        except ValueError:
+            raise SystemExit(f"boom-sim: --canopy {args.canopy!r}: give HEIGHT_M[,SHARE], e.g. 0.3,0.5") from None
+        if not (0.0 <= opt["canopy_m"] < 3.0 and 0.0 <= opt["canopy_share"] <= 1.0):
+            raise SystemExit(f"boom-sim: --canopy {args.canopy!r}: height in [0, 3) m, share in [0, 1]")
+    return opt
 
 
 def _fraction(text: str) -> float:
@@ -48,11 +104,22 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare", help="lockstep SIL comparison of the controllers (paper Tables 2-4)")
     c.add_argument("--scenario", choices=("lab", "field"), required=True)
     c.add_argument("--controllers", type=_controllers, default=list(CONTROLLERS),
-                   help=f"comma-separated subset of {','.join(CONTROLLERS)}")
+                   help=f"comma-separated subset of {','.join(ALL_CONTROLLERS)} (default: the fair baselines "
+                        f"{','.join(CONTROLLERS)}; the -paper variants are the paper's forms)")
     c.add_argument("--duration", type=_positive, default=None, help="simulated seconds (default: the scenario's)")
     c.add_argument("--seed", type=int, default=1)
     c.add_argument("--param-error", type=_fraction, default=0.0,
-                   help="draw every controller parameter up to +/-F off the plant's truth (seeded)")
+                   help="draw the model parameters up to +/-F off the data sheet (the nominal calibration a "
+                        "user has before identify; seeded)")
+    c.add_argument("--truth-error", type=_fraction, default=0.0,
+                   help="draw them up to +/-F off the plant's truth instead (an identified calibration's error)")
+    _add_machine(c)
+    c.add_argument("--imu-offset", type=float, default=None, metavar="DEG",
+                   help="IMU mounting roll offset the calibration does not know (default 0: `zero` was run)")
+    c.add_argument("--gyro-bias", type=float, default=None, metavar="DEG_S",
+                   help="initial gyro bias (default: seeded within +/-0.1 deg/s); it drifts as a random walk")
+    c.add_argument("--canopy", default=None, metavar="H[,SHARE]",
+                   help="tip sensors see a crop canopy H m high on SHARE of the readings (default share 0.5)")
     c.add_argument("--json", metavar="PATH")
     c.add_argument("--report", metavar="DIR", help="write a Markdown report with PNG plots into DIR")
     c.add_argument("--jobs", type=int, default=None, help="parallel runs (default: CPU count)")
@@ -60,11 +127,13 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", metavar="PATH")
     f.add_argument("--only", default=None, help="comma-separated case names")
     f.add_argument("--jobs", type=int, default=None)
+    _add_machine(f)
     s = sub.add_parser("serve", help="the plant and device emulators in real time on a CAN bus and a pty")
     s.add_argument("--can", required=True, help="python-can config string, e.g. interface=virtual,channel=sil")
     s.add_argument("--scenario", choices=("lab", "field"), default="lab")
     s.add_argument("--seed", type=int, default=1)
     s.add_argument("--duration", type=_positive, default=None)
+    _add_machine(s)
     s.add_argument("--pty-link", default=None, help="also make this path a symlink to the IMU pty")
     s.add_argument("--imu-tcp", type=int, default=None, metavar="PORT",
                    help="also serve the IMU byte stream on TCP 127.0.0.1:PORT (0: any free port); the "
@@ -82,8 +151,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "compare":
         from host_tools import compare as cmp
         keep = args.report is not None
+        if args.param_error and args.truth_error:
+            print("boom-sim compare: --param-error (about the data sheet) and --truth-error (about the truth) "
+                  "exclude each other", file=sys.stderr)
+            return 2
         doc = cmp.compare(args.scenario, args.controllers, args.duration, args.seed, args.param_error,
-                          jobs=args.jobs, keep_series=keep)
+                          jobs=args.jobs, keep_series=keep, truth_error=args.truth_error, plant=args.plant,
+                          excitation=args.excitation, plant_options=_sensor_options(args))
         series = doc.pop("series", None)
         print(cmp.table(doc))
         if args.json:

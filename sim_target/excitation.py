@@ -448,7 +448,7 @@ def load_roll_record(path: str) -> tuple[np.ndarray, np.ndarray]:
                 raise ValueError(f"{path}: line {n}: {row!r} is not a number in columns "
                                  f"{rows[0][tcol]!r}, {rows[0][rcol]!r}") from None
         return np.asarray(t), np.asarray(r)
-    from host_tools.cli import decode_file   # the same decoder as `boom-bench decode`
+    from host_tools.cli import decode_file  # the same decoder as `boom-bench decode`
     frames = [f["fields"] for f in decode_file(path)["frames"] if f["name"] == "EKF_EULER"]
     if len(frames) < 2:
         raise ValueError(f"{path}: not a CSV, and as an SBG log it has {len(frames)} EKF_EULER frame(s) "

@@ -70,7 +70,9 @@ class RunConfig:
     series_every_ms: int = 10
     faults: dict[str, FaultKnob] = field(default_factory=dict)  # sensor channel or device name -> knob
     calibration: dict[str, float] | None = None  # controller parameters (default: from the nominal set)
-    plant_file: str | None = None  # plant parameter set (default: the scenario's)
+    plant_file: str | None = None  # plant parameter set (default: the scenario's): a shipped name or a TOML
+    excitation: str | None = None  # chassis roll/terrain (default: the scenario's): sim_target.excitation names
+    plant_options: dict = field(default_factory=dict)  # sensor options (sim_target.sensors.SensorSuite kwargs)
     arm_at_s: float = 0.3
     still: bool = False  # no platform/terrain excitation (bench identification on a still platform)
     log_dir: str | None = None  # record the run (hal.logdir.LogDir: can.log, imu.sbg, seam.bin, meta.json)
@@ -103,15 +105,16 @@ class PlantSide:
 
     def __init__(self, bus, imu_fd: int, scenario: Scenario, seed: int, controller: str = "nrcdc",
                  plant_file: str | None = None, faults: dict[str, FaultKnob] | None = None,
-                 still: bool = False, pump_off: bool = False) -> None:
+                 still: bool = False, pump_off: bool = False, excitation: str | None = None,
+                 sensor_options: dict | None = None) -> None:
         self.ps = load_plant(plant_file or scenario.plant)
         p = self.ps.truth
-        self.excitation = make_excitation("none" if still else scenario.plant, seed=seed,
+        self.excitation = make_excitation("none" if still else (excitation or scenario.plant), seed=seed,
                                           half_span_m=p["half_span_m"])
         self.plant = Plant(p, self.excitation, seed=seed, rigid=(controller == "rigid"))
         if pump_off:
             self.plant.depressurise()
-        self.sensors = SensorSuite(self.plant, p, seed=seed + 1000)
+        self.sensors = SensorSuite(self.plant, p, seed=seed + 1000, **(sensor_options or {}))
         self.valve = ValveEmulator(bus, self.plant)
         self.ionode = IoNodeEmulator(bus, self.sensors)
         self.ultrasonic = UltrasonicEmulator(bus, self.sensors)
@@ -163,7 +166,8 @@ class Rig:
             self.serial = serial.Serial(self.pty.path, baudrate=115200, timeout=0)
             self._closers.insert(0, self.serial.close)
             self.side = PlantSide(self.bus_plant, self.pty.master, self.scenario, cfg.seed, cfg.controller,
-                                  cfg.plant_file, cfg.faults, cfg.still, cfg.pump_off)
+                                  cfg.plant_file, cfg.faults, cfg.still, cfg.pump_off, cfg.excitation,
+                                  cfg.plant_options)
             if cfg.controller in LAW_VARIANTS:
                 law = LAW_VARIANTS[cfg.controller][0]
             else:
@@ -268,6 +272,7 @@ class RunResult:
         self.roll_max_rad = 0.0
         self.arm_refusals = 0
         self.spray: dict | None = None
+        self.excitation_name = ""
         self.tips: tuple[array, array] = (array("d"), array("d"))
 
     def summary(self) -> dict:
@@ -277,7 +282,7 @@ class RunResult:
         m = roll_metrics_deg(self.err_true)
         mm = roll_metrics_deg(self.err_meas)
         sat = saturation_indices(self.u_win, self.u_max)
-        out = {"excitation": {"roll_max_deg": math.degrees(self.roll_max_rad)},
+        out = {"excitation": {"roll_max_deg": math.degrees(self.roll_max_rad), "name": self.excitation_name},
                "metrics": {**{k: m[k] for k in ("Me_deg", "mu_deg", "sigma_deg", "rms_deg")}, **sat,
                            "measured": {k: mm[k] for k in ("Me_deg", "mu_deg", "sigma_deg")},
                            "modes": self.modes, "arm_refusals": self.arm_refusals},
@@ -337,6 +342,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
             if progress is not None and k % report_every == 0:
                 progress(k / n_steps)
         res.modes = {Mode(m).name: n for m, n in sorted(modes.items())}
+        res.excitation_name = rig.side.excitation.name
         res.arm_refusals = rig.arm_refusals
         if sc.spray:
             from sim_target import spray

@@ -93,15 +93,79 @@ class SensorModel:
         return out
 
 
+class GyroBias:
+    """Gyro bias: an initial value plus a random walk (``drift`` rad/s per sqrt(s)), advanced by elapsed time.
+
+    Its own random stream, so switching the drift on or off leaves every other channel's noise unchanged.
+    """
+
+    __slots__ = ("value", "drift", "_rng", "_t")
+
+    def __init__(self, b0_rad_s: float, drift_rad_s_sqrt_s: float, seed: int) -> None:
+        self.value = b0_rad_s
+        self.drift = drift_rad_s_sqrt_s
+        self._rng = random.Random(seed)
+        self._t = 0.0
+
+    def at(self, t_s: float) -> float:
+        dt = t_s - self._t
+        if dt > 0.0 and self.drift:
+            self.value += self.drift * math.sqrt(dt) * self._rng.gauss(0.0, 1.0)
+        if dt > 0.0:
+            self._t = t_s
+        return self.value
+
+
+class Canopy:
+    """Ultrasonic echoes from a crop canopy instead of the soil: with probability ``share`` per reading the
+    sensor sees the canopy top, ``height_m`` (+/-15 % plant-to-plant, gaussian) above the ground."""
+
+    __slots__ = ("height_m", "share", "_rng")
+
+    def __init__(self, height_m: float, share: float, seed: int) -> None:
+        if not (0.0 <= share <= 1.0 and 0.0 <= height_m < 3.0):
+            raise ValueError(f"canopy: height_m = {height_m} must be in [0, 3) m and share = {share} in [0, 1]")
+        self.height_m = height_m
+        self.share = share
+        self._rng = random.Random(seed)
+
+    def echo(self) -> float:
+        """Height lost to the canopy on this reading (0 for a soil echo)."""
+        if self.share and self._rng.random() < self.share:
+            return max(0.0, self.height_m * (1.0 + 0.15 * self._rng.gauss(0.0, 1.0)))
+        return 0.0
+
+
+# SIL defaults for the IMU errors (sensor realism, issue 13): a seeded initial gyro bias U(+/-GYRO_BIAS0)
+# (an Ellipse's in-run bias stability is ~0.1 deg/s class; assumed), drifting as a random walk; the mounting
+# offset defaults to 0 because compare's calibration stands for a machine that ran `boom-bench zero` (which
+# measures it); give ``imu_mount_offset_rad`` to see an unzeroed one.
+GYRO_BIAS0_RAD_S = math.radians(0.1)
+GYRO_DRIFT_RAD_S_SQRT_S = math.radians(0.005)
+
+
 class SensorSuite:
-    """``SensorSuite(plant, params, seed)``: stroke, p_a, p_b, tip_left, tip_right, imu_roll, imu_rate."""
+    """``SensorSuite(plant, params, seed, **options)``: stroke, p_a, p_b, tip_left, tip_right, imu_roll, imu_rate.
+
+    Options: ``gyro_bias_rad_s`` (initial gyro bias; None: seeded U(+/-0.1 deg/s)), ``gyro_drift_rad_s_sqrt_s``
+    (random walk), ``imu_mount_offset_rad`` (added to the IMU roll), ``canopy_m`` and ``canopy_share``
+    (tip echoes from a crop canopy of that height, that share of the readings).
+    """
 
     CHANNELS = ("stroke", "p_a", "p_b", "tip_left", "tip_right", "imu_roll", "imu_rate")
+    OPTIONS = ("gyro_bias_rad_s", "gyro_drift_rad_s_sqrt_s", "imu_mount_offset_rad", "canopy_m", "canopy_share")
 
-    def __init__(self, plant, params=None, seed: int = 0) -> None:
+    def __init__(self, plant, params=None, seed: int = 0, gyro_bias_rad_s: float | None = None,
+                 gyro_drift_rad_s_sqrt_s: float = GYRO_DRIFT_RAD_S_SQRT_S, imu_mount_offset_rad: float = 0.0,
+                 canopy_m: float = 0.0, canopy_share: float = 0.0) -> None:
         p = params if params is not None else plant.p
         rng = random.Random(seed)
         self.rng = rng
+        brng = random.Random(seed * 7 + 3)
+        b0 = brng.uniform(-GYRO_BIAS0_RAD_S, GYRO_BIAS0_RAD_S) if gyro_bias_rad_s is None else gyro_bias_rad_s
+        self.gyro_bias = GyroBias(b0, gyro_drift_rad_s_sqrt_s, seed * 7 + 4)
+        self.imu_mount_offset_rad = imu_mount_offset_rad
+        self.canopy = Canopy(canopy_m, canopy_share, seed * 7 + 5)
         slen = p["stroke_length_m"]
         # magnetostrictive RHM0200MD60: +/-2.5 um (uniform), 1 um resolution, 1 kHz (notes §2)
         self.stroke = SensorModel("stroke", lambda: plant.stroke_m, rng, rate_hz=1000.0, noise=2.5e-6,
@@ -119,15 +183,20 @@ class SensorSuite:
         temp_c = rng.uniform(5.0, 35.0)
         scale = math.sqrt((273.15 + temp_c) / 293.15)
         self.air_temp_c = temp_c
-        self.tip_left = SensorModel("tip_left", lambda: plant.tip_left_height_m, rng, rate_hz=50.0,
+        can = self.canopy
+        self.tip_left = SensorModel("tip_left", lambda: plant.tip_left_height_m - can.echo(), rng, rate_hz=50.0,
                                     latency_s=0.02, noise=1e-3, quantum=1e-3, scale=scale, lo=0.05, hi=5.0)
-        self.tip_right = SensorModel("tip_right", lambda: plant.tip_right_height_m, rng, rate_hz=50.0,
-                                     latency_s=0.02, noise=1e-3, quantum=1e-3, scale=scale, lo=0.05, hi=5.0)
+        self.tip_right = SensorModel("tip_right", lambda: plant.tip_right_height_m - can.echo(), rng,
+                                     rate_hz=50.0, latency_s=0.02, noise=1e-3, quantum=1e-3, scale=scale, lo=0.05,
+                                     hi=5.0)
         # SBG Ellipse: 200 Hz, 2 ms latency, roll sigma 0.025 deg, gyro sigma 0.03 deg/s (assumed)
+        # a roll mounting offset adds to the roll, not to the roll-axis rate; the bias adds to the rate only
         self.imu_roll = SensorModel("imu_roll", lambda: plant.vartheta_rad, rng, rate_hz=200.0,
-                                    latency_s=0.002, noise=math.radians(0.025), lo=-math.pi, hi=math.pi)
-        self.imu_rate = SensorModel("imu_rate", lambda: plant.vartheta_dot_rad_s, rng, rate_hz=200.0,
-                                    latency_s=0.002, noise=math.radians(0.03), lo=-10.0, hi=10.0)
+                                    latency_s=0.002, noise=math.radians(0.025), lo=-math.pi, hi=math.pi,
+                                    offset=imu_mount_offset_rad)
+        gb = self.gyro_bias
+        self.imu_rate = SensorModel("imu_rate", lambda: plant.vartheta_dot_rad_s + gb.at(plant.t_s), rng,
+                                    rate_hz=200.0, latency_s=0.002, noise=math.radians(0.03), lo=-10.0, hi=10.0)
 
     def models(self) -> dict[str, SensorModel]:
         return {name: getattr(self, name) for name in self.CHANNELS}

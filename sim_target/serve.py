@@ -50,7 +50,7 @@ class Server:
 
     def __init__(self, bus, scenario: str, seed: int, pty_link: str | None = None, status=sys.stderr,
                  valve_timeout_ms: float = 10.0, spin_us: int = SPIN_NS // 1000,
-                 imu_tcp: int | None = None) -> None:
+                 imu_tcp: int | None = None, plant_file: str | None = None, excitation: str | None = None) -> None:
         self.bus = bus
         self.listener: socket.socket | None = None
         self.conn: socket.socket | None = None
@@ -66,7 +66,8 @@ class Server:
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(pty_link)
                 os.symlink(self.pty.path, pty_link)
-            self.side = PlantSide(bus, self.pty.master, self.scenario, seed, "nrcdc")
+            self.side = PlantSide(bus, self.pty.master, self.scenario, seed, "nrcdc", plant_file=plant_file,
+                                  excitation=excitation)
             self.side.valve.timeout_us = int(valve_timeout_ms * 1000)
             if imu_tcp is not None:
                 ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -224,7 +225,8 @@ def main(args) -> int:
         server = Server(bus, args.scenario, args.seed, args.pty_link,
                         valve_timeout_ms=getattr(args, "valve_timeout_ms", 10.0),
                         spin_us=getattr(args, "spin_us", SPIN_NS // 1000),
-                        imu_tcp=getattr(args, "imu_tcp", None))
+                        imu_tcp=getattr(args, "imu_tcp", None), plant_file=getattr(args, "plant", None),
+                        excitation=getattr(args, "excitation", None))
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, server.request_stop)
         print(f"imu pty: {server.pty.path}", flush=True)
@@ -232,7 +234,8 @@ def main(args) -> int:
             print(f"imu link: {args.pty_link} -> {server.pty.path}", flush=True)
         if server.imu_url:
             print(f"imu tcp: {server.imu_url}", flush=True)
-        print(f"plant: scenario {args.scenario}, seed {args.seed}, CAN {args.can!r}; "
+        print(f"plant: scenario {args.scenario}, set {getattr(args, 'plant', None) or server.scenario.plant}, "
+              f"excitation {server.side.excitation.name}, seed {args.seed}, CAN {args.can!r}; "
               f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
         doc = server.run(args.duration)
         print(json.dumps(doc, sort_keys=True), flush=True)
