@@ -38,7 +38,7 @@ vcan:
 	@echo "vcan0 is up: use --can 'interface=socketcan,channel=vcan0'"
 
 robust: setup
-	$(VPY) -m host_tools.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+	$(VPY) -m host_tools.robust --param-error 0.3 --seeds 1-10 --json out/robust.json
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json

@@ -90,8 +90,10 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("vfpi_pendulum_ff", "-", 1.0, 0.0, 1.0, "1 (default): feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1); "
        "0: the paper's kf x1d' (variant vfpi-paper)"),
     # --- reference, Hypothesis 2 -----------------------------------------------------------------
-    _P("ref_prefilter_rad_s", "rad/s", 10.0, 0.1, 200.0, "3rd-order prefilter triple pole"),
-    _P("terrain_lpf_rad_s", "rad/s", 2.0, 0.01, 100.0, "low-pass of the ground-slope estimate before the prefilter"),
+    _P("ref_prefilter_rad_s", "rad/s", 30.0, 0.1, 200.0, "3rd-order prefilter triple pole (was 10: with the "
+       "terrain low-pass the reference lagged the ground line by 0.33 deg Me in the field, for every controller)"),
+    _P("terrain_lpf_rad_s", "rad/s", 15.0, 0.01, 100.0, "low-pass of the ground-slope estimate before the prefilter "
+       "(was 2; 15 follows the 0.03-0.7 Hz ground line under the tips, tip noise 1 mm is ~0.01 deg)"),
     _P("ref_max_rad", "rad", 0.2, 0.0, 0.5, "clamp on the commanded boom angle"),
     # --- supervisor (can_and_safety 4.5) ---------------------------------------------------------
     _P("timeout_stroke_us", "us", 10_000.0, 1e3, 1e6, "stroke freshness"),

@@ -391,7 +391,8 @@ CASES = _cases()
 # ---- running one case ------------------------------------------------------------------------------------
 
 def _calibration(plant_file: str | None = None) -> dict[str, float]:
-    cal = nominal_calibration(load_plant(plant_file or SCENARIOS[SCENARIO].plant).nominal)
+    ps = load_plant(plant_file or SCENARIOS[SCENARIO].plant)
+    cal = {**nominal_calibration(ps.nominal), **ps.controller}
     cal["tip_min_m"] = FIELD_TIP_MIN_M
     return cal
 

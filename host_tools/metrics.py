@@ -189,18 +189,21 @@ def command_spectrum(u, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
 
 def saturation_indices(u, u_max: float, dt_s: float = 1e-3, episode_s: float = SAT_EPISODE_S,
                        lc_hz: float = LIMIT_CYCLE_HZ) -> dict[str, float | int | bool]:
-    """sat_pct, sat_episodes (longer than episode_s), u_dom_hz, u_hf_share (variance above lc_hz) and the
+    """sat_pct, sat_episodes (on one rail longer than episode_s), u_dom_hz, u_hf_share (variance above lc_hz) and the
     limit_cycle flag of a command sampled every dt_s (see the module doc)."""
     uu = np.asarray(u, dtype=float)
     if uu.size == 0:
         raise MetricsError("empty command")
-    sat = np.abs(uu) >= 0.999 * u_max
+    lim = 0.999 * u_max
+    sat = np.abs(uu) >= lim
     n_sat = int(np.count_nonzero(sat))
-    # run lengths of saturated stretches
-    edges = np.diff(np.concatenate(([0], sat.astype(np.int8), [0])))
-    starts = np.flatnonzero(edges == 1)
-    ends = np.flatnonzero(edges == -1)
-    episodes = int(np.count_nonzero((ends - starts) * dt_s > episode_s))
+    # run lengths of saturated stretches, per rail (a jump from one rail to the other ends an episode)
+    episodes = 0
+    for rail in (uu >= lim, uu <= -lim):
+        edges = np.diff(np.concatenate(([0], rail.astype(np.int8), [0])))
+        starts = np.flatnonzero(edges == 1)
+        ends = np.flatnonzero(edges == -1)
+        episodes += int(np.count_nonzero((ends - starts) * dt_s > episode_s))
     dom, hf = 0.0, 0.0
     if uu.size >= 8:
         f, a = command_spectrum(uu, dt_s)

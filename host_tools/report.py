@@ -13,7 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 DEG = 180.0 / math.pi
-COLOURS = {"nrcdc": "C3", "flc": "C0", "rfc": "C2", "vfpi": "C1", "rigid": "0.3", "passive": "0.6"}
+COLOURS = {"nrcdc": "C3", "flc": "C0", "rfc": "C2", "vfpi": "C1", "rigid": "0.3", "passive": "0.6",
+           "flc-paper": "C9", "rfc-paper": "C8", "vfpi-paper": "C5"}
 
 
 def _save(fig, path: str) -> None:
@@ -80,6 +81,33 @@ def write_compare_report(doc: dict, series: dict, out_dir: str) -> str:
         _save(fig, os.path.join(out_dir, fname))
         figs.append((title, fname))
 
+    if active:  # command spectrum and saturation share: a limit cycle shows as a peak above 2 Hz
+        from host_tools.metrics import LIMIT_CYCLE_HZ, command_spectrum
+        fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.4), gridspec_kw={"width_ratios": [3, 1]})
+        for n in active:
+            s = series[n]
+            t = s["t_s"]
+            if len(t) < 16:
+                continue
+            dt = (t[-1] - t[0]) / (len(t) - 1)
+            f, a = command_spectrum(s["u_v"], dt)
+            m = doc["controllers"][n]
+            ax.semilogy(f[1:], a[1:] + 1e-6, color=COLOURS.get(n, None), lw=0.8,
+                        label=f"{n} (sat {m['sat_pct']:.1f} %{', LIMIT CYCLE' if m.get('limit_cycle') else ''})")
+        ax.axvline(LIMIT_CYCLE_HZ, color="k", lw=0.6, ls=":")
+        ax.set_xlim(0, 20)
+        ax.set_xlabel("Hz")
+        ax.set_ylabel("command amplitude / V")
+        ax.legend(fontsize=7)
+        ax.set_title("valve command spectrum (dotted: 2 Hz limit-cycle threshold)", fontsize=9)
+        bx.bar(range(len(active)), [doc["controllers"][n]["sat_pct"] for n in active],
+               color=[COLOURS.get(n, "k") for n in active])
+        bx.set_xticks(range(len(active)), active, rotation=45, fontsize=7)
+        bx.set_ylabel("saturated / % of the window")
+        bx.axhline(5.0, color="k", lw=0.6, ls=":")
+        _save(fig, os.path.join(out_dir, "command_spectrum.png"))
+        figs.append(("Valve command spectrum and saturation share", "command_spectrum.png"))
+
     if "spray" in doc:  # Table 4 as a chart
         keys = ("L4", "L3", "L2", "R2", "R3", "R4")
         fig, ax = plt.subplots(figsize=(8, 3.2))
@@ -99,9 +127,20 @@ def write_compare_report(doc: dict, series: dict, out_dir: str) -> str:
     lines = [f"# boom-sim compare: {sc}", "",
              "Lockstep SIL: the plant and device emulators speak the real CAN frames and sbgECom bytes to the "
              "real drivers and the firmware core, on simulated time. 'True' error comes from the plant; "
-             "'measured' is what the sensors saw.", "", "```", table(doc), "```", ""]
+             "'measured' is what the sensors saw.", "", "```", table(doc), "```", "",
+             "Which controller is which: `nrcdc` is the paper's NRCDC with the corrections of docs/architecture.md; "
+             "`flc`, `rfc`, `vfpi` are the fair baselines (the same zeta_dot form of f32 and the same estimation as "
+             "NRCDC; VFPI with the pendulum feed-forward kf (x1d' - vartheta_dot)); `flc-paper`, `rfc-paper`, "
+             "`vfpi-paper` (when listed) are the paper's forms (f32 with beta_dot; VFPI with kf x1d' only); "
+             "`rigid` and `passive` are references, not ranked.", "",
+             "| controller | kind | sat % | saturation episodes > 50 ms | command dominant Hz | limit cycle |",
+             "|---|---|---|---|---|---|"]
+    for n, m in doc["controllers"].items():
+        lines.append(f"| {n} | {m.get('kind', '')} | {m['sat_pct']:.1f} | {m.get('sat_episodes', 0)} | "
+                     f"{m.get('u_dom_hz', 0.0):.2f} | {'yes' if m.get('limit_cycle') else 'no'} |")
+    lines.append("")
     try:
-        diffs = plant_differences(sc)
+        diffs = plant_differences(doc.get("plant") or sc)
     except Exception as exc:  # the report still has value without this section
         diffs = []
         lines += [f"(plant parameter comparison unavailable: {exc})", ""]
@@ -113,8 +152,12 @@ def write_compare_report(doc: dict, series: dict, out_dir: str) -> str:
         ch = f"{100 * (b - a) / a:+.0f} %" if a else "n/a"
         lines.append(f"| {name} | {a:.4g} | {b:.4g} | {ch} |")
     if doc.get("param_error"):
-        lines += ["", f"With --param-error {doc['param_error']}: every controller parameter drawn up to "
-                  f"+/-{100 * doc['param_error']:.0f} % off the values the plant's truth implies (seed {doc['seed']})."]
+        lines += ["", f"With --param-error {doc['param_error']}: the model parameters (theta1..6, I_P, chamber "
+                  f"volumes, supply/return pressure) drawn up to +/-{100 * doc['param_error']:.0f} % off the data "
+                  f"sheet above (seed {doc['seed']}), on top of the data sheet's own error against the truth."]
+    if doc.get("truth_error"):
+        lines += ["", f"With --truth-error {doc['truth_error']}: the model parameters drawn up to "
+                  f"+/-{100 * doc['truth_error']:.0f} % off the values the plant's truth implies (seed {doc['seed']})."]
     lines.append("")
     for title, fname in figs:
         lines += [f"## {title}", "", f"![{title}]({fname})", ""]

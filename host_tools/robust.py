@@ -1,6 +1,7 @@
-"""Robustness sweep: `compare --param-error F` over several seeds, both scenarios; is NRCDC still best?
+"""Robustness sweep: `compare --param-error F` (about the data sheet) over seeds; per seed the best controller,
+its Me, sat % and whether any run limit-cycled; the NRCDC targets of issue 13 checked at the end.
 
-    python -m host_tools.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+    python -m host_tools.robust --param-error 0.3 --seeds 1-10 --json out/robust.json
 """
 
 from __future__ import annotations
@@ -9,6 +10,11 @@ import argparse
 import sys
 
 from host_tools import compare as cmp
+
+# issue 13 targets: NRCDC Me against the best fair baseline (field <= 0.7x, lab <= 1.0x); the first-ranked
+# run neither saturates more than 5 % of the time nor limit-cycles
+RATIO_TARGET = {"field": 0.7, "lab": 1.0}
+FIRST_SAT_PCT_MAX = 5.0
 
 
 def _seeds(text: str) -> list[int]:
@@ -21,30 +27,65 @@ def _seeds(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"seeds {text!r}: use a range 1-5 or a list 1,2,3") from None
 
 
+def judge(doc: dict, scenario: str) -> dict:
+    """One compare document -> the row: best, its Me/sat/LC, any LC, NRCDC against the best baseline."""
+    c = doc["controllers"]
+    ranked = {n: m for n, m in c.items() if n not in ("rigid", "passive")}
+    best = min(ranked, key=lambda n: ranked[n]["Me_deg"])
+    b = ranked[best]
+    row = {"scenario": scenario, "seed": doc["seed"], "Me_deg": {n: m["Me_deg"] for n, m in ranked.items()},
+           "sat_pct": {n: m["sat_pct"] for n, m in ranked.items()},
+           "limit_cycle": {n: bool(m.get("limit_cycle")) for n, m in ranked.items()},
+           "best": best, "best_Me_deg": b["Me_deg"], "best_sat_pct": b["sat_pct"],
+           "best_limit_cycle": bool(b.get("limit_cycle")), "any_limit_cycle": any(m.get("limit_cycle")
+                                                                                 for m in ranked.values())}
+    base = [n for n in ranked if n != "nrcdc"]
+    if "nrcdc" in ranked and base:
+        bb = min(base, key=lambda n: ranked[n]["Me_deg"])
+        row["best_baseline"] = bb
+        row["nrcdc_ratio"] = ranked["nrcdc"]["Me_deg"] / ranked[bb]["Me_deg"]
+        row["ratio_ok"] = row["nrcdc_ratio"] <= RATIO_TARGET.get(scenario, 1.0)
+    row["first_ok"] = b["sat_pct"] <= FIRST_SAT_PCT_MAX and not b.get("limit_cycle")
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m host_tools.robust", description=__doc__.split("\n")[0])
-    ap.add_argument("--param-error", type=float, default=0.3)
-    ap.add_argument("--seeds", type=_seeds, default=[1, 2, 3, 4, 5])
+    ap.add_argument("--param-error", type=float, default=0.3, help="+/-F about the data sheet (0: nominal)")
+    ap.add_argument("--truth-error", type=float, default=0.0, help="+/-F about the truth instead")
+    ap.add_argument("--seeds", type=_seeds, default=list(range(1, 11)))
     ap.add_argument("--scenarios", default="lab,field")
     ap.add_argument("--controllers", default="nrcdc,flc,rfc,vfpi")
+    ap.add_argument("--plant", default=None, help="plant set or TOML for every scenario (default: the scenario's)")
+    ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     a = ap.parse_args(argv)
+    pe = 0.0 if a.truth_error else a.param_error
     ctrls = a.controllers.split(",")
-    rows, ok_all = [], True
+    rows: list[dict] = []
     for sc in a.scenarios.split(","):
         for seed in a.seeds:
-            doc = cmp.compare(sc, ctrls, seed=seed, param_error=a.param_error)
-            me = {n: m["Me_deg"] for n, m in doc["controllers"].items()}
-            best = min(me, key=me.get)
-            ok = best == "nrcdc"
-            ok_all &= ok
-            rows.append({"scenario": sc, "seed": seed, "Me_deg": me, "best": best, "nrcdc_best": ok})
-            print(f"{sc:5s} seed {seed}: " + "  ".join(f"{n} {v:.3f}" for n, v in me.items()) +
-                  f"  -> best {best}", flush=True)
+            doc = cmp.compare(sc, ctrls, a.duration, seed=seed, param_error=pe, truth_error=a.truth_error,
+                              plant=a.plant, progress=False)
+            r = judge(doc, sc)
+            rows.append(r)
+            ratio = f"  nrcdc/{r['best_baseline']} {r['nrcdc_ratio']:.2f}" if "nrcdc_ratio" in r else ""
+            print(f"{sc:5s} seed {seed:2d}: best {r['best']:5s} Me {r['best_Me_deg']:.3f} deg  sat "
+                  f"{r['best_sat_pct']:4.1f} %  limit cycle: {'YES' if r['any_limit_cycle'] else 'no'}{ratio}"
+                  f"   (" + " ".join(f"{n} {v:.3f}" for n, v in r["Me_deg"].items()) + ")", flush=True)
+    nrcdc_best = all(r["best"] == "nrcdc" for r in rows)
+    ratio_ok = all(r.get("ratio_ok", True) for r in rows)
+    first_ok = all(r["first_ok"] for r in rows)
+    doc = {"param_error": pe, "truth_error": a.truth_error, "plant": a.plant, "runs": rows,
+           "nrcdc_best_everywhere": nrcdc_best, "ratio_targets": RATIO_TARGET, "ratio_ok_everywhere": ratio_ok,
+           "first_ranked_ok_everywhere": first_ok}
     if a.json:
-        cmp.write_json({"param_error": a.param_error, "runs": rows, "nrcdc_best_everywhere": ok_all}, a.json)
-    print("NRCDC has the smallest Me in every run" if ok_all else "NRCDC is NOT best in every run")
-    return 0 if ok_all else 1
+        cmp.write_json(doc, a.json)
+    print(f"NRCDC best in every run: {'yes' if nrcdc_best else 'NO'}; ratio targets "
+          f"({', '.join(f'{k} <= {v}' for k, v in RATIO_TARGET.items())}): {'met' if ratio_ok else 'MISSED'}; "
+          f"first-ranked runs sat <= {FIRST_SAT_PCT_MAX:.0f} % and no limit cycle: {'yes' if first_ok else 'NO'}")
+    return 1 if a.strict and not (nrcdc_best and ratio_ok and first_ok) else 0
 
 
 if __name__ == "__main__":

@@ -91,6 +91,7 @@ def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
                              "each other; give one")
         base, f = (ps.truth, cfg.truth_error) if cfg.truth_error > 0.0 else (ps.nominal, cfg.param_error)
         cal = nominal_calibration(base)
+        cal.update(ps.controller)  # the machine's commissioned controller parameters (gains), not perturbed
         if f > 0.0:
             rng = random.Random(7919 * cfg.seed + 17)
             for k in PERTURBED:

@@ -1,8 +1,9 @@
 """The plant's parameter table, the lab/field parameter sets and the nominal controller calibration.
 
-``load_plant("lab" | "field" | path)`` reads ``sim_target/data/<name>.toml``: ``[nominal]`` (the data
-sheet, every key required) and ``[truth]`` (overrides: what the machine really is). Both are validated
-against ``PLANT_PARAMS`` with ``firmware.paramspec.validate``, so any bad value names key, value and range.
+``load_plant("lab" | "field" | "field24" | path)`` reads ``sim_target/data/<name>.toml``: ``[nominal]`` (the
+data sheet, every key required), ``[truth]`` (overrides: what the machine really is) and an optional
+``[controller]`` (controller parameters commissioned for this machine, e.g. gains; firmware.params names).
+All are validated (``PLANT_PARAMS``, ``CONTROLLER_PARAMS``), so any bad value names key, value and range.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from firmware.paramspec import ParamError, ParamSpec, validate
@@ -115,6 +116,7 @@ class PlantSet:
     name: str
     nominal: Params
     truth: Params
+    controller: Mapping[str, float] = field(default_factory=dict)  # commissioned controller parameters
 
 
 def _check_geometry(p: Mapping[str, float], where: str) -> None:
@@ -139,9 +141,9 @@ def load_plant(name_or_path: str | Path) -> PlantSet:
     with open(path, "rb") as fh:
         doc = tomllib.load(fh)
     src = str(path)
-    extra = sorted(set(doc) - {"schema", "schema_version", "nominal", "truth"})
+    extra = sorted(set(doc) - {"schema", "schema_version", "nominal", "truth", "controller"})
     if extra:
-        raise ParamError(f"{src}: unknown section(s) {', '.join(extra)} (allowed: nominal, truth)")
+        raise ParamError(f"{src}: unknown section(s) {', '.join(extra)} (allowed: nominal, truth, controller)")
     if doc.get("schema", "openboom.plant") != "openboom.plant":
         raise ParamError(f"{src}: schema = {doc.get('schema')!r}, expected 'openboom.plant'")
     nominal = validate(PLANT_PARAMS, doc.get("nominal", {}), f"{src} [nominal]", require_all=True)
@@ -150,7 +152,10 @@ def load_plant(name_or_path: str | Path) -> PlantSet:
     truth = validate(PLANT_PARAMS, {**nominal, **over}, f"{src} [truth]", require_all=True)
     _check_geometry(nominal, f"{src} [nominal]")
     _check_geometry(truth, f"{src} [truth]")
-    return PlantSet(path.stem, Params(nominal), Params(truth))
+    from firmware.params import CONTROLLER_PARAMS
+    ctl = doc.get("controller", {})
+    validate(CONTROLLER_PARAMS, ctl, f"{src} [controller]")   # names a bad key/value; gaps stay unset
+    return PlantSet(path.stem, Params(nominal), Params(truth), {k: float(v) for k, v in ctl.items()})
 
 
 def areas_m2(p: Mapping[str, float]) -> tuple[float, float]:

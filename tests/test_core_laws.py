@@ -20,7 +20,7 @@ def params(**kw):
 
 
 def est(**kw):
-    e = NS(beta=0.01, beta_dot=0.002, x3=0.1, g1=0.5, dg1=-0.1, zeta_dot=0.003, vartheta_dot=-0.001,
+    e = NS(beta=0.01, beta_dot=0.002, x3=0.1, g1=0.5, dg1=-0.1, zeta_dot=0.003, vartheta_dot=-0.001, vartheta_ddot=0.02,
            c32=0.02, f33=1e5, f31_pos=3.0e4, f31_neg=2.0e4)
     e.__dict__.update(kw)
     return e
@@ -48,7 +48,8 @@ def nrcdc_by_hand(e, r, d1, d1d, d2, use_zeta):
     x2eq_dot = r.r2 - k1 * (e.beta_dot - r.r1)
     n = x2eq_dot + t1 * e.beta + t2 * e.beta_dot + t3 * sf(xs) - d1 - k2 * z2   # eq. 23
     a2 = n / e.g1
-    ndot = (r.r3 - k1 * (x2dot - r.r2)) + t1 * e.beta_dot + (t2 + t3 * dsf(xs)) * x2dot - d1d \
+    xs_dot = x2dot - e.vartheta_ddot if use_zeta else x2dot          # zeta'' with the fix, beta'' in the paper's
+    ndot = (r.r3 - k1 * (x2dot - r.r2)) + t1 * e.beta_dot + t2 * x2dot + t3 * dsf(xs) * xs_dot - d1d \
         - k2 * (x2dot - x2eq_dot)
     a2c = ndot / e.g1 - n * e.dg1 * e.zeta_dot / e.g1 ** 2                        # eq. 26 (#25, #6)
     z3 = e.x3 - a2
@@ -69,11 +70,13 @@ def test_nrcdc_matches_hand_computation(mode):
     assert abs(u - law.update(e, REF, NS(d1=0.0, d1dot=0.0, d2=0.0))) > 1e-3
 
 
-def test_flc_ignores_observers_and_uses_paper_f32():
-    law = Backstepping(params(), with_obs=False)
+@pytest.mark.parametrize("mode", [0.0, 1.0])
+def test_flc_ignores_observers_and_uses_the_baseline_f32(mode):
+    # default 1: the fair FLC has NRCDC's f32 fix; 0 is flc-paper
+    law = Backstepping(params(baseline_f32_mode=mode), with_obs=False)
     e = est()
     u = law.update(e, REF, NS(d1=5.0, d1dot=5.0, d2=50.0))
-    assert u == pytest.approx(nrcdc_by_hand(e, REF, 0.0, 0.0, 0.0, use_zeta=False), rel=1e-12)
+    assert u == pytest.approx(nrcdc_by_hand(e, REF, 0.0, 0.0, 0.0, use_zeta=mode == 1.0), rel=1e-12)
 
 
 def test_sign_of_u_picks_f31_branch():
