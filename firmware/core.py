@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+from firmware.adapt import ValveAdapt
 from firmware.estimation import Estimator
 from firmware.fmath import f32, gain_check
 from firmware.laws import BENCH_LAWS, LAW_NAMES, VFPI, Law, m3_model, make_law
@@ -33,7 +34,7 @@ _DEGRADED = Mode.DEGRADED
 class Core:
     __slots__ = ("p", "law_name", "law", "fallback", "est", "ref", "obs", "sup", "inputs", "command",
                  "telemetry", "u_prev", "du_max", "u_max", "float32", "param_error", "gain_min_eig",
-                 "th4", "th5", "th6", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null", "v_db2",
+                 "th4", "th5", "th6", "adapt", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null", "v_db2",
                  "v_comp")
 
     def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
@@ -53,6 +54,7 @@ class Core:
         self.est = Estimator(p)
         self.ref = Reference(p)
         self.obs = Observers(p)
+        self.adapt = ValveAdapt(p)
         self.sup = Supervisor(p)
         self.law: Law = make_law(law, p)
         self.fallback = VFPI(p, pendulum_ff=True)  # DEGRADED without pressures
@@ -77,6 +79,7 @@ class Core:
         self.est.configure(p)
         self.ref.configure(p)
         self.obs.configure(p)
+        self.adapt.configure(p)
         self.sup.configure(p)
         self.law.configure(p)
         self.fallback.configure(p)
@@ -179,6 +182,15 @@ class Core:
         obs.correct(est.beta_dot, est.x3)
         active = mode == _ACTIVE or mode == _DEGRADED
         law = self.law
+        ad = self.adapt
+        if ad.gamma > 0.0 and active and obs.enabled and not sup.press_bad:
+            # regressors of D2(k) are those of the stored m3(k-1): the applied u(k-1), this tick's pressures
+            up = self.u_prev
+            f31 = est.f31_pos if up >= 0.0 else est.f31_neg
+            rate = est.zeta_dot if self.m3_zeta else est.beta_dot
+            ad.step(obs.d2, ad.th4n * f31 * up, -ad.th5n * est.c32 * est.g1 * rate)
+            self.th4 = law.th4 = ad.th4
+            self.th5 = law.th5 = ad.th5
         if active and sup.press_bad and law.uses_pressures:
             law = self.fallback
         u = law.update(est, ref, obs) if active else 0.0
@@ -256,6 +268,7 @@ class Core:
 
     def _round32(self) -> None:
         """float32 fidelity: every state carried to the next tick rounded to binary32."""
+        self.adapt.round32()
         self.est.round32()
         self.ref.round32()
         self.obs.round32()

@@ -82,6 +82,10 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("eso_w1_rad_s", "rad/s", 20.0, 0.1, 200.0, "ESO D1 observer triple pole"),
     _P("eso_w2_rad_s", "rad/s", 40.0, 0.1, 400.0, "ESO D2 observer double pole"),
     _P("d1_max", "rad/s^2", 5.0, 1e-3, 1e4, "clamp on |D1 hat|"),
+    _P("adapt_gain", "1/s", 0.0, 0.0, 1e3, "NRCDC online adaptation of theta4/theta5 from the D2 estimate "
+       "(firmware/adapt.py); 0 disables"),
+    _P("adapt_nu", "1/(m s^3)", 5.0, 1e-3, 1e6, "adaptation normalisation: steps shrink when |r| << nu"),
+    _P("adapt_max", "-", 0.5, 0.0, 0.9, "bound on the relative theta4/theta5 correction (projection)"),
     _P("d2_max", "1/(m s^3)", 500.0, 1e-3, 1e7, "clamp on |D2 hat|"),
     # --- VFPI baseline -----------------------------------------------------------------------------
     _P("vfpi_kp", "V/rad", 40.0, 0.0, 1e4, "VFPI proportional (paper 140 without units; model_notes #30)"),

@@ -247,3 +247,25 @@ def test_lab_first_ranked_run_is_clean_and_nrcdc_beats_the_loose_baselines():
 def test_lab_nrcdc_no_worse_than_the_best_fair_baseline():
     doc = cmp.compare("lab", ("nrcdc", "flc"), duration_s=10 * math.pi, seed=1, progress=False)
     assert judge(doc, "lab")["nrcdc_ratio"] <= 1.0
+
+
+# ---- NRCDC's online theta4/theta5 adaptation ---------------------------------------------------------------
+
+def test_valve_adaptation_converges_to_the_true_gains_and_stays_bounded():
+    from firmware.adapt import ValveAdapt
+    p = {**defaults(), "adapt_gain": 2.0, "adapt_nu": 5.0, "adapt_max": 0.5}
+    ad = ValveAdapt(p)
+    th4t, th5t = 1.3 * p["theta4"], 0.8 * p["theta5"]
+    for k in range(60000):                        # 60 s of a persistently exciting u and joint rate
+        u = 3.0 * math.sin(2.1 * k * 1e-3)
+        phi1, phi2 = 3.0e4 * u, 2.0e-3 * math.sin(1.3 * k * 1e-3 + 0.5)
+        d2 = (th4t - ad.th4) * phi1 - (th5t - ad.th5) * phi2   # what the D2 observer sees
+        ad.step(d2, ad.th4n * phi1, -ad.th5n * phi2)
+    assert ad.a4 == pytest.approx(0.3, abs=0.02) and ad.a5 == pytest.approx(-0.2, abs=0.02)
+    ad.reset()
+    for _ in range(20000):                        # a constant bias D2 cannot push it past the bound
+        ad.step(50.0, ad.th4n * 3.0e4, 0.0)
+    assert ad.a4 == 0.5 and ad.th4 == pytest.approx(1.5 * ad.th4n)
+    off = ValveAdapt({**p, "adapt_gain": 0.0})
+    off.step(50.0, 1.0, 1.0)
+    assert off.a4 == 0.0 and off.th4 == off.th4n
