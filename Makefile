@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup test sim bench lint vcan soak robust faults clean
+.PHONY: setup test test-vcan sim bench lint vcan soak robust faults clean
 
 setup: $(STAMP)
 
@@ -14,16 +14,28 @@ $(STAMP): pyproject.toml
 	$(VPY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
 
+# Two workers (this box has 2 cores); every test is deterministic, so the split does not change results.
 test: setup
 	$(VENV)/bin/ruff check .
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q -n $${JOBS:-2}
+
+# The SocketCAN tests (marked vcan) on a real kernel: directly where vcan0 exists, otherwise inside
+# user-mode Linux (tools/uml/run-in-uml.sh boots a kernel with can, can-raw, can-bcm and vcan0).
+test-vcan: setup
+	@if [ -e /sys/class/net/vcan0 ]; then \
+	  $(VPY) -m pytest -q -m vcan -p no:cacheprovider; \
+	elif [ -x /usr/bin/linux.uml ]; then \
+	  tools/uml/run-in-uml.sh -v $(VPY) -m pytest -q -m vcan -p no:cacheprovider; \
+	else \
+	  echo "make test-vcan: no vcan0 here and no user-mode Linux to make one:"; \
+	  echo "  apt-get install user-mode-linux   (or, on a kernel with CAN: sudo make vcan)"; exit 2; fi
 
 sim: setup
 	$(VENV)/bin/boom-sim compare --scenario lab --report out/lab --json out/lab.json
 	$(VENV)/bin/boom-sim compare --scenario field --report out/field --json out/field.json
 
 bench: setup
-	$(VPY) -m host_tools.bench --json bench.json
+	$(VPY) -m host_tools.dev.perf --json bench.json
 
 lint: setup
 	$(VENV)/bin/ruff check .
@@ -38,13 +50,13 @@ vcan:
 	@echo "vcan0 is up: use --can 'interface=socketcan,channel=vcan0'"
 
 robust: setup
-	$(VPY) -m host_tools.robust --param-error 0.3 --seeds 1-10 --json out/robust.json
+	$(VPY) -m host_tools.sim.robust --param-error 0.3 --seeds 1-10 --json out/robust.json
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
 
 soak: setup
-	$(VPY) -m host_tools.soak --minutes $${MINUTES:-30} --json out/soak.json
+	$(VPY) -m host_tools.sim.soak --minutes $${MINUTES:-30} --json out/soak.json
 
 clean:
 	rm -rf out bench.json .pytest_cache .ruff_cache .mypy_cache

@@ -415,7 +415,7 @@ def _filtfilt2(x: np.ndarray, fc_hz: float, dt: float) -> np.ndarray:
 def load_roll_record(path: str) -> tuple[np.ndarray, np.ndarray]:
     """(t_s, roll_rad) from a CSV (header naming a time column t/t_s/time/time_s and a roll column
     roll_deg or roll_rad) or from an SBG log (a raw sbgECom capture, or a log directory's imu.sbg) that
-    ``boom-bench decode`` reads (EKF_EULER roll and its 32-bit microsecond time stamp, unwrapped)."""
+    ``boom-bench decode`` reads (hal.sbg's parser; EKF_EULER roll and its 32-bit microsecond time stamp, unwrapped)."""
     import csv
     import os
     if os.path.isdir(path):
@@ -448,8 +448,20 @@ def load_roll_record(path: str) -> tuple[np.ndarray, np.ndarray]:
                 raise ValueError(f"{path}: line {n}: {row!r} is not a number in columns "
                                  f"{rows[0][tcol]!r}, {rows[0][rcol]!r}") from None
         return np.asarray(t), np.asarray(r)
-    from host_tools.cli import decode_file  # the same decoder as `boom-bench decode`
-    frames = [f["fields"] for f in decode_file(path)["frames"] if f["name"] == "EKF_EULER"]
+    from hal import sbg as S  # the parser and payload decoder `boom-bench decode` uses
+
+    frames: list[dict] = []
+
+    def on_frame(msg, cls, buf, off, n):
+        d = S.decode_payload(msg, cls, bytes(buf[off:off + n]))
+        if d is not None and d[0] == "EKF_EULER":
+            frames.append(d[1])
+
+    parser = S.SbgParser(on_frame)
+    with open(path, "rb") as fh:
+        while chunk := fh.read(65536):
+            parser.feed(chunk)
+    parser.flush()
     if len(frames) < 2:
         raise ValueError(f"{path}: not a CSV, and as an SBG log it has {len(frames)} EKF_EULER frame(s) "
                          "(need a roll record)")

@@ -11,12 +11,12 @@ import pytest
 
 from firmware.laws import LAW_VARIANTS
 from firmware.params import defaults
-from host_tools import compare as cmp
-from host_tools.metrics import saturation_indices
-from host_tools.robust import judge
-from host_tools.sim_cli import main as boom_sim
+from host_tools.sim import compare as cmp
+from host_tools.sim.cli import main as boom_sim
+from host_tools.sim.robust import judge
 from sim_target import lockstep as L
 from sim_target.excitation import MeasuredRoll, load_roll_record, make_excitation
+from sim_target.metrics import saturation_indices
 from sim_target.params import load_plant, nominal_calibration
 
 # ---- fair baselines and the paper's variants --------------------------------------------------------------

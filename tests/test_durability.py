@@ -26,7 +26,7 @@ from firmware.core import Core
 from firmware.params import defaults
 from firmware.records import Mode
 from hal.logdir import SEAM_NAME
-from host_tools.cli import decode_can_log, decode_sbg_file
+from host_tools.bench.cli import decode_can_log, decode_sbg_file
 from sim_target.params import load_plant, nominal_calibration
 
 PY = sys.executable
@@ -68,7 +68,7 @@ def test_sigkill_leaves_logs_that_decode_to_the_last_second(procs, tmp_path):  #
     cal.update(LOOSE)
     cal_mod.save(tmp_path / "cal.toml", cal)
     link = str(tmp_path / "imu")
-    plant = procs([PY, "-m", "host_tools.sim_cli", "serve", "--can", can_cfg, "--scenario", "lab", "--seed", "1",
+    plant = procs([PY, "-m", "host_tools.sim.cli", "serve", "--can", can_cfg, "--scenario", "lab", "--seed", "1",
                    "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"])
     _wait_link(link, plant)
     log = tmp_path / "log"
@@ -99,7 +99,8 @@ def test_sigkill_leaves_logs_that_decode_to_the_last_second(procs, tmp_path):  #
     assert int(Mode.ACTIVE) in modes  # a real run, not just start-up
     # CAN log (candump text): decodes with python-can's reader up to the same second
     frames = [rec for rec, kind in decode_can_log(str(log / "can.log")) if kind == "ok"]
-    assert frames and frames[-1]["fields"]["ts_us"] * 1e-6 >= t_seen - 1.0 - 0.01
+    # (ts_us on the controller clock: the file holds wall-clock stamps, meta.json's can_clock maps them back)
+    assert frames and t_seen - 1.0 - 0.01 <= frames[-1]["fields"]["ts_us"] * 1e-6 <= t_seen + 1.0
     assert {"VALVE_CMD", "CYL_POS", "VALVE_STATUS"} <= {f["name"] for f in frames}
     # raw IMU bytes: the sbgECom parser finds about 200 frames per second of the run up to there
     st: dict = {}
@@ -108,6 +109,7 @@ def test_sigkill_leaves_logs_that_decode_to_the_last_second(procs, tmp_path):  #
     # meta.json was written atomically at start and says the run did not complete
     meta = json.loads((log / "meta.json").read_text())
     assert meta["complete"] is False and meta["source"] == "boomctl"
+    assert abs(meta["can_clock"]["t0_unix_us"] * 1e-6 - meta["started_unix_s"]) < 30
 
 
 # ---- calibration files ------------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """Robustness sweep: `compare --param-error F` (about the data sheet) over seeds; per seed the best controller,
 its Me, sat % and whether any run limit-cycled; the NRCDC targets of issue 13 checked at the end.
 
-    python -m host_tools.robust --param-error 0.3 --seeds 1-10 --json out/robust.json
+    python -m host_tools.sim.robust --param-error 0.3 --seeds 1-10 --json out/robust.json
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host_tools import compare as cmp
+from host_tools.sim import compare as cmp
 
 # issue 13 targets: NRCDC Me against the best fair baseline (field <= 0.7x, lab <= 1.0x); the first-ranked
 # run neither saturates more than 5 % of the time nor limit-cycles
@@ -50,7 +50,7 @@ def judge(doc: dict, scenario: str) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m host_tools.robust", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m host_tools.sim.robust", description=__doc__.split("\n")[0])
     ap.add_argument("--param-error", type=float, default=0.3, help="+/-F about the data sheet (0: nominal)")
     ap.add_argument("--truth-error", type=float, default=0.0, help="+/-F about the truth instead")
     ap.add_argument("--seeds", type=_seeds, default=list(range(1, 11)))

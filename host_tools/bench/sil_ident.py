@@ -1,7 +1,7 @@
 """Identification runs against the SIL plant, and the "true" parameters a plant set implies.
 
 ``simulate_direct`` drives ``sim_target.plant.Plant`` (the truth set, still platform: bench identification)
-with an excitation plan (``host_tools.excite``) through the hold loop on the *measured* joint angle, and
+with an excitation plan (``host_tools.bench.excite``) through the hold loop on the *measured* joint angle, and
 records what the rig's sensors deliver, through the SIL's own sensor models (``sim_target.sensors``). It is
 the math-level path (no drivers, no bus) for the identifier's unit tests (tests/test_identify.py);
 ``boom-bench identify --sil`` runs the excitation through the lockstep runner and the real drivers
@@ -16,8 +16,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from host_tools import excite
-from host_tools.identify import Recording
+from host_tools.bench import excite
+from host_tools.bench.identify import Recording
 
 DEG = math.pi / 180.0
 
@@ -70,8 +70,7 @@ def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | No
     n = int(round(plan.total_s * 1000))
     t = np.arange(n) * 1e-3
     smp: dict[str, tuple[list[float], list[float]]] = {k: ([], []) for k in (*names, "spool")}
-    zeta0 = plant.zeta0
-    lq, lr, l20, s0 = truth["l_pq_m"], truth["l_pr_m"], truth["l20_m"], truth["stroke_at_l20_m"]
+    lk = plant.lk
     u_rec = np.empty(n)
     ref = excite.reference(plan, t)
     sig = excite.signal(plan, t)
@@ -88,8 +87,7 @@ def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | No
             smp["spool"][1].append(round(plant.spool * 1e4) * 1e-4 if noise else plant.spool)
         stroke = smp["stroke_m"][1][-1]
         # hold loop on the measured joint angle (the bench computes zeta from the stroke, eq. 1)
-        l2 = l20 + (stroke - s0)
-        zeta_m = math.acos(max(-1.0, min(1.0, (lq * lq + lr * lr - l2 * l2) / (2 * lq * lr)))) - zeta0
+        zeta_m = lk.zeta_rad(stroke)
         u = excite.hold_command(plan, ref[k], sig[k], zeta_m)
         why = excite.check_limits(plan, zeta_m, plant.zeta_dot_rad_s)
         if why is not None:
