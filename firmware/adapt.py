@@ -32,7 +32,7 @@ class ValveAdapt:
         self.nu2 = nu * nu
         self.a_max = p["adapt_max"]
         self.th4n = p["theta4"]
-        self.th5n = p["theta5"]
+        self.th5n = p["theta5"] * p["f32_comp"]
         self.reset()
 
     def reset(self) -> None:

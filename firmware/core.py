@@ -91,7 +91,7 @@ class Core:
         self.v_db2 = 0.5 * p["valve_deadband_v"]
         self.v_comp = self.v_null != 0.0 or self.v_db2 != 0.0
         self.th4 = p["theta4"]
-        self.th5 = p["theta5"]
+        self.th5 = p["theta5"] * p["f32_comp"]
         self.th6 = p["theta6"]
         if self.law_name == "nrcdc":
             self.m3_zeta = choice(p, "f32_mode") == F32_ZETA_DOT

@@ -53,7 +53,7 @@ class Law:
         self.th2 = p["theta2"]
         self.th3 = p["theta3"]
         self.th4 = p["theta4"]
-        self.th5 = p["theta5"]
+        self.th5 = p["theta5"] * p["f32_comp"]  # f32 compensated by a fraction (never over: see params)
         self.th6 = p["theta6"]
         self.c_sf = p["sf_gain_s_rad"]
         self.k1 = p["k1"]

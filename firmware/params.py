@@ -78,6 +78,11 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "and the lab theta2 (46.5 with the paper's theta)"),
     _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
     _C("f32_mode", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
+    _P("f32_comp", "-", 0.7, 0.0, 1.0, "fraction of the f32 term (theta5 f32, eq. 27) the laws compensate and the "
+       "observer's m3 models (not in the paper). f32 is a velocity feedback through the oil: compensating more "
+       "than the machine has (theta5 too high: a data-sheet bulk modulus above the real one) is negative damping, "
+       "which limit-cycled NRCDC and FLC alike at ~2 Hz under +/-30 % data-sheet error; 0.7 never over-"
+       "compensates a theta5 up to 1.43x the truth; the D2 observer takes the rest"),
     _C("baseline_f32_mode", 1.0, 0.0, 1.0, "FLC/RFC f32 form: 1 fix (default: the same as NRCDC, a fair "
        "baseline), 0 paper (the paper's baselines, variants flc-paper/rfc-paper)"),
     # --- observers, eq. 18 corrected ---------------------------------------------------------------

@@ -15,8 +15,9 @@ the indices are sample statistics, so a non-uniform time base weights every samp
 
 - ``saturation_indices(u, u_max)``: ``sat_pct`` (share of samples with |u| >= 0.999 u_max), the number of
   saturation episodes longer than 50 ms, the command's dominant frequency and its share of variance above
-  2 Hz, and ``limit_cycle``: the valve saturated (>= 1 % of the time) while the command's dominant
-  oscillation is above 2 Hz or most of its variance is (a bang-bang cycle, not tracking a slow disturbance).
+  2 Hz, the rate of rail-to-rail swings (``rail_cycle_hz``), and ``limit_cycle``: the valve saturated
+  (>= 1 % of the time) while the command's dominant oscillation is above 2 Hz, or most of its variance is,
+  or it swings from rail to rail at 1 Hz or more (a bang-bang cycle, not tracking a slow disturbance).
 
 Units are whatever the error is in (rad for roll, m for tip height); convert to degrees only for display
 (:func:`to_deg`). A window ``(t_start_s, t_end_s)`` selects samples with t_start <= t <= t_end (either end
@@ -175,6 +176,7 @@ def roll_metrics_deg(err_rad, t=None, window=None, nan: str = "raise") -> dict[s
 SAT_EPISODE_S = 0.050
 LIMIT_CYCLE_HZ = 2.0
 LIMIT_CYCLE_SAT_PCT = 1.0
+RAIL_CYCLE_HZ = 1.0  # rail-to-rail more than once a second is an oscillation, not tracking a chassis roll
 
 
 def command_spectrum(u, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -213,5 +215,10 @@ def saturation_indices(u, u_max: float, dt_s: float = 1e-3, episode_s: float = S
             dom = float(f[keep][int(np.argmax(p[keep]))])
             hf = float(p[f > lc_hz].sum() / p[keep].sum())
     sat_pct = 100.0 * n_sat / uu.size
-    lc = bool(sat_pct >= LIMIT_CYCLE_SAT_PCT and (dom > lc_hz or hf > 0.5))
-    return {"sat_pct": sat_pct, "sat_episodes": episodes, "u_dom_hz": dom, "u_hf_share": hf, "limit_cycle": lc}
+    # rail-to-rail swings: saturated stretches that alternate between the two rails, as cycles per second
+    side = np.sign(uu[sat]) if n_sat else np.zeros(0)
+    swings = int(np.count_nonzero(np.diff(side) != 0)) if side.size > 1 else 0
+    rail_hz = 0.5 * swings / (uu.size * dt_s)
+    lc = bool(sat_pct >= LIMIT_CYCLE_SAT_PCT and (dom > lc_hz or hf > 0.5 or rail_hz >= RAIL_CYCLE_HZ))
+    return {"sat_pct": sat_pct, "sat_episodes": episodes, "u_dom_hz": dom, "u_hf_share": hf,
+            "rail_cycle_hz": rail_hz, "limit_cycle": lc}

@@ -59,6 +59,9 @@ def test_saturation_indices_flag_a_fast_bang_bang_not_a_slow_saturated_swing():
     slow = np.clip(12.0 * np.sin(2 * math.pi * 0.2 * t), -10, 10)  # a large, slow disturbance
     s = saturation_indices(slow, 10.0)
     assert s["sat_pct"] > 5 and not s["limit_cycle"] and s["u_dom_hz"] < 0.5
+    swing = np.clip(30.0 * np.sin(2 * math.pi * 1.8 * t), -10, 10)  # rail to rail at 1.8 Hz: below 2 Hz,
+    s = saturation_indices(swing, 10.0)                             # still a saturated oscillation
+    assert s["limit_cycle"] and s["rail_cycle_hz"] == pytest.approx(1.8, abs=0.05)
     quiet = 2.0 * np.sin(2 * math.pi * 6.0 * t)                     # fast but never saturated
     s = saturation_indices(quiet, 10.0)
     assert s["sat_pct"] == 0 and s["sat_episodes"] == 0 and not s["limit_cycle"]
