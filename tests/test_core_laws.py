@@ -14,7 +14,7 @@ TH = dict(theta1=0.5, theta2=0.2, theta3=0.1, theta4=2e-4, theta5=2e4, theta6=2e
 def params(**kw):
     p = defaults()
     p.update(TH)
-    p.update(k1=10.0, k2=4.0, k3=20.0)
+    p.update(k1=10.0, k2=4.0, k3=20.0, f32_comp=1.0)  # eq. 27 as derived; the fraction has its own test
     p.update(kw)
     return p
 
@@ -37,8 +37,9 @@ def dsf(x):
     return 2 / math.pi * 900 / (1 + (900 * x) ** 2)
 
 
-def nrcdc_by_hand(e, r, d1, d1d, d2, use_zeta):
+def nrcdc_by_hand(e, r, d1, d1d, d2, use_zeta, comp=1.0):
     t1, t2, t3, t4, t5, t6 = (TH[f"theta{i}"] for i in range(1, 7))
+    t5 *= comp
     k1, k2, k3 = 10.0, 4.0, 20.0
     xs = e.zeta_dot if use_zeta else e.beta_dot
     z1 = e.beta - r.r0                                   # eq. 20
@@ -77,6 +78,15 @@ def test_flc_ignores_observers_and_uses_the_baseline_f32(mode):
     e = est()
     u = law.update(e, REF, NS(d1=5.0, d1dot=5.0, d2=50.0))
     assert u == pytest.approx(nrcdc_by_hand(e, REF, 0.0, 0.0, 0.0, use_zeta=mode == 1.0), rel=1e-12)
+
+
+def test_f32_comp_scales_the_compensated_f32_term():
+    e = est()
+    law = Backstepping(params(f32_comp=0.7), with_obs=True)
+    obs = NS(d1=0.003, d1dot=-0.01, d2=0.5)
+    u = law.update(e, REF, obs)
+    assert u == pytest.approx(nrcdc_by_hand(e, REF, 0.003, -0.01, 0.5, True, comp=0.7), rel=1e-12)
+    assert u != pytest.approx(nrcdc_by_hand(e, REF, 0.003, -0.01, 0.5, True), rel=1e-6)
 
 
 def test_sign_of_u_picks_f31_branch():
