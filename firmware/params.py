@@ -64,6 +64,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("tip_right_offset_m", "m", 0.0, -2.0, 2.0, "subtracted from the right ultrasonic reading"),
     _P("imu_offset_rad", "rad", 0.0, -0.2, 0.2, "IMU mounting roll offset, subtracted from imu_roll"),
     _P("imu_rate_offset_rad_s", "rad/s", 0.0, -0.1, 0.1, "gyro bias, subtracted from imu_rate"),
+    _P("gyro_bias_tau_s", "s", 20.0, 0.0, 1e4, "time constant of the online gyro-bias tracker (gyro minus the "
+       "differentiated IMU roll, low-passed; follows drift after `zero`); 0 disables it"),
     _P("p_a_offset_pa", "Pa", 0.0, -1e6, 1e6, "subtracted from the chamber A (piston side) pressure reading; "
        "measured by `boom-bench zero --pump-off`"),
     _P("p_b_offset_pa", "Pa", 0.0, -1e6, 1e6, "subtracted from the chamber B (rod side) pressure reading; "
@@ -76,7 +78,13 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "and the lab theta2 (46.5 with the paper's theta)"),
     _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
     _C("f32_mode", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
-    _C("baseline_f32_mode", 0.0, 0.0, 1.0, "FLC/RFC f32 form: 0 paper (as the paper's baselines), 1 fix"),
+    _P("f32_comp", "-", 0.7, 0.0, 1.0, "fraction of the f32 term (theta5 f32, eq. 27) the laws compensate and the "
+       "observer's m3 models (not in the paper). f32 is a velocity feedback through the oil: compensating more "
+       "than the machine has (theta5 too high: a data-sheet bulk modulus above the real one) is negative damping, "
+       "which limit-cycled NRCDC and FLC alike at ~2 Hz under +/-30 % data-sheet error; 0.7 never over-"
+       "compensates a theta5 up to 1.43x the truth; the D2 observer takes the rest"),
+    _C("baseline_f32_mode", 1.0, 0.0, 1.0, "FLC/RFC f32 form: 1 fix (default: the same as NRCDC, a fair "
+       "baseline), 0 paper (the paper's baselines, variants flc-paper/rfc-paper)"),
     # --- observers, eq. 18 corrected ---------------------------------------------------------------
     _C("observer", 0.0, 0.0, 2.0, "0 implicit FTDO, 1 linear ESO, 2 explicit FTDO (paper, fails at 1 ms)"),
     _P("ftdo_l1", "rad/s^4", 0.5, 1e-6, 1e9, "Levant bound on |D1''|: a1,a2,a3 = 2 L1^(1/3), 1.5 L1^(1/2), 1.1 L1"),
@@ -86,15 +94,22 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("eso_w1_rad_s", "rad/s", 20.0, 0.1, 200.0, "ESO D1 observer triple pole"),
     _P("eso_w2_rad_s", "rad/s", 40.0, 0.1, 400.0, "ESO D2 observer double pole"),
     _P("d1_max", "rad/s^2", 5.0, 1e-3, 1e4, "clamp on |D1 hat|"),
+    _P("adapt_gain", "1/s", 0.0, 0.0, 1e3, "NRCDC online adaptation of theta4/theta5 from the D2 estimate "
+       "(firmware/adapt.py); 0 disables"),
+    _P("adapt_nu", "1/(m s^3)", 5.0, 1e-3, 1e6, "adaptation normalisation: steps shrink when |r| << nu"),
+    _P("adapt_max", "-", 0.5, 0.0, 0.9, "bound on the relative theta4/theta5 correction (projection)"),
     _P("d2_max", "1/(m s^3)", 500.0, 1e-3, 1e7, "clamp on |D2 hat|"),
     # --- VFPI baseline -----------------------------------------------------------------------------
     _P("vfpi_kp", "V/rad", 40.0, 0.0, 1e4, "VFPI proportional (paper 140 without units; model_notes #30)"),
     _P("vfpi_ki", "V/(rad s)", 8.9, 0.0, 1e4, "VFPI integral"),
     _P("vfpi_kf", "V/(rad/s)", 25.2, 0.0, 1e4, "VFPI velocity feed-forward (ideal 1/valve velocity gain)"),
-    _C("vfpi_pendulum_ff", 0.0, 0.0, 1.0, "1: feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1)"),
+    _C("vfpi_pendulum_ff", 1.0, 0.0, 1.0, "1 (default): feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1); "
+       "0: the paper's kf x1d' (variant vfpi-paper)"),
     # --- reference, Hypothesis 2 -----------------------------------------------------------------
-    _P("ref_prefilter_rad_s", "rad/s", 10.0, 0.1, 200.0, "3rd-order prefilter triple pole"),
-    _P("terrain_lpf_rad_s", "rad/s", 2.0, 0.01, 100.0, "low-pass of the ground-slope estimate before the prefilter"),
+    _P("ref_prefilter_rad_s", "rad/s", 30.0, 0.1, 200.0, "3rd-order prefilter triple pole (was 10: with the "
+       "terrain low-pass the reference lagged the ground line by 0.33 deg Me in the field, for every controller)"),
+    _P("terrain_lpf_rad_s", "rad/s", 15.0, 0.01, 100.0, "low-pass of the ground-slope estimate before the prefilter "
+       "(was 2; 15 follows the 0.03-0.7 Hz ground line under the tips, tip noise 1 mm is ~0.01 deg)"),
     _P("ref_max_rad", "rad", 0.2, 0.0, 0.5, "clamp on the commanded boom angle"),
     # --- supervisor (can_and_safety 4.5) ---------------------------------------------------------
     _P("timeout_stroke_us", "us", 10_000.0, 1e3, 1e6, "stroke freshness"),
