@@ -19,8 +19,8 @@ from firmware.excitelaw import Excite
 from firmware.fmath import f32, gain_check
 from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m2_model, m3_model
 from firmware.observers import Observers
-from firmware.params import CONTROLLER_PARAMS, F32_ZETA_DOT, choice, defaults
-from firmware.paramspec import ParamError, validate
+from firmware.params import F32_ZETA_DOT, check, choice, defaults
+from firmware.paramspec import ParamError
 from firmware.records import H_S, Inputs, Mode, Telemetry, ValveCommand
 from firmware.reference import REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
@@ -34,8 +34,8 @@ _DEGRADED = Mode.DEGRADED
 class Core:
     __slots__ = ("p", "law_name", "law", "fallback", "est", "ref", "obs", "sup", "inputs", "command",
                  "telemetry", "u_prev", "du_max", "u_max", "float32", "param_error", "gain_min_eig",
-                 "th4", "th5", "th6", "adapt", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null", "v_db2",
-                 "v_comp")
+                 "th4", "th5", "th6", "adapt", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null",
+                 "v_db2", "v_comp", "obs_held")
 
     def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
         if law not in LAW_NAMES + BENCH_LAWS:
@@ -49,6 +49,7 @@ class Core:
         self.tick_count = 0
         self.prev_mode = Mode.INIT
         self.last_now_us = 0
+        self.obs_held = False
         p = defaults()
         self.p = p
         self.est = Estimator(p)
@@ -68,7 +69,7 @@ class Core:
         if self.sup.mode == _ACTIVE or self.sup.mode == _DEGRADED:
             raise RuntimeError("set_params refused while ACTIVE/DEGRADED")
         try:
-            p = validate(CONTROLLER_PARAMS, dict(params), source="core params")
+            p = check(dict(params), source="core params")
             self.param_error = ""
             ok = True
         except ParamError as e:
@@ -100,6 +101,7 @@ class Core:
         self.gain_min_eig = self.gain_check()
         model_based = self.law_name in ("nrcdc", "flc", "rfc")
         self.sup.params_ok = ok
+        self.sup.track_on = self.law_name not in BENCH_LAWS  # an excitation plan tracks no reference
         self.sup.gain_ok = self.gain_min_eig > 0.0 or not model_based
         return ok and self.sup.gain_ok
 
@@ -162,6 +164,29 @@ class Core:
     def note_overrun(self, missed_cycles: int = 1) -> None:
         self.sup.note_overrun(missed_cycles)
 
+    def note_exception(self, now_us: int) -> None:
+        """The app caught an exception in this tick: latch SAFE (TICK_EXCEPTION) and make the outgoing
+        command neutral with the enable dropped, whatever state the interrupted tick left behind."""
+        self.sup.note_exception(now_us)
+        self.sup.u_sent = 0.0
+        self.u_prev = 0.0
+        cmd = self.command
+        cmd.u_v = 0.0
+        cmd.enable = False
+        cmd.t_us = now_us
+        tm = self.telemetry
+        tm.t_us = now_us
+        tm.mode = self.sup.mode
+        tm.faults = self.sup.faults | self.sup.latched
+        tm.u_law_v = 0.0
+        self.last_now_us = now_us
+
+    def watchdog_ok(self) -> bool:
+        """May the external watchdog be serviced after this tick: STANDBY, ACTIVE or DEGRADED with no
+        critical monitor red (never in INIT or SAFE)."""
+        m = self.sup.mode
+        return (m == Mode.STANDBY or m == _ACTIVE or m == _DEGRADED) and not self.sup.crit
+
     @property
     def mode(self) -> Mode:
         return Mode(self.sup.mode)
@@ -179,7 +204,13 @@ class Core:
         mode = sup.mode
         ref = self.ref
         ref.update(now_us, est.beta, est.ground_slope, not (sup.tipl_bad or sup.tipr_bad))
-        obs.correct(est.beta_dot, est.x3)
+        if sup.press_lost:
+            self.obs_held = True  # x3 is frozen or bad: hold the observers rather than feed them
+        elif self.obs_held:
+            self.obs_held = False
+            obs.reprime(est.beta_dot, est.x3)  # pressures back: restart from the measurements
+        else:
+            obs.correct(est.beta_dot, est.x3)
         active = mode == _ACTIVE or mode == _DEGRADED
         law = self.law
         ad = self.adapt
@@ -244,6 +275,8 @@ class Core:
         cmd.u_v = uo
         cmd.enable = active
         cmd.t_us = now_us
+        sup.u_sent = uo if active else 0.0  # what the spool is told: the motion monitor's model input
+        sup.x1d_prev = ref.r0
         tm = self.telemetry
         self.tick_count = (self.tick_count + 1) & 0xFFFFFFFF  # uint32, as on a target
         tm.t_us = now_us

@@ -47,6 +47,14 @@ F_BUS_ERR = int(Fault.BUS_ERRORS)
 F_SERIAL = int(Fault.SERIAL_ERRORS)
 F_NAN = int(Fault.NON_FINITE)
 F_LIMIT = int(Fault.BOOM_LIMIT)
+F_EXC = int(Fault.TICK_EXCEPTION)
+F_MOTION = int(Fault.MOTION)
+F_SPOOL = int(Fault.SPOOL)
+F_TRACK = int(Fault.TRACKING)
+STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
+#                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
+EXC_HOLD_TICKS = 100  # TICK_EXCEPTION stays red this many clean ticks after the last exception (no reset
+#                       into a tick that keeps failing)
 
 M_INIT = Mode.INIT
 M_STANDBY = Mode.STANDBY
@@ -144,6 +152,12 @@ class Supervisor:
         "fr_stroke", "fr_roll", "fr_rate", "fr_spool", "fr_pa", "fr_pb", "fr_tipl", "fr_tipr",
         "rm_send", "rm_err", "rm_crc", "rm_e2e", "rm_over", "overrun_max", "overrun_flag", "overrun_cycles",
         "u_prev", "terrain", "press_bad", "tipl_bad", "tipr_bad", "seen_all", "trip_us", "arm_reason",
+        "exc_hold", "exceptions", "stroke_lo", "stroke_hi",
+        "u_sent", "x1d_prev", "spool_meas", "spool_fresh", "spool_model", "spool_a", "spool_tol", "dir_min",
+        "dir_tol", "fast_k", "fast_tol", "mon_window", "track_max", "track_window", "spool_since",
+        "dir_since", "fast_since", "track_since", "peak_spool_err", "peak_dir_us", "peak_track_err", "u_max",
+        "spool_res", "spool_res_a", "dir_open", "dir_a", "dir_settle", "active_us", "track_on",
+        "press_lost", "press_ok_since", "press_settle",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -158,11 +172,20 @@ class Supervisor:
         self.terrain = False
         self.u_prev = 0.0
         self.press_bad = self.tipl_bad = self.tipr_bad = False
+        self.press_lost = False  # the pressures are bad now (press_bad also covers the settle after them)
+        self.press_ok_since = -1
         self.seen_all = False
         self.trip_us = 0
         self.arm_reason = ""
         self.overrun_flag = False
         self.overrun_cycles = 0
+        self.exc_hold = 0
+        self.exceptions = 0
+        self.track_on = True  # the tracking bound applies (not to the bench's open-loop excitation law)
+        self.u_sent = 0.0  # the command sent last tick, V (0 when the enable was dropped)
+        self.x1d_prev = 0.0  # the reference of the last tick, rad
+        self.spool_meas = 0.0
+        self.spool_fresh = False
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
@@ -175,6 +198,9 @@ class Supervisor:
         self.beta_max = p["beta_max_rad"]
         self.tip_min = p["tip_min_m"]
         self.zd_max = p["zeta_dot_max_rad_s"]
+        self.press_settle = int(p["press_settle_us"])
+        self.stroke_lo = -STROKE_TOL_M
+        self.stroke_hi = p["stroke_max_m"] + STROKE_TOL_M
         self.pl_rate_tol = p["plaus_rate_tol_rad_s"]
         self.pl_tips_tol = p["plaus_tips_tol_rad"]
         self.pl_window = int(p["plaus_window_us"])
@@ -204,6 +230,28 @@ class Supervisor:
         self.rm_e2e = RateMonitor(0.1, p["e2e_errors_max"])
         self.rm_over = RateMonitor(0.05, p["overrun_max_cycles"] + 0.5)
         self.overrun_max = int(p["overrun_max_cycles"])
+        # motion plausibility
+        self.spool_model = 0.0
+        self.spool_a = 1.0 - math.exp(-H_S / p["mon_spool_tau_s"])
+        self.spool_res = 0.0
+        self.spool_res_a = 1.0 - math.exp(-H_S / p["mon_spool_res_tau_s"])
+        self.dir_open = 0.0
+        self.dir_a = 1.0 - math.exp(-H_S / p["mon_dir_tau_s"])
+        self.dir_settle = int(p["mon_dir_settle_us"])
+        self.active_us = 0
+        self.spool_tol = p["mon_spool_tol"]
+        self.dir_min = p["mon_dir_min"]
+        self.dir_tol = p["mon_dir_rate_tol_rad_s"]
+        self.fast_k = p["mon_fast_rad_s"]
+        self.fast_tol = p["mon_fast_tol_rad_s"]
+        self.mon_window = int(p["mon_window_us"])
+        self.track_max = p["track_err_max_rad"]
+        self.track_window = int(p["track_window_us"])
+        self.spool_since = self.dir_since = self.fast_since = self.track_since = -1
+        self.peak_spool_err = 0.0  # diagnostics: the largest residuals seen (docs/safety.md margins)
+        self.peak_dir_us = 0
+        self.peak_track_err = 0.0
+        self.u_max = p["u_max_v"]
 
     def note_overrun(self, missed_cycles: int = 1) -> None:
         """Called by the app when a tick deadline was missed by missed_cycles periods."""
@@ -217,12 +265,19 @@ class Supervisor:
         crit = False
         degr = False
         # critical signals: stroke, IMU (angle + rate), valve status
+        vb = self.fr_spool.bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST)
+        self.spool_fresh = vb == 0
+        self.spool_meas = inp.valve_spool.value
         c = (self.fr_stroke.bits(inp.stroke_m, now_us, self.to_stroke, F_STROKE)
              | self.fr_roll.bits(inp.imu_roll_rad, now_us, self.to_imu, F_IMU)
              | self.fr_rate.bits(inp.imu_rate_rad_s, now_us, self.to_imu, F_IMU)
-             | self.fr_spool.bits(inp.valve_spool, now_us, self.to_valve, F_VALVE_ST))
+             | vb)
         if c:
             f |= c
+            crit = True
+        sv = inp.stroke_m.value
+        if sv < self.stroke_lo or sv > self.stroke_hi:  # beyond the cylinder (a good frame, wrong reading)
+            f |= F_LIMIT
             crit = True
         # pressures (degrading); a reading above p_max is out of range even inside the DBC's span
         # (on the raw reading, not offset-corrected: p_max = 2 Ps is far beyond any transducer offset)
@@ -278,17 +333,33 @@ class Supervisor:
             self.overrun_flag = False
             f |= F_OVERRUN
             crit = True
+        if self.exc_hold > 0:
+            self.exc_hold -= 1
+            f |= F_EXC
+            crit = True
         if not self.params_ok:
             f |= F_PARAMS
             crit = True
         if not self.gain_ok:
             f |= F_GAIN
             crit = True
+        # pressures back: stay on the pressure-free law for press_settle while the observers converge
         if pb:
+            self.press_lost = True
+        elif self.press_lost:
+            self.press_lost = False
+            self.press_ok_since = now_us
+        settling = False
+        if not pb and self.press_ok_since >= 0:
+            if ((now_us - self.press_ok_since) & U32) < self.press_settle:  # modular age
+                settling = True
+            else:
+                self.press_ok_since = -1  # settled: no age is kept that could wrap
+        if pb or settling:
             degr = True
         if tl or tr:
             degr = True
-        self.press_bad = pb
+        self.press_bad = pb or settling
         self.tipl_bad = tl
         self.tipr_bad = tr
         self.both_tips_lost = tl and tr
@@ -351,9 +422,111 @@ class Supervisor:
                 self.pl_tips_since = -1
         if self.both_tips_lost and self.terrain:
             crit = True
+        m = self.check_motion(est.zeta_dot, est.beta - self.x1d_prev, now_us)
+        if m:
+            f |= m
+            crit = True
         self.faults = f
         self.crit = crit
         self._decide(now_us)
+
+    def check_motion(self, zd: float, err: float, now_us: int) -> int:
+        """Motion plausibility (issue 12 item 2); returns the fault bits (SPOOL, MOTION, TRACKING).
+
+        Inputs: ``u_sent`` (the command sent last tick, 0 when disabled), the reported spool, the
+        joint rate ``zd`` and the tracking error. Plain first-order lags and persistence timers:
+
+        - SPOOL: the spool model ``m`` (u_sent / u_max through ``mon_spool_tau_s``); the residual
+          (reported spool - m) low-passed (``mon_spool_res_tau_s``); |residual| > ``mon_spool_tol``.
+        - MOTION, direction: the sustained opening ``o`` (u_sent / u_max through ``mon_dir_tau_s``);
+          |o| > ``mon_dir_min`` and ``zd`` of the other sign beyond ``mon_dir_rate_tol_rad_s``; from
+          ``mon_dir_settle_us`` after arming on.
+        - MOTION, too fast: |zd| > ``mon_fast_rad_s`` * |m| + ``mon_fast_tol_rad_s``.
+        - each of the above must persist ``mon_window_us``; TRACKING: |err| > ``track_err_max_rad`` for
+          ``track_window_us``, only while ACTIVE/DEGRADED.
+
+        Times are uint32 us with modular ages held at AGE_CAP_US (as in the C core, firmware/c).
+        """
+        f = 0
+        uf = self.u_sent / self.u_max
+        m = self.spool_model + self.spool_a * (uf - self.spool_model)
+        self.spool_model = m
+        o = self.dir_open + self.dir_a * (uf - self.dir_open)
+        self.dir_open = o
+        w = self.mon_window
+        active = self.mode == M_ACTIVE or self.mode == M_DEGRADED
+        if active:
+            if self.active_us <= self.dir_settle:  # bounded: counts only up to the settle time
+                self.active_us += 1000
+        else:
+            self.active_us = 0
+        # reported spool vs the model
+        if self.spool_fresh:
+            r = self.spool_res + self.spool_res_a * (self.spool_meas - m - self.spool_res)
+            self.spool_res = r
+            if r < 0.0:
+                r = -r
+            if r > self.peak_spool_err:
+                self.peak_spool_err = r
+            if r > self.spool_tol:
+                if self.spool_since < 0:
+                    self.spool_since = now_us
+                d = (now_us - self.spool_since) & U32
+                if d > AGE_CAP_US:  # held, so the modular age never wraps
+                    self.spool_since = (now_us - AGE_CAP_US) & U32
+                if d >= w:
+                    f |= F_SPOOL
+            else:
+                self.spool_since = -1
+        else:
+            self.spool_since = -1
+        # joint rate against the sustained opening
+        dm = self.dir_min
+        dt = self.dir_tol
+        if active and self.active_us > self.dir_settle and ((o > dm and zd < -dt) or (o < -dm and zd > dt)):
+            if self.dir_since < 0:
+                self.dir_since = now_us
+            d = (now_us - self.dir_since) & U32
+            if d > AGE_CAP_US:
+                self.dir_since = (now_us - AGE_CAP_US) & U32
+                d = AGE_CAP_US
+            if d > self.peak_dir_us:
+                self.peak_dir_us = d
+            if d >= w:
+                f |= F_MOTION
+        else:
+            self.dir_since = -1
+        # faster than the opening allows
+        azd = zd if zd >= 0.0 else -zd
+        am = m if m >= 0.0 else -m
+        if azd > self.fast_k * am + self.fast_tol:
+            if self.fast_since < 0:
+                self.fast_since = now_us
+            d = (now_us - self.fast_since) & U32
+            if d > AGE_CAP_US:
+                self.fast_since = (now_us - AGE_CAP_US) & U32
+            if d >= w:
+                f |= F_MOTION
+        else:
+            self.fast_since = -1
+        # tracking-error bound
+        if active and self.track_on:
+            ae = err if err >= 0.0 else -err
+            if ae > self.peak_track_err:
+                self.peak_track_err = ae
+            if ae > self.track_max:
+                if self.track_since < 0:
+                    self.track_since = now_us
+                d = (now_us - self.track_since) & U32
+                if d > AGE_CAP_US:
+                    self.track_since = (now_us - AGE_CAP_US) & U32
+                if d >= self.track_window:
+                    f |= F_TRACK
+            else:
+                self.track_since = -1
+        else:
+            self.track_since = -1
+        return f
 
     def _decide(self, now_us: int) -> None:
         m = self.mode
@@ -380,6 +553,17 @@ class Supervisor:
         self.faults |= F_NAN
         self.crit = True
         if self.mode == M_ACTIVE or self.mode == M_DEGRADED:
+            self.mode = M_SAFE
+            self.latched = self.faults
+            self.trip_us = now_us
+
+    def note_exception(self, now_us: int) -> None:
+        """An exception escaped the tick (called by the app's handler): latch SAFE at once."""
+        self.exceptions = (self.exceptions + 1) & U32
+        self.exc_hold = EXC_HOLD_TICKS
+        self.faults |= F_EXC
+        self.crit = True
+        if self.mode != M_SAFE:
             self.mode = M_SAFE
             self.latched = self.faults
             self.trip_us = now_us

@@ -105,6 +105,31 @@ def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
     return cal
 
 
+class SilWatchdog:
+    """The hardware window watchdog of docs/safety.md section 3, as the SIL models it: armed by the first
+    kick; ``timeout_us`` without a kick cuts the valve's stage supply (``valve.power_ok = False``: the
+    spool spring-centres and blocks, whatever the controller or a faulty valve driver does). Kicks again
+    restore it (a retriggerable relay; real hardware may need a manual restart). Plant time."""
+
+    def __init__(self, valve, clock_us: Callable[[], int], timeout_us: int = 10_000) -> None:
+        self.valve = valve
+        self.clock_us = clock_us
+        self.timeout_us = timeout_us
+        self.last_kick_us = -1
+        self.kicks = 0
+        self.cuts = 0
+
+    def kick(self) -> None:
+        self.last_kick_us = self.clock_us()
+        self.kicks += 1
+        self.valve.power_ok = True
+
+    def step(self, now_us: int) -> None:
+        if self.last_kick_us >= 0 and now_us - self.last_kick_us > self.timeout_us and self.valve.power_ok:
+            self.valve.power_ok = False
+            self.cuts += 1
+
+
 class PlantSide:
     """Plant, sensor models and device emulators on one CAN bus and one serial fd (the `serve` half)."""
 
@@ -125,6 +150,8 @@ class PlantSide:
         self.ultrasonic = UltrasonicEmulator(bus, self.sensors)
         self.sbg = SbgEmulator(imu_fd, self.sensors)
         self.emulators = (self.valve, self.ionode, self.ultrasonic, self.sbg)
+        self.now_us = 0
+        self.watchdog = SilWatchdog(self.valve, lambda: self.now_us)
         self.blocked = controller in REFERENCES
         for name, knob in (faults or {}).items():
             self.set_fault(name, knob)
@@ -140,12 +167,62 @@ class PlantSide:
 
     def step(self, now_us: int) -> None:
         v = self.valve
+        self.now_us = now_us
+        self.watchdog.step(now_us)
         if self.blocked:
             self.plant.step(0.0, False)
         else:
-            self.plant.step(v.u_v, v.enable)
+            self.plant.step(*v.drive())
         for emu in self.emulators:
             emu.step(now_us)
+
+
+class SimClock:
+    """A monotonic clock (ns) for ``App.run_realtime`` under simulation: time moves only by ``sleep`` and
+    by scheduled stalls, so a real-time run is as deterministic as lockstep.
+
+    ``stall_at(t_us, stall_us)``: the first time the clock is read at or after ``t_us`` (run time), the
+    process "was held" for ``stall_us`` (descheduled, a GC pause, a kernel stall): the clock jumps.
+    """
+
+    def __init__(self) -> None:
+        self.t_ns = 0
+        self.t0_ns = 0
+        self._stalls: list[list[int]] = []
+
+    def __call__(self) -> int:
+        st = self._stalls
+        while st and self.t_ns >= st[0][0]:
+            self.t_ns += st.pop(0)[1]
+        return self.t_ns
+
+    def sleep(self, s: float) -> None:
+        self.t_ns += int(round(s * 1e9))
+
+    def stall_at(self, t_us: int, stall_us: int) -> None:
+        self._stalls.append([self.t0_ns + t_us * 1000, stall_us * 1000])
+        self._stalls.sort()
+
+
+class _PlantFollowingHal:
+    """The real HAL behind ``App.run_realtime`` in simulation: before each poll the plant side is stepped
+    (1 ms at a time, the valve holding its last command) up to the tick's time, so a stalled loop lets
+    the plant run on exactly as a real machine would."""
+
+    def __init__(self, rig: Rig) -> None:
+        self._rig = rig
+        self._hal = rig.hal
+
+    def poll(self, now_us: int) -> int:
+        rig = self._rig
+        while rig.k * 1000 < now_us:
+            rig.k += 1
+            rig.side.step(rig.k * 1000)
+        rig._serial_barrier()
+        return self._hal.poll(now_us)
+
+    def __getattr__(self, name: str):
+        return getattr(self._hal, name)
 
 
 class Rig:
@@ -182,7 +259,7 @@ class Rig:
             sc = self.scenario
             self.core.set_reference(sc.reference, **sc.reference_args)
             self.hal = Hal(self.bus_ctrl, self.serial, self.core.inputs)
-            self.app = App(self.hal, self.core)
+            self.app = App(self.hal, self.core, watchdog=self.side.watchdog)
             self.ops = self.core  # operator calls (arm); the seam writer when recording
             self.logdir = None
             if cfg.log_dir is not None:
@@ -197,6 +274,8 @@ class Rig:
             self.close()
             raise
         self.k = 0
+        self.clock = SimClock()  # for run_realtime
+        self.stop = False
         self._serial_seen = 0
         self.serial_stalls = 0
         self.armed = False
@@ -234,6 +313,34 @@ class Rig:
         if self.wants_arm and not self.armed and now >= self.cfg.arm_at_s * 1e6 and self.k % 50 == 0:
             self.armed = self.ops.arm()
             self.arm_refusals += not self.armed
+
+    def run_realtime(self, duration_s: float, after_tick: Callable[[int], None] | None = None,
+                     clock: SimClock | None = None):
+        """Run ``App.run_realtime`` (the loop ``boomctl run`` uses) on a ``SimClock`` for ``duration_s``,
+        the plant following the loop's clock; ``after_tick(now_us)`` runs after every tick (set
+        ``self.stop = True`` there to end early). Arms like ``step``. Returns the loop's ``LoopStats``."""
+        clock = clock or self.clock
+        app = self.app
+        hal, hook = app.hal, app.on_tick
+        self.stop = False
+
+        def on_tick(now_us: int) -> None:
+            if hook is not None:
+                hook(now_us)
+            if (self.wants_arm and not self.armed and now_us >= self.cfg.arm_at_s * 1e6
+                    and (now_us // 1000) % 50 == 0):
+                self.armed = self.ops.arm()
+                self.arm_refusals += not self.armed
+            if after_tick is not None:
+                after_tick(now_us)
+
+        app.hal = _PlantFollowingHal(self)
+        app.on_tick = on_tick
+        try:
+            return app.run_realtime(duration_s, clock_ns=clock, sleep=clock.sleep,
+                                    should_stop=lambda: self.stop, spin_us=0)
+        finally:
+            app.hal, app.on_tick = hal, hook
 
     def target_rad(self) -> float:
         """The true target: the bench trajectory, or the ground line under the boom (terrain following)."""
@@ -279,6 +386,7 @@ class RunResult:
         self.spray: dict | None = None
         self.excitation_name = ""
         self.tips: tuple[array, array] = (array("d"), array("d"))
+        self.monitor: dict = {}
 
     def summary(self) -> dict:
         if len(self.err_true) == 0:
@@ -289,7 +397,7 @@ class RunResult:
         out = {"excitation": {"roll_max_deg": math.degrees(self.roll_max_rad), "name": self.excitation_name},
                "metrics": {**{k: m[k] for k in ("Me_deg", "mu_deg", "sigma_deg", "rms_deg")}, **sat,
                            "measured": {k: mm[k] for k in ("Me_deg", "mu_deg", "sigma_deg")},
-                           "modes": self.modes, "arm_refusals": self.arm_refusals},
+                           "modes": self.modes, "arm_refusals": self.arm_refusals, "monitor": self.monitor},
                "spray": self.spray}
         if self.cfg.keep_series:
             out["series"] = {k: list(v) for k, v in self.series.items()}
@@ -348,6 +456,9 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
         res.modes = {Mode(m).name: n for m, n in sorted(modes.items())}
         res.excitation_name = rig.side.excitation.name
         res.arm_refusals = rig.arm_refusals
+        sup = core.sup
+        res.monitor = {"peak_spool_residual": sup.peak_spool_err, "peak_direction_ms": sup.peak_dir_us / 1000.0,
+                       "peak_track_err_rad": sup.peak_track_err, "latched": int(sup.latched)}
         if sc.spray:
             from sim_target import spray
             speed = getattr(rig.side.excitation, "speed_m_s", 4.0 / 3.6)

@@ -22,6 +22,7 @@ float ob_b_u_prev(const ob_core_t *c);
 float ob_b_u_max(const ob_core_t *c);
 uint32_t ob_b_last_now_us(const ob_core_t *c);
 int32_t ob_b_excite(const ob_core_t *c, int16_t what);
+double ob_b_sup(const ob_core_t *c, int16_t what);
 void ob_b_tick_n(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, float *u_out);
 void ob_b_tick_times(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, uint32_t *ns_out);
 
@@ -113,6 +114,34 @@ float ob_b_u_max(const ob_core_t *c)
 uint32_t ob_b_last_now_us(const ob_core_t *c)
 {
     return c->last_now_us;
+}
+
+/* supervisor fields the tools read (core.sup.*); counters and us are exact in a double */
+double ob_b_sup(const ob_core_t *c, int16_t what)
+{
+    const ob_supervisor_t *s = &c->sup;
+    switch (what) {
+    case 0:
+        return s->crit ? 1.0 : 0.0;
+    case 1:
+        return s->press_bad ? 1.0 : 0.0;
+    case 2:
+        return s->press_lost ? 1.0 : 0.0;
+    case 3:
+        return (double)s->peak_spool_err;
+    case 4:
+        return (double)s->peak_dir_us;
+    case 5:
+        return (double)s->peak_track_err;
+    case 6:
+        return (double)s->exceptions;
+    case 7:
+        return s->degr ? 1.0 : 0.0;
+    case 8:
+        return (double)s->trip_us;
+    default:
+        return 0.0;
+    }
 }
 
 int32_t ob_b_excite(const ob_core_t *c, int16_t what)

@@ -89,6 +89,7 @@ void ob_core_init(ob_core_t *c, int16_t law)
     c->u_prev = 0.0f;
     c->tick_count = 0;
     c->last_now_us = 0;
+    c->obs_held = false;
     ob_params_defaults(&p);
     c->p = p;
     ob_estimator_init(&c->est, &p);
@@ -147,6 +148,7 @@ bool ob_core_set_params(ob_core_t *c, const ob_params_t *params)
     c->gain_min_eig = ob_core_gain_check(c, false);
     model_based = c->law_name == OB_LAW_NRCDC || c->law_name == OB_LAW_FLC || c->law_name == OB_LAW_RFC;
     c->sup.params_ok = ok;
+    c->sup.track_on = c->law_name < OB_LAW_EXCITE; /* an excitation plan tracks no reference */
     c->sup.gain_ok = c->gain_min_eig > 0.0f || !model_based;
     return ok && c->sup.gain_ok;
 }
@@ -223,6 +225,32 @@ void ob_core_note_overrun(ob_core_t *c, uint32_t missed_cycles)
     ob_supervisor_note_overrun(&c->sup, missed_cycles);
 }
 
+/* the app caught an exception in this tick: latch SAFE (TICK_EXCEPTION) and make the outgoing command
+ * neutral with the enable dropped, whatever state the interrupted tick left behind */
+void ob_core_note_exception(ob_core_t *c, uint32_t now_us)
+{
+    ob_supervisor_t *sup = &c->sup;
+    ob_supervisor_note_exception(sup, now_us);
+    sup->u_sent = 0.0f;
+    c->u_prev = 0.0f;
+    c->command.u_v = 0.0f;
+    c->command.enable = false;
+    c->command.t_us = now_us;
+    c->telemetry.t_us = now_us;
+    c->telemetry.mode = sup->mode;
+    c->telemetry.faults = sup->faults | sup->latched;
+    c->telemetry.u_law_v = 0.0f;
+    c->last_now_us = now_us;
+}
+
+/* may the external watchdog be serviced after this tick: STANDBY, ACTIVE or DEGRADED with no critical
+ * monitor red (never in INIT or SAFE) */
+bool ob_core_watchdog_ok(const ob_core_t *c)
+{
+    uint16_t m = c->sup.mode;
+    return (m == OB_MODE_STANDBY || is_active(m)) && !c->sup.crit;
+}
+
 void ob_core_tick(ob_core_t *c, uint32_t now_us)
 {
     ob_supervisor_t *sup = &c->sup;
@@ -242,7 +270,14 @@ void ob_core_tick(ob_core_t *c, uint32_t now_us)
     ob_supervisor_check_estimates(sup, est, now_us);
     mode = sup->mode;
     ob_reference_update(&c->ref, now_us, est->beta, est->ground_slope, !(sup->tipl_bad || sup->tipr_bad));
-    ob_observers_correct(obs, est->beta_dot, est->x3);
+    if (sup->press_lost) {
+        c->obs_held = true; /* x3 is frozen or bad: hold the observers rather than feed them */
+    } else if (c->obs_held) {
+        c->obs_held = false;
+        ob_observers_reprime(obs, est->beta_dot, est->x3); /* pressures back: restart from the measurements */
+    } else {
+        ob_observers_correct(obs, est->beta_dot, est->x3);
+    }
     active = is_active(mode);
     if (active && sup->press_bad && law->uses_pressures) {
         law = &c->fallback;
@@ -301,6 +336,8 @@ void ob_core_tick(ob_core_t *c, uint32_t now_us)
     c->command.u_v = uo;
     c->command.enable = active;
     c->command.t_us = now_us;
+    sup->u_sent = active ? uo : 0.0f; /* what the spool is told: the motion monitor's model input */
+    sup->x1d_prev = c->ref.r0;
     c->tick_count += 1u; /* modular */
     tm->t_us = now_us;
     tm->mode = mode;

@@ -53,6 +53,14 @@ void ob_observers_reset(ob_observers_t *o, float y2, float y3)
     o->d1 = o->d1dot = o->d2 = 0.0f;
 }
 
+/* reprime: pressures back after a loss (issue 12 item 7); the output states restart from the
+ * measurements, the disturbance estimates are kept */
+void ob_observers_reprime(ob_observers_t *o, float y2, float y3)
+{
+    o->z0 = y2;
+    o->z3 = y3;
+}
+
 void ob_observers_prime(ob_observers_t *o, float y2, float y3, float m2, float m3)
 {
     o->z0 = y2;

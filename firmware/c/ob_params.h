@@ -96,9 +96,22 @@ typedef struct {
     float serial_crc_max; /* -, 1.0 .. 10000.0: IMU CRC errors within ~100 ms before SERIAL_ERRORS */
     float e2e_errors_max; /* -, 1.0 .. 10000.0: E2E failures within ~100 ms before E2E */
     float overrun_max_cycles; /* -, 1.0 .. 100.0: missed cycles (one overrun, or summed over ~50 ms) before OVERRUN */
+    float mon_spool_tau_s; /* s, 0.001 .. 1.0: monitor's spool model: the sent command fraction through a 1st-order l */
+    float mon_spool_res_tau_s; /* s, 0.001 .. 1.0: low-pass of (reported spool - model): removes the lab law's chatter, w */
+    float mon_spool_tol; /* -, 0.01 .. 2.0: |filtered spool residual| (fraction of full opening) before SPOOL */
+    float mon_dir_tau_s; /* s, 0.001 .. 1.0: the sustained opening: the sent command fraction through this lag */
+    float mon_dir_min; /* -, 0.01 .. 1.0: sustained opening (fraction) above which the joint must move the comma */
+    float mon_dir_rate_tol_rad_s; /* rad/s, 0.001 .. 1.0: joint rate against the sustained opening before MOTION */
+    float mon_dir_settle_us; /* us, 0.0 .. 100000000.0: the direction check starts this long after arming (chambers coming up  */
+    float mon_fast_rad_s; /* rad/s, 0.01 .. 10.0: joint rate per unit opening the valve can give at most (field: 0.37 ra */
+    float mon_fast_tol_rad_s; /* rad/s, 0.001 .. 10.0: rate allowance of the too-fast check (load-driven motion: the lab reac */
+    float mon_window_us; /* us, 1000.0 .. 1000000.0: a motion or spool violation must persist this long */
+    float track_err_max_rad; /* rad, 0.001 .. 1.0: |beta - x1d| bound while ACTIVE/DEGRADED (TRACKING); normal runs peak  */
+    float track_window_us; /* us, 1000.0 .. 10000000.0: the tracking bound must be exceeded this long */
+    float press_settle_us; /* us, 0.0 .. 10000000.0: after the pressures return, stay DEGRADED (pressure-free law) this lon */
 } ob_params_t;
 
-#define OB_N_PARAMS 72
+#define OB_N_PARAMS 85
 
 typedef struct {
     const char *name;
@@ -183,6 +196,19 @@ typedef struct {
     {"serial_crc_max", "-", 5.0f, 1.0f, 10000.0f, false}, \
     {"e2e_errors_max", "-", 5.0f, 1.0f, 10000.0f, false}, \
     {"overrun_max_cycles", "-", 2.0f, 1.0f, 100.0f, false}, \
+    {"mon_spool_tau_s", "s", 0.025f, 0.001f, 1.0f, false}, \
+    {"mon_spool_res_tau_s", "s", 0.05f, 0.001f, 1.0f, false}, \
+    {"mon_spool_tol", "-", 0.35f, 0.01f, 2.0f, false}, \
+    {"mon_dir_tau_s", "s", 0.1f, 0.001f, 1.0f, false}, \
+    {"mon_dir_min", "-", 0.3f, 0.01f, 1.0f, false}, \
+    {"mon_dir_rate_tol_rad_s", "rad/s", 0.05f, 0.001f, 1.0f, false}, \
+    {"mon_dir_settle_us", "us", 2000000.0f, 0.0f, 100000000.0f, false}, \
+    {"mon_fast_rad_s", "rad/s", 0.5f, 0.01f, 10.0f, false}, \
+    {"mon_fast_tol_rad_s", "rad/s", 0.2f, 0.001f, 10.0f, false}, \
+    {"mon_window_us", "us", 15000.0f, 1000.0f, 1000000.0f, false}, \
+    {"track_err_max_rad", "rad", 0.04f, 0.001f, 1.0f, false}, \
+    {"track_window_us", "us", 50000.0f, 1000.0f, 10000000.0f, false}, \
+    {"press_settle_us", "us", 300000.0f, 0.0f, 10000000.0f, false}, \
 }
 
 #endif
