@@ -96,13 +96,13 @@ def test_fmath_error_within_documented_bound(name):
 def test_two_cores_side_by_side_are_independent():
     a, b = ccore.CCore({}, "vfpi"), ccore.CCore({"vfpi_kp": 10.0}, "vfpi")
     for c in (a, b):
-        c.set_reference("step", amplitude_rad=0.05)
+        c.set_reference("step", amplitude_rad=0.01)  # small: the spool reads 0 here (no SPOOL trip)
     for k in range(1, 300):
         for c in (a, b):
             i = c.inputs
             for s, v in ((i.stroke_m, 0.09), (i.p_a_pa, 3e6), (i.p_b_pa, 4e6), (i.tip_left_m, 1.0),
                          (i.tip_right_m, 1.0), (i.imu_roll_rad, 0.0), (i.imu_rate_rad_s, 0.0), (i.valve_spool, 0.0)):
-                s.update(v + 1e-6 * (k % 7), k * 1000)
+                s.update(v + 1e-6 * (k % 7) * (1.0 + v), k * 1000)  # changes float32 sees (no STUCK)
             c.tick(k * 1000)
             if k == 20:
                 assert c.arm(), c.arm_reason()

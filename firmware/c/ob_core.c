@@ -95,6 +95,7 @@ void ob_core_init(ob_core_t *c, int16_t law)
     ob_estimator_init(&c->est, &p);
     ob_reference_init(&c->ref, &p);
     ob_observers_init(&c->obs, &p, true);
+    ob_adapt_init(&c->adapt, &p);
     ob_supervisor_init(&c->sup, &p);
     ob_law_init(&c->law, law, &p);
     ob_law_init(&c->fallback, OB_LAW_VFPI, &p);
@@ -127,6 +128,7 @@ bool ob_core_set_params(ob_core_t *c, const ob_params_t *params)
     ob_estimator_configure(&c->est, &p);
     ob_reference_configure(&c->ref, &p);
     ob_observers_configure(&c->obs, &p);
+    ob_adapt_configure(&c->adapt, &p);
     ob_supervisor_configure(&c->sup, &p);
     ob_law_configure(&c->law, &p);
     ob_law_configure(&c->fallback, &p);
@@ -138,7 +140,7 @@ bool ob_core_set_params(ob_core_t *c, const ob_params_t *params)
     c->v_db2 = 0.5f * p.valve_deadband_v;
     c->v_comp = c->v_null != 0.0f || c->v_db2 != 0.0f;
     c->th4 = p.theta4;
-    c->th5 = p.theta5;
+    c->th5 = p.theta5 * p.f32_comp;
     c->th6 = p.theta6;
     if (c->law_name == OB_LAW_NRCDC) {
         c->m3_zeta = ob_choice(p.f32_mode) == OB_F32_ZETA_DOT;
@@ -279,6 +281,16 @@ void ob_core_tick(ob_core_t *c, uint32_t now_us)
         ob_observers_correct(obs, est->beta_dot, est->x3);
     }
     active = is_active(mode);
+    if (c->adapt.gamma > 0.0f && active && obs->enabled && !sup->press_bad) {
+        /* regressors of D2(k) are those of the stored m3(k-1): the applied u(k-1), this tick's pressures */
+        ob_adapt_t *ad = &c->adapt;
+        float up = c->u_prev;
+        float f31 = up >= 0.0f ? est->f31_pos : est->f31_neg;
+        float rate = c->m3_zeta ? est->zeta_dot : est->beta_dot;
+        ob_adapt_step(ad, obs->d2, ad->th4n * f31 * up, -ad->th5n * est->c32 * est->g1 * rate);
+        c->th4 = law->th4 = ad->th4;
+        c->th5 = law->th5 = ad->th5;
+    }
     if (active && sup->press_bad && law->uses_pressures) {
         law = &c->fallback;
     }

@@ -1,7 +1,7 @@
 /* openboom controller core, C99 single precision: the same 1 ms tick as firmware/core.py.
  *
  * Parts, order and names follow the Python modules one to one (estimation.py, reference.py,
- * observers.py, laws.py, excitelaw.py, supervisor.py, core.py); see those for the equations and the
+ * observers.py, adapt.py, laws.py, excitelaw.py, supervisor.py, core.py); see those for the equations and the
  * paper's equation numbers. All state lives in caller-owned structs (no malloc, no static mutable data:
  * several cores can run side by side); loops have fixed counts; no recursion, no VLAs; every division
  * is guarded by construction (parameter ranges, clamps). Types: float, int16/32, uint16/32, bool only
@@ -62,11 +62,13 @@ typedef struct {
     ob_linkage_t lk;
     float smax; /* stroke_max_m: the stroke is clamped to 0 .. smax */
     float a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r, imu_off, gyro_off, p_off_a, p_off_b, inv_span;
+    float bias_a; /* gyro-bias tracker step h / gyro_bias_tau_s (0: off) */
     ob_svf2_t svf_l2, svf_roll, svf_gyro;
     /* outputs */
-    float l2, x_l, zeta, zeta_dot, g1, dg1, vartheta, vartheta_dot, beta, beta_dot, p1, p2, x3, f31_pos,
-        f31_neg, c32, f33, tip_l, tip_r, ground_angle, ground_slope, roll_rate_diff;
+    float l2, x_l, zeta, zeta_dot, g1, dg1, vartheta, vartheta_dot, vartheta_ddot, beta, beta_dot, p1, p2, x3,
+        f31_pos, f31_neg, c32, f33, tip_l, tip_r, ground_angle, ground_slope, roll_rate_diff;
     bool primed;
+    float gyro_bias;
 } ob_estimator_t;
 
 /* ---- reference.py ----------------------------------------------------------------------------- */
@@ -93,6 +95,11 @@ typedef struct {
     float z0, z1, z2, z3, z4, m2, m3, d1, d1dot, d2;
     bool enabled;
 } ob_observers_t;
+
+/* ---- adapt.py -------------------------------------------------------------------------------- */
+typedef struct {
+    float gamma, nu2, a_max, a4, a5, th4n, th5n, th4, th5;
+} ob_adapt_t;
 
 /* ---- excitelaw.py ----------------------------------------------------------------------------- */
 typedef struct {
@@ -197,6 +204,7 @@ typedef struct {
     ob_estimator_t est;
     ob_reference_t ref;
     ob_observers_t obs;
+    ob_adapt_t adapt; /* online theta4/theta5 (adapt_gain 0: off) */
     ob_supervisor_t sup;
     ob_law_t law;
     ob_law_t fallback; /* VFPI with pendulum feed-forward: DEGRADED without pressures */
@@ -246,6 +254,12 @@ void ob_observers_prime(ob_observers_t *o, float y2, float y3, float m2, float m
 void ob_observers_reprime(ob_observers_t *o, float y2, float y3);
 void ob_observers_correct(ob_observers_t *o, float y2, float y3);
 void ob_observers_store(ob_observers_t *o, float m2, float m3);
+
+/* adapt.py */
+void ob_adapt_init(ob_adapt_t *a, const ob_params_t *p);
+void ob_adapt_configure(ob_adapt_t *a, const ob_params_t *p);
+void ob_adapt_reset(ob_adapt_t *a);
+void ob_adapt_step(ob_adapt_t *a, float d2, float r4, float r5);
 
 /* laws.py, excitelaw.py */
 void ob_law_init(ob_law_t *l, int16_t name, const ob_params_t *p);

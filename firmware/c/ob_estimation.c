@@ -43,12 +43,13 @@ void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p)
     e->l2 = e->x_l = e->zeta = e->zeta_dot = 0.0f;
     e->g1 = 0.5f;
     e->dg1 = 0.0f;
-    e->vartheta = e->vartheta_dot = e->beta = e->beta_dot = 0.0f;
+    e->vartheta = e->vartheta_dot = e->vartheta_ddot = e->beta = e->beta_dot = 0.0f;
     e->p1 = e->p2 = e->x3 = 0.0f;
     e->f31_pos = e->f31_neg = 1.0f;
     e->c32 = e->f33 = 0.0f;
     e->tip_l = e->tip_r = 0.0f;
     e->ground_angle = e->ground_slope = e->roll_rate_diff = 0.0f;
+    e->gyro_bias = 0.0f;
     ob_estimator_configure(e, p);
 }
 
@@ -70,6 +71,7 @@ void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
     e->p_off_a = p->p_a_offset_pa;
     e->p_off_b = p->p_b_offset_pa;
     e->inv_span = 0.5f / p->half_span_m;
+    e->bias_a = p->gyro_bias_tau_s > 0.0f ? OB_H_S / p->gyro_bias_tau_s : 0.0f;
     ob_svf2_init(&e->svf_l2, p->svf_rad_s);
     e->primed = false;
 }
@@ -139,6 +141,7 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
         ob_svf2_reset(&e->svf_l2, stroke - e->lk.stroke_at_l20_m); /* filters x_L = l2 - l20: same derivative */
         ob_svf2_reset(&e->svf_roll, inp->imu_roll_rad.value - e->imu_off);
         ob_svf2_reset(&e->svf_gyro, inp->imu_rate_rad_s.value - e->gyro_off);
+        e->gyro_bias = 0.0f;
         e->primed = true;
     }
     ob_estimator_kinematics(e, stroke);
@@ -149,12 +152,16 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     th = inp->imu_roll_rad.value - e->imu_off;
     thd = inp->imu_rate_rad_s.value - e->gyro_off;
     e->vartheta = th;
-    e->vartheta_dot = thd;
+    e->vartheta_dot = thd - e->gyro_bias; /* residual bias (drift since `zero`) tracked below */
     e->beta = e->zeta + th; /* eq. 3 */
     e->beta_dot = zd + thd;
     ob_svf2_step(&e->svf_roll, th);
     ob_svf2_step(&e->svf_gyro, thd);
     e->roll_rate_diff = ob_svf2_y(&e->svf_gyro) - e->svf_roll.yd;
+    e->vartheta_ddot = e->svf_gyro.yd; /* the gyro low-pass's derivative: pendulum acceleration (zeta'') */
+    /* gyro bias drift: gyro minus differentiated roll (equal filters: real motion cancels), low-passed with
+     * gyro_bias_tau_s, subtracted next tick; not fed back into roll_rate_diff (plausibility sees the raw gyro) */
+    e->gyro_bias += e->bias_a * (e->roll_rate_diff - e->gyro_bias);
     p1 = inp->p_a_pa.value - e->p_off_a;
     p2 = inp->p_b_pa.value - e->p_off_b;
     e->p1 = p1;

@@ -74,7 +74,7 @@ void ob_law_configure(ob_law_t *l, const ob_params_t *p)
     l->th2 = p->theta2;
     l->th3 = p->theta3;
     l->th4 = p->theta4;
-    l->th5 = p->theta5;
+    l->th5 = p->theta5 * p->f32_comp; /* f32 compensated by a fraction (never over: see params) */
     l->th6 = p->theta6;
     l->c_sf = p->sf_gain_s_rad;
     l->k1 = p->k1;
@@ -150,6 +150,7 @@ static float backstepping_update(ob_law_t *l, const ob_estimator_t *est, const o
     float inv_g1;
     float alpha2;
     float x2eq_ddot;
+    float xs_dot;
     float ndot;
     float alpha2c_dot;
     float z3;
@@ -179,7 +180,9 @@ static float backstepping_update(ob_law_t *l, const ob_estimator_t *est, const o
     inv_g1 = 1.0f / g1;                                          /* g1 >= OB_G1_MIN_M (estimation) */
     alpha2 = n * inv_g1;
     x2eq_ddot = ref->r3 - k1 * (x2dot_hat - r2); /* eq. 26 corrected (#25, #6) */
-    ndot = x2eq_ddot + th1 * x2 + (th2 + th3 * sd) * x2dot_hat - d1dot - k2 * (x2dot_hat - x2eq_dot);
+    /* d/dt th3 Sf(xs) = th3 Sf'(xs) xs': with the fix xs = zeta_dot, xs' = zeta'' = x2' hat - vartheta'' */
+    xs_dot = l->zeta_f32 ? x2dot_hat - est->vartheta_ddot : x2dot_hat;
+    ndot = (x2eq_ddot + th1 * x2 + th2 * x2dot_hat + th3 * sd * xs_dot - d1dot) - k2 * (x2dot_hat - x2eq_dot);
     alpha2c_dot = (ndot - n * est->dg1 * zd * inv_g1) * inv_g1;
     z3 = x3 - alpha2;
     rate = l->zeta_f32 ? zd : x2; /* eq. 27, f31 branch by sign(u_a + u_s) (#13) */

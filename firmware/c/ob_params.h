@@ -52,6 +52,7 @@ typedef struct {
     float tip_right_offset_m; /* m, -2.0 .. 2.0: subtracted from the right ultrasonic reading */
     float imu_offset_rad; /* rad, -0.2 .. 0.2: IMU mounting roll offset, subtracted from imu_roll */
     float imu_rate_offset_rad_s; /* rad/s, -0.1 .. 0.1: gyro bias, subtracted from imu_rate */
+    float gyro_bias_tau_s; /* s, 0.0 .. 10000.0: time constant of the online gyro-bias tracker (gyro minus the differen */
     float p_a_offset_pa; /* Pa, -1000000.0 .. 1000000.0: subtracted from the chamber A (piston side) pressure reading; measured */
     float p_b_offset_pa; /* Pa, -1000000.0 .. 1000000.0: subtracted from the chamber B (rod side) pressure reading; measured by */
     float svf_rad_s; /* rad/s, 10.0 .. 2000.0: state-variable filter bandwidth for zeta_dot from the stroke */
@@ -60,7 +61,8 @@ typedef struct {
     float k3; /* 1/s, 0.01 .. 10000.0: pressure error gain (eq. 27); eq. 29 needs k3 >= 27.5 here, >= 52.5 wi */
     float sf_dmin; /* s/rad, 0.0 .. 100000.0: lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound) */
     float f32_mode; /* -, 0.0 .. 1.0: NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix) */
-    float baseline_f32_mode; /* -, 0.0 .. 1.0: FLC/RFC f32 form: 0 paper (as the paper's baselines), 1 fix */
+    float f32_comp; /* -, 0.0 .. 1.0: fraction of the f32 term (theta5 f32, eq. 27) the laws compensate and  */
+    float baseline_f32_mode; /* -, 0.0 .. 1.0: FLC/RFC f32 form: 1 fix (default: the same as NRCDC, a fair baseline), */
     float observer; /* -, 0.0 .. 2.0: 0 implicit FTDO, 1 linear ESO, 2 explicit FTDO (paper, fails at 1 ms) */
     float ftdo_l1; /* rad/s^4, 1e-06 .. 1000000000.0: Levant bound on |D1''|: a1,a2,a3 = 2 L1^(1/3), 1.5 L1^(1/2), 1.1 L1 */
     float ftdo_l2; /* 1/(m s^4), 1e-06 .. 1000000000.0: Levant bound on |D2'|: a4,a5 = 1.5 L2^(1/2), 1.1 L2 */
@@ -69,13 +71,16 @@ typedef struct {
     float eso_w1_rad_s; /* rad/s, 0.1 .. 200.0: ESO D1 observer triple pole */
     float eso_w2_rad_s; /* rad/s, 0.1 .. 400.0: ESO D2 observer double pole */
     float d1_max; /* rad/s^2, 0.001 .. 10000.0: clamp on |D1 hat| */
+    float adapt_gain; /* 1/s, 0.0 .. 1000.0: NRCDC online adaptation of theta4/theta5 from the D2 estimate (firmwar */
+    float adapt_nu; /* 1/(m s^3), 0.001 .. 1000000.0: adaptation normalisation: steps shrink when |r| << nu */
+    float adapt_max; /* -, 0.0 .. 0.9: bound on the relative theta4/theta5 correction (projection) */
     float d2_max; /* 1/(m s^3), 0.001 .. 10000000.0: clamp on |D2 hat| */
     float vfpi_kp; /* V/rad, 0.0 .. 10000.0: VFPI proportional (paper 140 without units; model_notes #30) */
     float vfpi_ki; /* V/(rad s), 0.0 .. 10000.0: VFPI integral */
     float vfpi_kf; /* V/(rad/s), 0.0 .. 10000.0: VFPI velocity feed-forward (ideal 1/valve velocity gain) */
-    float vfpi_pendulum_ff; /* -, 0.0 .. 1.0: 1: feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1) */
-    float ref_prefilter_rad_s; /* rad/s, 0.1 .. 200.0: 3rd-order prefilter triple pole */
-    float terrain_lpf_rad_s; /* rad/s, 0.01 .. 100.0: low-pass of the ground-slope estimate before the prefilter */
+    float vfpi_pendulum_ff; /* -, 0.0 .. 1.0: 1 (default): feed-forward kf (x1d' - vartheta_dot) (model_notes 4.1);  */
+    float ref_prefilter_rad_s; /* rad/s, 0.1 .. 200.0: 3rd-order prefilter triple pole (was 10: with the terrain low-pass the */
+    float terrain_lpf_rad_s; /* rad/s, 0.01 .. 100.0: low-pass of the ground-slope estimate before the prefilter (was 2; 15  */
     float ref_max_rad; /* rad, 0.0 .. 0.5: clamp on the commanded boom angle */
     float timeout_stroke_us; /* us, 1000.0 .. 1000000.0: stroke freshness */
     float timeout_pressure_us; /* us, 1000.0 .. 1000000.0: pressure freshness */
@@ -111,7 +116,7 @@ typedef struct {
     float press_settle_us; /* us, 0.0 .. 10000000.0: after the pressures return, stay DEGRADED (pressure-free law) this lon */
 } ob_params_t;
 
-#define OB_N_PARAMS 85
+#define OB_N_PARAMS 90
 
 typedef struct {
     const char *name;
@@ -152,6 +157,7 @@ typedef struct {
     {"tip_right_offset_m", "m", 0.0f, -2.0f, 2.0f, false}, \
     {"imu_offset_rad", "rad", 0.0f, -0.2f, 0.2f, false}, \
     {"imu_rate_offset_rad_s", "rad/s", 0.0f, -0.1f, 0.1f, false}, \
+    {"gyro_bias_tau_s", "s", 20.0f, 0.0f, 10000.0f, false}, \
     {"p_a_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
     {"p_b_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
     {"svf_rad_s", "rad/s", 200.0f, 10.0f, 2000.0f, false}, \
@@ -160,7 +166,8 @@ typedef struct {
     {"k3", "1/s", 30.0f, 0.01f, 10000.0f, false}, \
     {"sf_dmin", "s/rad", 0.0f, 0.0f, 100000.0f, false}, \
     {"f32_mode", "-", 1.0f, 0.0f, 1.0f, true}, \
-    {"baseline_f32_mode", "-", 0.0f, 0.0f, 1.0f, true}, \
+    {"f32_comp", "-", 0.7f, 0.0f, 1.0f, false}, \
+    {"baseline_f32_mode", "-", 1.0f, 0.0f, 1.0f, true}, \
     {"observer", "-", 0.0f, 0.0f, 2.0f, true}, \
     {"ftdo_l1", "rad/s^4", 0.5f, 1e-06f, 1000000000.0f, false}, \
     {"ftdo_l2", "1/(m s^4)", 50.0f, 1e-06f, 1000000000.0f, false}, \
@@ -169,13 +176,16 @@ typedef struct {
     {"eso_w1_rad_s", "rad/s", 20.0f, 0.1f, 200.0f, false}, \
     {"eso_w2_rad_s", "rad/s", 40.0f, 0.1f, 400.0f, false}, \
     {"d1_max", "rad/s^2", 5.0f, 0.001f, 10000.0f, false}, \
+    {"adapt_gain", "1/s", 0.0f, 0.0f, 1000.0f, false}, \
+    {"adapt_nu", "1/(m s^3)", 5.0f, 0.001f, 1000000.0f, false}, \
+    {"adapt_max", "-", 0.5f, 0.0f, 0.9f, false}, \
     {"d2_max", "1/(m s^3)", 500.0f, 0.001f, 10000000.0f, false}, \
     {"vfpi_kp", "V/rad", 40.0f, 0.0f, 10000.0f, false}, \
     {"vfpi_ki", "V/(rad s)", 8.9f, 0.0f, 10000.0f, false}, \
     {"vfpi_kf", "V/(rad/s)", 25.2f, 0.0f, 10000.0f, false}, \
-    {"vfpi_pendulum_ff", "-", 0.0f, 0.0f, 1.0f, true}, \
-    {"ref_prefilter_rad_s", "rad/s", 10.0f, 0.1f, 200.0f, false}, \
-    {"terrain_lpf_rad_s", "rad/s", 2.0f, 0.01f, 100.0f, false}, \
+    {"vfpi_pendulum_ff", "-", 1.0f, 0.0f, 1.0f, true}, \
+    {"ref_prefilter_rad_s", "rad/s", 30.0f, 0.1f, 200.0f, false}, \
+    {"terrain_lpf_rad_s", "rad/s", 15.0f, 0.01f, 100.0f, false}, \
     {"ref_max_rad", "rad", 0.2f, 0.0f, 0.5f, false}, \
     {"timeout_stroke_us", "us", 10000.0f, 1000.0f, 1000000.0f, false}, \
     {"timeout_pressure_us", "us", 20000.0f, 1000.0f, 1000000.0f, false}, \
