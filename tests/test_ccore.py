@@ -163,7 +163,13 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
     assert runs["c"]["modes"] == runs["py"]["modes"]
     r = _check(seamlog.read(str(tmp_path / "py" / "seam.bin")), wrap=(scenario, law) in WRAP)
     if scenario == "field" or law == "vfpi":
-        assert r["max_du_c_v"] <= 1e-4  # the aim holds where the law is not the FTDO's sliding mode
+        # the aim (1e-4 V) holds where the law is not the FTDO's sliding mode: for the C core against
+        # the reference fed the same binary32 seam, and absolutely for the laws without the friction term's
+        # derivative th3 Sf'(zeta_dot) zeta'' (NRCDC/FLC: the steep Sf' times the gyro's 40 rad/s derivative
+        # makes the reference itself move ~2e-4 V when only its inputs are rounded to binary32)
+        assert r["max_du_c_vs_py32_v"] <= 1e-4, r["max_du_c_vs_py32_v"]
+        if law in ("rfc", "vfpi"):
+            assert r["max_du_c_v"] <= 1e-4
 
 
 # a fault of each kind of reaction: critical (SAFE, latched), degrading pressure (VFPI fallback), both
