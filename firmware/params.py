@@ -9,7 +9,10 @@ value is refused on load) and decoded in one way, ``choice(p, name)``.
 
 from __future__ import annotations
 
-from firmware.paramspec import ParamSpec, validate
+import math
+
+from firmware.linkage import Linkage
+from firmware.paramspec import ParamError, ParamSpec, validate
 
 # observer kinds (param "observer")
 OBS_FTDO_IMPLICIT = 0  # eq. 18 corrected, backward Euler, bounded solve (model_notes 3)
@@ -131,6 +134,27 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("serial_crc_max", "-", 5.0, 1.0, 1e4, "IMU CRC errors within ~100 ms before SERIAL_ERRORS"),
     _P("e2e_errors_max", "-", 5.0, 1.0, 1e4, "E2E failures within ~100 ms before E2E"),
     _P("overrun_max_cycles", "-", 2.0, 1.0, 100.0, "missed cycles (one overrun, or summed over ~50 ms) before OVERRUN"),
+    # --- motion plausibility (issue 12 item 2; sizes and the runs behind them in docs/safety.md 4.2) -------
+    _P("mon_spool_tau_s", "s", 0.025, 0.001, 1.0, "monitor's spool model: the sent command fraction through a "
+       "1st-order lag (spool 12 Hz / 0.8: ~21 ms, plus the 100 Hz status frame's mean age)"),
+    _P("mon_spool_res_tau_s", "s", 0.05, 0.001, 1.0, "low-pass of (reported spool - model): removes the lab "
+       "law's chatter, which the valve sees at the 2 ms VALVE_CMD cycle"),
+    _P("mon_spool_tol", "-", 0.35, 0.01, 2.0, "|filtered spool residual| (fraction of full opening) before SPOOL"),
+    _P("mon_dir_tau_s", "s", 0.1, 0.001, 1.0, "the sustained opening: the sent command fraction through this lag"),
+    _P("mon_dir_min", "-", 0.3, 0.01, 1.0, "sustained opening (fraction) above which the joint must move the commanded way"),
+    _P("mon_dir_rate_tol_rad_s", "rad/s", 0.05, 0.001, 1.0, "joint rate against the sustained opening before MOTION"),
+    _P("mon_dir_settle_us", "us", 2_000_000.0, 0.0, 1e8, "the direction check starts this long after arming "
+       "(chambers coming up to pressure: the lab joint moves against a 30-60 % opening for up to 0.4 s)"),
+    _P("mon_fast_rad_s", "rad/s", 0.5, 0.01, 10.0, "joint rate per unit opening the valve can give at most "
+       "(field: 0.37 rad/s at full opening); MOTION when |zeta_dot| > this * |opening| + mon_fast_tol_rad_s"),
+    _P("mon_fast_tol_rad_s", "rad/s", 0.2, 0.001, 10.0, "rate allowance of the too-fast check (load-driven "
+       "motion: the lab reaches 0.11 rad/s beyond 0.5 |opening|)"),
+    _P("mon_window_us", "us", 15_000.0, 1e3, 1e6, "a motion or spool violation must persist this long"),
+    _P("track_err_max_rad", "rad", 0.04, 0.001, 1.0, "|beta - x1d| bound while ACTIVE/DEGRADED (TRACKING); "
+       "normal runs peak at 0.019 rad (lab), 0.010 rad (field)"),
+    _P("track_window_us", "us", 50_000.0, 1e3, 1e7, "the tracking bound must be exceeded this long"),
+    _P("press_settle_us", "us", 300_000.0, 0.0, 1e7, "after the pressures return, stay DEGRADED (pressure-free "
+       "law) this long while the re-primed observers converge on fresh data (issue 12 item 7)"),
 )
 
 PARAM_TABLE: dict[str, ParamSpec] = {p.name: p for p in CONTROLLER_PARAMS}
@@ -141,11 +165,45 @@ def defaults() -> dict[str, float]:
     return {p.name: p.default for p in CONTROLLER_PARAMS}
 
 
+# the linkage triangle P-Q-R must stay this far from collinear over the usable stroke: sin(zeta + zeta0)
+# >= 0.05 (2.9 deg) keeps g1 = lPQ lPR sin / l2 (eq. 5) at least ~5 % of its mid-stroke value, so the
+# tick's divisions by g1 (eq. 2 inverted, eq. 23) stay bounded by construction
+LINKAGE_SIN_MIN = 0.05
+
+
+def check_linkage(p: dict[str, float], source: str = "") -> None:
+    """Cross-check the linkage geometry (eq. 1, 5; firmware.linkage) over the usable stroke, as the plant
+    side does.
+
+    Raises ParamError naming the values: stroke_at_l20_m must lie within 0 .. stroke_max_m, and the
+    cylinder length at both stroke ends must close the triangle P-Q-R with sin(angle) >= LINKAGE_SIN_MIN.
+    With the stroke reading clamped to 0 .. stroke_max_m in the estimator, l2 > 0 and g1 > 0 follow for
+    every input.
+    """
+    where = f"{source}: " if source else ""
+    s20, smax = p["stroke_at_l20_m"], p["stroke_max_m"]
+    if not 0.0 <= s20 <= smax:
+        raise ParamError(f"{where}stroke_at_l20_m = {s20} m is outside the usable stroke 0 .. stroke_max_m = {smax} m")
+    lk = Linkage.from_params(p)
+    for s in (0.0, smax):
+        l2 = lk.l2_m(s)
+        c = lk.cos_angle(l2)
+        if not (l2 > 0.0 and -1.0 < c < 1.0 and math.sqrt(1.0 - c * c) >= LINKAGE_SIN_MIN):
+            raise ParamError(
+                f"{where}cylinder length {l2:.4f} m at stroke {s} m (l20_m = {lk.l20_m}, stroke_at_l20_m = {s20}) "
+                f"does not close the linkage l_pq_m = {lk.l_pq_m}, l_pr_m = {lk.l_pr_m} with margin (allowed "
+                f"about {abs(lk.l_pq_m - lk.l_pr_m):.4f} .. {lk.l_pq_m + lk.l_pr_m:.4f} m, sin of the angle >= "
+                f"{LINKAGE_SIN_MIN})")
+
+
 def choice(p: dict[str, float], name: str) -> int:
     """The one decoding of a choice code or count (validated whole, so ``int`` is exact)."""
     return int(p[name])
 
 
 def check(values: dict[str, object], source: str = "") -> dict[str, float]:
-    """Validate against the table; defaults fill gaps; raises ParamError naming key, value and range."""
-    return validate(CONTROLLER_PARAMS, values, source=source)
+    """Validate against the table (defaults fill gaps) and cross-check the linkage; raises ParamError
+    naming key, value and range."""
+    p = validate(CONTROLLER_PARAMS, values, source=source)
+    check_linkage(p, source)
+    return p
