@@ -144,7 +144,11 @@ def test_compare_on_a_user_plant_and_a_custom_excitation_end_to_end(tmp_path, ca
     for name in ("nrcdc", "vfpi-paper"):
         m = doc["controllers"][name]
         assert {"sat_pct", "sat_episodes", "limit_cycle", "u_dom_hz", "kind"} <= set(m)
-        assert m["modes"].get("ACTIVE", 0) > 4000 and "SAFE" not in m["modes"]
+    n = doc["controllers"]["nrcdc"]
+    assert n["modes"].get("ACTIVE", 0) > 4000 and "SAFE" not in n["modes"]
+    # the paper's VFPI (no pendulum feed-forward) lets the 24 m boom reach its angle limit: the supervisor's
+    # BOOM_LIMIT takes it SAFE, so it is not ranked on this machine
+    assert doc["controllers"]["vfpi-paper"]["Me_deg"] > n["Me_deg"]
     assert doc["controllers"]["vfpi-paper"]["kind"].startswith("paper")
     rep = (tmp_path / "rep" / "report.md").read_text()
     assert "command_spectrum.png" in rep and "limit cycle" in rep and "fair baselines" in rep
