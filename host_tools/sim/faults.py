@@ -551,6 +551,7 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
     Lockstep cases step the rig 1 ms at a time; ``realtime`` cases run ``App.run_realtime`` (the loop of
     ``boomctl run``) on a simulated clock with the plant following it, and the same checks after every
     tick that runs (a stall skips ticks, as on the machine). ``core``: "py" or "c" (the C99 core).
+    ``plant_file``/``excitation``: the user's machine and chassis roll (``boom-sim faults --plant --excitation``).
     """
     case = CASES[name]
     dur = RESET_DURATION_S if case.reset else DURATION_S
