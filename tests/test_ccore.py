@@ -173,6 +173,27 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
             assert r["max_du_c_v"] <= 1e-4
 
 
+def test_replay_equivalence_adaptation_and_gyro_bias(tmp_path):
+    """NRCDC with the online theta4/theta5 adaptation on (ob_adapt.c; off by default, so the runs above do
+    not reach it), +/-30 % data-sheet error and a 0.5 deg/s gyro bias the tracker follows with a 0.5 s time
+    constant: the Python run moves both (checked), the C core replays it within the bound."""
+    import math
+
+    from sim_target.params import load_plant
+    cfg = lockstep.RunConfig("lab", "nrcdc", duration_s=3.0, param_error=0.3, log_dir=str(tmp_path),
+                             plant_options={"gyro_bias_rad_s": math.radians(0.5), "gyro_drift_rad_s_sqrt_s": 0.0})
+    cfg.calibration = {**lockstep.controller_params(load_plant("lab"), cfg), "adapt_gain": 2.0,
+                       "gyro_bias_tau_s": 0.5}
+    with lockstep.Rig(cfg) as rig:
+        for _ in range(3000):
+            rig.step()
+        core = rig.core
+        assert core.mode.name == "ACTIVE"
+        assert abs(core.adapt.a4) > 1e-3 or abs(core.adapt.a5) > 1e-3, (core.adapt.a4, core.adapt.a5)
+        assert core.est.gyro_bias > 0.3 * math.radians(0.5)
+    _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=True)
+
+
 # a fault of each kind of reaction: critical (SAFE, latched), degrading pressure (VFPI fallback), both
 # tips lost while following terrain, the overrun monitor (run_realtime on a simulated clock), and runaways the
 # motion monitors catch (MOTION from a flipped stroke polarity, SPOOL from a frozen spool)
