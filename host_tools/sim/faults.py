@@ -221,7 +221,7 @@ def motion_implausible(ctx: Ctx, now_us: int) -> bool:
     o = _lag(ctx, "o", u, DIR_TAU_S)
     res = _lag(ctx, "res", core.inputs.valve_spool.value - m, SPOOL_RES_TAU_S)
     hit = _persist(ctx, "spool_since", abs(res) > SPOOL_TOL, now_us)
-    zd = core.telemetry.zeta_dot_rad_s  # = est.zeta_dot; the telemetry: both cores (CCore has no est)
+    zd = core.est.zeta_dot
     wrong = (o > DIR_MIN and zd < -DIR_TOL_RAD_S) or (o < -DIR_MIN and zd > DIR_TOL_RAD_S)
     hit = _persist(ctx, "dir_since", wrong, now_us) or hit
     return _persist(ctx, "fast_since", abs(zd) > FAST_RAD_S * abs(m) + FAST_TOL_RAD_S, now_us) or hit
