@@ -4,7 +4,7 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup test test-vcan sim bench lint vcan soak robust faults clean arm equiv ranges
+.PHONY: setup test test-vcan sim bench lint vcan soak robust faults ident-sweep clean arm equiv ranges
 
 setup: $(STAMP)
 
@@ -67,6 +67,11 @@ equiv: setup
 # docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
 ranges: setup
 	$(VPY) -m host_tools.dev.ranges --seconds $${SECONDS_PER_RUN:-20} --faults out/equiv --out docs/ranges.md
+
+# Bench identification on every machine (lab, field, field24, compact15) and seeds 1-3, through the real
+# drivers, with the verdict and NRCDC on the identified calibration (issue 17); about 15 min on 2 cores.
+ident-sweep: setup
+	$(VPY) -m host_tools.bench.ident_sweep --seeds $${SEEDS:-1-3} --json out/ident_sweep.json
 
 faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
