@@ -50,7 +50,7 @@ vcan:
 	@echo "vcan0 is up: use --can 'interface=socketcan,channel=vcan0'"
 
 robust: setup
-	$(VPY) -m host_tools.sim.robust --param-error 0.3 --seeds 1-5 --json out/robust.json
+	$(VPY) -m host_tools.sim.robust --param-error 0.3 --seeds 1-10 --json out/robust.json
 
 # processor in the loop: the C core on a Cortex-M4F under QEMU vs the host build, bit for bit
 # (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)

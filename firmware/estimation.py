@@ -49,14 +49,14 @@ class Estimator:
     __slots__ = (
         # parameters (derived once in configure)
         "lk", "smax", "a1", "a2", "v01", "v02", "ps", "pr",
-        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span",
+        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span", "bias_a",
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
         # outputs
-        "l2", "x_l", "zeta", "zeta_dot", "g1", "dg1", "vartheta", "vartheta_dot", "beta", "beta_dot",
+        "l2", "x_l", "zeta", "zeta_dot", "g1", "dg1", "vartheta", "vartheta_dot", "vartheta_ddot", "beta", "beta_dot",
         "p1", "p2", "x3", "f31_pos", "f31_neg", "c32", "f33",
         "tip_l", "tip_r", "ground_angle", "ground_slope", "roll_rate_diff",
-        "primed",
+        "primed", "gyro_bias",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -67,12 +67,13 @@ class Estimator:
         self.l2 = self.x_l = self.zeta = self.zeta_dot = 0.0
         self.g1 = 0.5
         self.dg1 = 0.0
-        self.vartheta = self.vartheta_dot = self.beta = self.beta_dot = 0.0
+        self.vartheta = self.vartheta_dot = self.vartheta_ddot = self.beta = self.beta_dot = 0.0
         self.p1 = self.p2 = self.x3 = 0.0
         self.f31_pos = self.f31_neg = 1.0
         self.c32 = self.f33 = 0.0
         self.tip_l = self.tip_r = 0.0
         self.ground_angle = self.ground_slope = self.roll_rate_diff = 0.0
+        self.gyro_bias = 0.0
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
@@ -93,6 +94,8 @@ class Estimator:
         self.p_off_a = p["p_a_offset_pa"]
         self.p_off_b = p["p_b_offset_pa"]
         self.inv_span = 0.5 / p["half_span_m"]
+        tau = p["gyro_bias_tau_s"]
+        self.bias_a = H_S / tau if tau > 0.0 else 0.0
         self.svf_l2 = SVF2(p["svf_rad_s"])
         self.primed = False
 
@@ -128,6 +131,7 @@ class Estimator:
             self.svf_l2.reset(self.lk.l2_m(stroke))
             self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)
             self.svf_gyro.reset(inp.imu_rate_rad_s.value - self.gyro_off)
+            self.gyro_bias = 0.0
             self.primed = True
         self.kinematics(stroke)
         svf = self.svf_l2
@@ -139,7 +143,7 @@ class Estimator:
         th = inp.imu_roll_rad.value - self.imu_off
         thd = inp.imu_rate_rad_s.value - self.gyro_off
         self.vartheta = th
-        self.vartheta_dot = thd
+        self.vartheta_dot = thd - self.gyro_bias  # residual bias (drift since `zero`) tracked below
         self.beta = self.zeta + th  # eq. 3
         self.beta_dot = zd + thd
         # gyro vs differentiated roll (plausibility), both through the same 2nd-order filter so a real
@@ -150,6 +154,11 @@ class Estimator:
         sg = self.svf_gyro
         sg.step(thd)
         self.roll_rate_diff = sg.y - sr.yd
+        self.vartheta_ddot = sg.yd  # the gyro low-pass's derivative: pendulum acceleration (zeta'' for the law)
+        # gyro bias drift: the gyro minus the differentiated roll (equal filters, so real motion cancels) is the
+        # residual bias plus noise; a first-order low-pass (gyro_bias_tau_s) of it is subtracted next tick.
+        # Not fed back into this difference, so the plausibility check above still sees the raw gyro.
+        self.gyro_bias += self.bias_a * (self.roll_rate_diff - self.gyro_bias)
         # pressures, x3 = (A1 P1 - A2 P2)/I_P (eq. 12, I_P per model_notes #6b)
         # transducer offsets (zeroed with the pump off) removed here, so x3, f31 and f33 see the corrected
         # pressures; the supervisor's over-pressure check stays on the raw reading (what the transmitter sent)

@@ -533,22 +533,25 @@ CASES = _cases()
 
 # ---- running one case ------------------------------------------------------------------------------------
 
-def _calibration(param_error: float = 0.0, seed: int = 1) -> dict[str, float]:
-    ps = load_plant(SCENARIOS[SCENARIO].plant)
+def _calibration(param_error: float = 0.0, seed: int = 1, plant_file: str | None = None) -> dict[str, float]:
+    ps = load_plant(plant_file or SCENARIOS[SCENARIO].plant)
     if param_error > 0.0:
-        cal = controller_params(ps, RunConfig(SCENARIO, CONTROLLER, seed=seed, param_error=param_error))
+        cal = controller_params(ps, RunConfig(SCENARIO, CONTROLLER, seed=seed, param_error=param_error,
+                                              plant_file=plant_file))
     else:
-        cal = nominal_calibration(ps.nominal)
+        cal = {**nominal_calibration(ps.nominal), **ps.controller}
     cal["tip_min_m"] = FIELD_TIP_MIN_M
     return cal
 
 
-def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = None) -> dict:
+def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = None,
+             plant_file: str | None = None, excitation: str | None = None) -> dict:
     """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs).
 
     Lockstep cases step the rig 1 ms at a time; ``realtime`` cases run ``App.run_realtime`` (the loop of
     ``boomctl run``) on a simulated clock with the plant following it, and the same checks after every
     tick that runs (a stall skips ticks, as on the machine). ``core``: "py" or "c" (the C99 core).
+    ``plant_file``/``excitation``: the user's machine and chassis roll (``boom-sim faults --plant --excitation``).
     """
     case = CASES[name]
     dur = RESET_DURATION_S if case.reset else DURATION_S
@@ -562,7 +565,8 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
           "cleared": False, "tried1": False, "tried2": False}
     seed = case.seed if case.seed is not None else seed
     cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur,
-                    calibration=_calibration(case.param_error, seed), core=core, log_dir=log_dir)
+                    calibration=_calibration(case.param_error, seed, plant_file), core=core, log_dir=log_dir,
+                    plant_file=plant_file, excitation=excitation)
     with Rig(cfg) as rig:
         rig.hal.bus = FailingSendBus(rig.hal.bus)
         ctx = Ctx(rig, k_inj * 1000, (k_clear if k_clear < 10**9 else 10**9) * 1000)
@@ -740,29 +744,30 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
 
 # ---- the matrix CLI --------------------------------------------------------------------------------------
 
-def _worker(job: tuple[str, str]) -> dict:
-    name, core = job
+def _worker(arg) -> dict:
+    name, core, plant_file, excitation = arg if isinstance(arg, tuple) else (arg, "py", None, None)
     try:
-        return run_case(name, core=core)
+        return run_case(name, core=core, plant_file=plant_file, excitation=excitation)
     except Exception as e:  # harness failure: report the case as failed, keep going
         return {"name": name, "passed": False, "mode": "-", "reaction_ms": None,
                 "detail": f"harness error: {type(e).__name__}: {e}"}
 
 
 def run_matrix(names: list[str], jobs: int | None = None, progress: Callable[[int, int, dict], None] | None = None,
-               core: str = "py") -> list[dict]:
+               plant_file: str | None = None, excitation: str | None = None, core: str = "py") -> list[dict]:
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(names)))
     out: dict[str, dict] = {}
     if jobs == 1:
         for i, n in enumerate(names, 1):
-            out[n] = _worker((n, core))
+            out[n] = _worker((n, core, plant_file, excitation))
             if progress:
                 progress(i, len(names), out[n])
     else:
         ctx = mp.get_context("spawn")
         pool = ctx.Pool(jobs)
         try:
-            for i, r in enumerate(pool.imap_unordered(_worker, [(n, core) for n in names]), 1):
+            jobs_ = [(n, core, plant_file, excitation) for n in names]
+            for i, r in enumerate(pool.imap_unordered(_worker, jobs_), 1):
                 out[r["name"]] = r
                 if progress:
                     progress(i, len(names), r)
@@ -800,7 +805,8 @@ def main(args) -> int:
         print(f"[{i:>2}/{total}] {r['name']:<24} {'pass' if r['passed'] else 'FAIL'} "
               f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    cases = run_matrix(names, getattr(args, "jobs", None), progress, core=getattr(args, "core", "py"))
+    cases = run_matrix(names, getattr(args, "jobs", None), progress, getattr(args, "plant", None),
+                       getattr(args, "excitation", None), core=getattr(args, "core", "py"))
     print(table(cases))
     for c in cases:
         if not c["passed"]:
