@@ -32,6 +32,7 @@ class DriverStats:
         "lost",
         "range_errors",
         "device_errors",
+        "implausible",
         "timeouts",
         "unknown_ids",
         "send_failures",
@@ -47,6 +48,7 @@ class DriverStats:
     lost: int
     range_errors: int
     device_errors: int
+    implausible: int  # in range but physically implausible (a tip reading's spike): not used
     timeouts: int
     unknown_ids: int
     send_failures: int

@@ -44,7 +44,9 @@ def test_zero_recovers_injected_offsets_and_writes_calibration(pinned, tmp_path)
     cal = calibration.load(out)
     assert cal["stroke_at_l20_m"] == pytest.approx(truth["stroke_at_l20_m"] + INJECT["stroke"], abs=5e-6)
     assert cal["imu_offset_rad"] == pytest.approx(INJECT["imu_roll"], abs=math.radians(0.005))
-    assert cal["imu_rate_offset_rad_s"] == pytest.approx(INJECT["imu_rate"], abs=math.radians(0.01))
+    # the SIL gyro has its own seeded bias (drifting) on top of the injected one
+    assert cal["imu_rate_offset_rad_s"] == pytest.approx(INJECT["imu_rate"] + truth["gyro_bias_rad_s"],
+                                                         abs=math.radians(0.01))
     sc = truth["tip_scale"]
     assert cal["tip_left_offset_m"] == pytest.approx(INJECT["tip_left"] + (sc - 1.0) * hl, abs=2e-3)
     assert cal["tip_right_offset_m"] == pytest.approx(INJECT["tip_right"] + (sc - 1.0) * hr, abs=2e-3)

@@ -60,7 +60,9 @@ def simulate_direct(scenario: str = "lab", seed: int = 1, plan: excite.Plan | No
     truth = ps.truth
     plan = plan or default_plan(scenario, seed)
     plant = Plant(truth, None, seed=seed)
-    sensors = SensorSuite(plant, truth, seed=seed + 1000)
+    # noise=False: an ideal gyro too (no bias, no drift)
+    sensors = SensorSuite(plant, truth, seed=seed + 1000, **({} if noise else
+                                                           {"gyro_bias_rad_s": 0.0, "gyro_drift_rad_s_sqrt_s": 0.0}))
     names = {"stroke_m": sensors.stroke, "p_a_pa": sensors.p_a, "p_b_pa": sensors.p_b,
              "imu_roll_rad": sensors.imu_roll, "imu_rate_rad_s": sensors.imu_rate}
     if not noise:

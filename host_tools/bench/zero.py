@@ -281,10 +281,13 @@ def record_hold_sil(log_dir: str, scenario: str = "lab", seed: int = 1, duration
     cfg = L.RunConfig(scenario, "rigid", seed=seed, still=True, log_dir=log_dir, faults=faults, pump_off=pump_off,
                       plant_file=plant_file)
     with L.Rig(cfg) as rig:
-        for _ in range(int(round(duration_s * 1000))):
+        n = int(round(duration_s * 1000))
+        bias_sum = 0.0  # the SIL gyro bias drifts (a random walk): the truth is its mean over the hold
+        for _ in range(n):
             rig.step()
+            bias_sum += rig.side.sensors.gyro_bias.value
         pl, sn = rig.side.plant, rig.side.sensors
-        return {"stroke_at_l20_m": rig.side.ps.truth["stroke_at_l20_m"], "stroke_m": pl.stroke_m,
+        return {"gyro_bias_rad_s": bias_sum / max(n, 1),"stroke_at_l20_m": rig.side.ps.truth["stroke_at_l20_m"], "stroke_m": pl.stroke_m,
                 "vartheta_rad": pl.vartheta_rad, "beta_rad": pl.beta_rad,
                 "tip_left_height_m": pl.tip_left_height_m, "tip_right_height_m": pl.tip_right_height_m,
                 "tip_scale": sn.tip_left.scale, "inject": dict(inject or {}),

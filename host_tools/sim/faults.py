@@ -172,16 +172,19 @@ def delivered(sample: str, pred: Callable[[float], bool], extra_us: int = 0,
     return probe
 
 
-def frozen_while_commanded(ctx: Ctx, now_us: int) -> bool:
-    """Frozen since the injection and the valve commanded above 1 V for the stuck window."""
-    since = ctx.state.get("cmd_since", ctx.t_inj_us)
-    if abs(ctx.rig.core.u_prev) <= 1.0:
-        since = now_us
-    ctx.state["cmd_since"] = since
-    return now_us - since > STUCK_WINDOW_US
-
-
-frozen_while_commanded.__doc__ = "frozen while the valve is commanded (abs u > 1 V) for the 30 ms stuck window"
+def frozen_while_commanded(*samples: str) -> Callable[[Ctx, int], bool]:
+    """Frozen and the valve commanded above 1 V for the stuck window. The window starts at the last sample
+    before the injection (the frozen value is that one), and a command at or below 1 V restarts it."""
+    def probe(ctx: Ctx, now_us: int) -> bool:
+        since = ctx.state.get("cmd_since", min(ctx.snap[f"t_{s_}"] for s_ in samples))
+        u_in_effect = ctx.state.get("u_last", ctx.rig.core.u_prev)  # this tick ran on the previous command
+        ctx.state["u_last"] = ctx.rig.core.u_prev
+        if abs(u_in_effect) <= 1.0:
+            since = now_us
+        ctx.state["cmd_since"] = since
+        return now_us - since > STUCK_WINDOW_US
+    probe.__doc__ = "frozen while the valve is commanded (abs u > 1 V) for the 30 ms stuck window"
+    return probe
 
 
 def imu_frozen_for_window(ctx: Ctx, now_us: int) -> bool:
@@ -395,7 +398,7 @@ def _cases() -> dict[str, Case]:
         # --- cylinder stroke (I/O node CYL_POS, E2E, 500 Hz): critical -> SAFE
         C("stroke_off", "ionode", "off", "SAFE", _knob("stroke", "off"), stale("stroke_m"),
           "no CYL_POS frames", reset=True),
-        C("stroke_stuck", "ionode", "stuck", "SAFE", _knob("stroke", "stuck"), frozen_while_commanded,
+        C("stroke_stuck", "ionode", "stuck", "SAFE", _knob("stroke", "stuck"), frozen_while_commanded("stroke_m"),
           "stroke value frozen, frames keep coming"),
         C("stroke_garbage", "ionode", "garbage", "SAFE", _knob("stroke", "garbage"), rejected("stroke_m"),
           "random CYL_POS payloads (fail E2E)"),
@@ -413,7 +416,8 @@ def _cases() -> dict[str, Case]:
         # --- chamber pressures (PRESS): degrading -> DEGRADED (VFPI fallback)
         C("press_a_off", "ionode", "off", "DEGRADED", _knob("p_a", "off"), rejected("p_a_pa"),
           "p_a transmitter off: the node flags its loop fault"),
-        C("press_stuck", "ionode", "stuck", "DEGRADED", _knob("p_a+p_b", "stuck"), frozen_while_commanded,
+        C("press_stuck", "ionode", "stuck", "DEGRADED", _knob("p_a+p_b", "stuck"),
+          frozen_while_commanded("p_a_pa", "p_b_pa"),
           "both pressures frozen"),
         C("press_garbage", "ionode", "garbage", "SAFE", _knob("p_a", "garbage"),
           any_of(rejected("p_a_pa"), counted("e2e_errors")),
