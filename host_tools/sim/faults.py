@@ -172,16 +172,19 @@ def delivered(sample: str, pred: Callable[[float], bool], extra_us: int = 0,
     return probe
 
 
-def frozen_while_commanded(ctx: Ctx, now_us: int) -> bool:
-    """Frozen since the injection and the valve commanded above 1 V for the stuck window."""
-    since = ctx.state.get("cmd_since", ctx.t_inj_us)
-    if abs(ctx.rig.core.u_prev) <= 1.0:
-        since = now_us
-    ctx.state["cmd_since"] = since
-    return now_us - since > STUCK_WINDOW_US
-
-
-frozen_while_commanded.__doc__ = "frozen while the valve is commanded (abs u > 1 V) for the 30 ms stuck window"
+def frozen_while_commanded(*samples: str) -> Callable[[Ctx, int], bool]:
+    """Frozen and the valve commanded above 1 V for the stuck window. The window starts at the last sample
+    before the injection (the frozen value is that one), and a command at or below 1 V restarts it."""
+    def probe(ctx: Ctx, now_us: int) -> bool:
+        since = ctx.state.get("cmd_since", min(ctx.snap[f"t_{s_}"] for s_ in samples))
+        u_in_effect = ctx.state.get("u_last", ctx.rig.core.u_prev)  # this tick ran on the previous command
+        ctx.state["u_last"] = ctx.rig.core.u_prev
+        if abs(u_in_effect) <= 1.0:
+            since = now_us
+        ctx.state["cmd_since"] = since
+        return now_us - since > STUCK_WINDOW_US
+    probe.__doc__ = "frozen while the valve is commanded (abs u > 1 V) for the 30 ms stuck window"
+    return probe
 
 
 def imu_frozen_for_window(ctx: Ctx, now_us: int) -> bool:
@@ -395,7 +398,7 @@ def _cases() -> dict[str, Case]:
         # --- cylinder stroke (I/O node CYL_POS, E2E, 500 Hz): critical -> SAFE
         C("stroke_off", "ionode", "off", "SAFE", _knob("stroke", "off"), stale("stroke_m"),
           "no CYL_POS frames", reset=True),
-        C("stroke_stuck", "ionode", "stuck", "SAFE", _knob("stroke", "stuck"), frozen_while_commanded,
+        C("stroke_stuck", "ionode", "stuck", "SAFE", _knob("stroke", "stuck"), frozen_while_commanded("stroke_m"),
           "stroke value frozen, frames keep coming"),
         C("stroke_garbage", "ionode", "garbage", "SAFE", _knob("stroke", "garbage"), rejected("stroke_m"),
           "random CYL_POS payloads (fail E2E)"),
@@ -413,7 +416,8 @@ def _cases() -> dict[str, Case]:
         # --- chamber pressures (PRESS): degrading -> DEGRADED (VFPI fallback)
         C("press_a_off", "ionode", "off", "DEGRADED", _knob("p_a", "off"), rejected("p_a_pa"),
           "p_a transmitter off: the node flags its loop fault"),
-        C("press_stuck", "ionode", "stuck", "DEGRADED", _knob("p_a+p_b", "stuck"), frozen_while_commanded,
+        C("press_stuck", "ionode", "stuck", "DEGRADED", _knob("p_a+p_b", "stuck"),
+          frozen_while_commanded("p_a_pa", "p_b_pa"),
           "both pressures frozen"),
         C("press_garbage", "ionode", "garbage", "SAFE", _knob("p_a", "garbage"),
           any_of(rejected("p_a_pa"), counted("e2e_errors")),
@@ -533,22 +537,25 @@ CASES = _cases()
 
 # ---- running one case ------------------------------------------------------------------------------------
 
-def _calibration(param_error: float = 0.0, seed: int = 1) -> dict[str, float]:
-    ps = load_plant(SCENARIOS[SCENARIO].plant)
+def _calibration(param_error: float = 0.0, seed: int = 1, plant_file: str | None = None) -> dict[str, float]:
+    ps = load_plant(plant_file or SCENARIOS[SCENARIO].plant)
     if param_error > 0.0:
-        cal = controller_params(ps, RunConfig(SCENARIO, CONTROLLER, seed=seed, param_error=param_error))
+        cal = controller_params(ps, RunConfig(SCENARIO, CONTROLLER, seed=seed, param_error=param_error,
+                                              plant_file=plant_file))
     else:
-        cal = nominal_calibration(ps.nominal)
+        cal = {**nominal_calibration(ps.nominal), **ps.controller}
     cal["tip_min_m"] = FIELD_TIP_MIN_M
     return cal
 
 
-def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = None) -> dict:
+def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = None,
+             plant_file: str | None = None, excitation: str | None = None) -> dict:
     """Run one case; returns the JSON record (plus ``checks`` and ``series`` for the tests and docs).
 
     Lockstep cases step the rig 1 ms at a time; ``realtime`` cases run ``App.run_realtime`` (the loop of
     ``boomctl run``) on a simulated clock with the plant following it, and the same checks after every
     tick that runs (a stall skips ticks, as on the machine). ``core``: "py" or "c" (the C99 core).
+    ``plant_file``/``excitation``: the user's machine and chassis roll (``boom-sim faults --plant --excitation``).
     """
     case = CASES[name]
     dur = RESET_DURATION_S if case.reset else DURATION_S
@@ -562,7 +569,8 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
           "cleared": False, "tried1": False, "tried2": False}
     seed = case.seed if case.seed is not None else seed
     cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur,
-                    calibration=_calibration(case.param_error, seed), core=core, log_dir=log_dir)
+                    calibration=_calibration(case.param_error, seed, plant_file), core=core, log_dir=log_dir,
+                    plant_file=plant_file, excitation=excitation)
     with Rig(cfg) as rig:
         rig.hal.bus = FailingSendBus(rig.hal.bus)
         ctx = Ctx(rig, k_inj * 1000, (k_clear if k_clear < 10**9 else 10**9) * 1000)
@@ -740,29 +748,30 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
 
 # ---- the matrix CLI --------------------------------------------------------------------------------------
 
-def _worker(job: tuple[str, str]) -> dict:
-    name, core = job
+def _worker(arg) -> dict:
+    name, core, plant_file, excitation = arg if isinstance(arg, tuple) else (arg, "py", None, None)
     try:
-        return run_case(name, core=core)
+        return run_case(name, core=core, plant_file=plant_file, excitation=excitation)
     except Exception as e:  # harness failure: report the case as failed, keep going
         return {"name": name, "passed": False, "mode": "-", "reaction_ms": None,
                 "detail": f"harness error: {type(e).__name__}: {e}"}
 
 
 def run_matrix(names: list[str], jobs: int | None = None, progress: Callable[[int, int, dict], None] | None = None,
-               core: str = "py") -> list[dict]:
+               plant_file: str | None = None, excitation: str | None = None, core: str = "py") -> list[dict]:
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(names)))
     out: dict[str, dict] = {}
     if jobs == 1:
         for i, n in enumerate(names, 1):
-            out[n] = _worker((n, core))
+            out[n] = _worker((n, core, plant_file, excitation))
             if progress:
                 progress(i, len(names), out[n])
     else:
         ctx = mp.get_context("spawn")
         pool = ctx.Pool(jobs)
         try:
-            for i, r in enumerate(pool.imap_unordered(_worker, [(n, core) for n in names]), 1):
+            jobs_ = [(n, core, plant_file, excitation) for n in names]
+            for i, r in enumerate(pool.imap_unordered(_worker, jobs_), 1):
                 out[r["name"]] = r
                 if progress:
                     progress(i, len(names), r)
@@ -800,7 +809,8 @@ def main(args) -> int:
         print(f"[{i:>2}/{total}] {r['name']:<24} {'pass' if r['passed'] else 'FAIL'} "
               f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    cases = run_matrix(names, getattr(args, "jobs", None), progress, core=getattr(args, "core", "py"))
+    cases = run_matrix(names, getattr(args, "jobs", None), progress, getattr(args, "plant", None),
+                       getattr(args, "excitation", None), core=getattr(args, "core", "py"))
     print(table(cases))
     for c in cases:
         if not c["passed"]:
