@@ -560,37 +560,9 @@ class SbgDriver:
         self.last_output_conf = OUTPUT_CONF_SET.unpack_from(buf, off)
 
     # -- set-up path (off the tick) --
-    def send_command(self, frame: bytes, ack_of: tuple[int, int], *, timeout_s: float = 0.5, retries: int = 3,
-                     on_wait=None) -> None:
-        """Write ``frame`` and wait for the ACK of ``ack_of`` = (msg, class); retried ``retries`` times.
-
-        ``on_wait()`` is called while waiting (a lockstep runner steps its emulator there). Raises
-        SbgCommandError on a NACK or when no ACK arrives.
-        """
-        for _attempt in range(retries):
-            self.last_ack = None
-            self.port.write(frame)
-            if hasattr(self.port, "flush"):
-                self.port.flush()
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                if on_wait is not None:
-                    on_wait()
-                self.poll(self._now)
-                ack = self.last_ack
-                if ack is not None and (ack[0], ack[1]) == ack_of:
-                    if ack[2] != 0:
-                        raise SbgCommandError(f"device refused command {ack_of}: error code {ack[2]}")
-                    return
-                if on_wait is None:
-                    time.sleep(0.001)
-        raise SbgCommandError(f"no ACK for command {ack_of} after {retries} tries of {timeout_s} s")
-
-    def output_conf(self, msg: int, cls: int = CLASS_LOG_ECOM_0, *, port: int = 0, timeout_s: float = 0.5,
-                    retries: int = 3, on_wait=None) -> int:
-        """OUTPUT_CONF get (section 4.3): the output mode of log (msg, cls) on ``port``; the device answers
-        with the 5-byte OUTPUT_CONF form. Raises SbgCommandError on a NACK or when no answer arrives."""
-        frame = build_output_conf_get(port, msg, cls)
+    def _transact(self, frame: bytes, answer, timeout_s: float, retries: int, on_wait, what: str):
+        """Write ``frame`` and poll until ``answer()`` returns non-None (it raises on a NACK); retried
+        ``retries`` times. ``on_wait()`` is called while waiting (a lockstep runner steps its emulator there)."""
         for _attempt in range(retries):
             self.last_ack = None
             self.last_output_conf = None
@@ -602,17 +574,44 @@ class SbgDriver:
                 if on_wait is not None:
                     on_wait()
                 self.poll(self._now)
-                conf = self.last_output_conf
-                if conf is not None and conf[:3] == (port, msg, cls):
-                    return conf[3]
-                ack = self.last_ack
-                if ack is not None and (ack[0], ack[1]) == (CMD_OUTPUT_CONF, CLASS_CMD_0) and ack[2] != 0:
-                    raise SbgCommandError(f"device refused OUTPUT_CONF get of log {msg} class {cls} on port {port}: "
-                                          f"error code {ack[2]}")
+                r = answer()
+                if r is not None:
+                    return r
                 if on_wait is None:
                     time.sleep(0.001)
-        raise SbgCommandError(f"no OUTPUT_CONF answer for log {msg} class {cls} after {retries} tries of "
-                              f"{timeout_s} s")
+        raise SbgCommandError(f"no {what} after {retries} tries of {timeout_s} s")
+
+    def send_command(self, frame: bytes, ack_of: tuple[int, int], *, timeout_s: float = 0.5, retries: int = 3,
+                     on_wait=None) -> None:
+        """Write ``frame`` and wait for the ACK of ``ack_of`` = (msg, class); retried ``retries`` times.
+
+        ``on_wait()`` is called while waiting (a lockstep runner steps its emulator there). Raises
+        SbgCommandError on a NACK or when no ACK arrives.
+        """
+        def answer():
+            ack = self.last_ack
+            if ack is None or (ack[0], ack[1]) != ack_of:
+                return None
+            if ack[2] != 0:
+                raise SbgCommandError(f"device refused command {ack_of}: error code {ack[2]}")
+            return True
+        self._transact(frame, answer, timeout_s, retries, on_wait, f"ACK for command {ack_of}")
+
+    def output_conf(self, msg: int, cls: int = CLASS_LOG_ECOM_0, *, port: int = 0, timeout_s: float = 0.5,
+                    retries: int = 3, on_wait=None) -> int:
+        """OUTPUT_CONF get (section 4.3): the output mode of log (msg, cls) on ``port``; the device answers
+        with the 5-byte OUTPUT_CONF form. Raises SbgCommandError on a NACK or when no answer arrives."""
+        def answer():
+            conf = self.last_output_conf
+            if conf is not None and conf[:3] == (port, msg, cls):
+                return conf[3]
+            ack = self.last_ack
+            if ack is not None and (ack[0], ack[1]) == (CMD_OUTPUT_CONF, CLASS_CMD_0) and ack[2] != 0:
+                raise SbgCommandError(f"device refused OUTPUT_CONF get of log {msg} class {cls} on port {port}: "
+                                      f"error code {ack[2]}")
+            return None
+        return self._transact(build_output_conf_get(port, msg, cls), answer, timeout_s, retries, on_wait,
+                              f"OUTPUT_CONF answer for log {msg} class {cls}")
 
     def configure(self, outputs=DEFAULT_OUTPUTS, *, port: int = 0, timeout_s: float = 0.5, retries: int = 3,
                   on_wait=None) -> None:
