@@ -306,18 +306,10 @@ def describe(plan: excite.Plan, target: str) -> str:
 def cmd_excite(args: argparse.Namespace) -> int:
     from host_tools.bench.progress import Progress
     cal = None
-    if args.calibration:
+    if args.calibration:  # a bad file or plan is a ValueError: run_cli gives the one-line exit 2
         from firmware import calibration
-        try:
-            cal = calibration.load(args.calibration)
-        except calibration.CalibrationError as e:
-            print(f"boom-bench excite: {e}", file=sys.stderr)
-            return 2
-    try:
-        plan, des = plan_from_args(args, cal)
-    except excite.ExciteError as e:
-        print(f"boom-bench excite: {e}", file=sys.stderr)
-        return 2
+        cal = calibration.load(args.calibration)
+    plan, des = plan_from_args(args, cal)
     if not args.sil and not (args.can and args.serial) and not args.dry_run:
         print("boom-bench excite: give --sil SCENARIO or both --can CONFIG and --serial PORT", file=sys.stderr)
         return 2

@@ -232,21 +232,13 @@ def run(bus, mon: Monitor, duration_s: float | None, once: bool, refresh_hz: flo
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:
-    from hal.bus import BusConfigError, open_bus
+    from hal.bus import open_bus
     from host_tools.bench.cli import write_json
     params = None
-    if args.calibration:
+    if args.calibration:  # a bad file or bus config is a ValueError: run_cli gives the one-line exit 2
         from firmware import calibration
-        try:
-            params = calibration.load(args.calibration)
-        except calibration.CalibrationError as e:
-            print(f"boom-bench monitor: {e}", file=sys.stderr)
-            return 2
-    try:
-        bus = open_bus(args.can)
-    except BusConfigError as e:
-        print(f"boom-bench monitor: {e}", file=sys.stderr)
-        return 2
+        params = calibration.load(args.calibration)
+    bus = open_bus(args.can)
     mon = Monitor(params, args.nominal_height)
     duration = args.duration if args.duration is not None else (1.0 if args.once else None)
     try:
