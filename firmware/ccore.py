@@ -177,13 +177,34 @@ def lib() -> ctypes.CDLL:
         return _lib
 
 
-class _SupView:
-    """``core.sup``: the supervisor fields the tools read."""
+class _IndexedView:
+    """Attributes read from the C core through one indexed accessor: FIELDS maps a name to (index, type),
+    read as ``type(lib.<ACCESSOR>(core, index))`` (ob_binding.c numbers them). The ``core.sup``,
+    ``core.est`` and ``core.law`` views are this with their own table."""
 
-    __slots__ = ("_c",)
+    __slots__ = ("_c", "_fn")
+    ACCESSOR = ""
+    FIELDS: dict[str, tuple[int, type]] = {}
 
     def __init__(self, c: CCore) -> None:
         self._c = c
+        self._fn = getattr(c._lib, self.ACCESSOR)
+
+    def __getattr__(self, name: str):
+        f = type(self).FIELDS.get(name)
+        if f is None:
+            raise AttributeError(f"{type(self).__name__} has no field {name!r}")
+        return f[1](self._fn(self._c._ptr, f[0]))
+
+
+class _SupView(_IndexedView):
+    """``core.sup``: the supervisor fields the tools read."""
+
+    __slots__ = ()
+    ACCESSOR = "ob_b_sup"
+    FIELDS = {"crit": (0, bool), "press_bad": (1, bool), "press_lost": (2, bool), "peak_spool_err": (3, float),
+              "peak_dir_us": (4, int), "peak_track_err": (5, float), "exceptions": (6, int), "degr": (7, bool),
+              "trip_us": (8, int)}
 
     @property
     def mode(self) -> int:
@@ -197,56 +218,22 @@ class _SupView:
     def latched(self) -> int:
         return int(self._c._lib.ob_b_latched(self._c._ptr))
 
-    def _get(self, i: int) -> float:
-        return float(self._c._lib.ob_b_sup(self._c._ptr, i))
 
-    crit = property(lambda self: bool(self._get(0)))
-    press_bad = property(lambda self: bool(self._get(1)))
-    press_lost = property(lambda self: bool(self._get(2)))
-    peak_spool_err = property(lambda self: self._get(3))
-    peak_dir_us = property(lambda self: int(self._get(4)))
-    peak_track_err = property(lambda self: self._get(5))
-    exceptions = property(lambda self: int(self._get(6)))
-    degr = property(lambda self: bool(self._get(7)))
-    trip_us = property(lambda self: int(self._get(8)))
+class _EstView(_IndexedView):
+    """``core.est``: the estimator outputs the tools read."""
+
+    __slots__ = ()
+    ACCESSOR = "ob_b_est"
+    FIELDS = {n: (i, float) for i, n in enumerate(("zeta_dot", "zeta", "beta", "beta_dot", "x3", "tip_l", "tip_r",
+                                                   "ground_slope"))}
 
 
-class _EstView:
-    """``core.est``: the estimator outputs the tools read (zeta_dot, zeta, beta, beta_dot, x3, tips, slope)."""
-
-    __slots__ = ("_c",)
-
-    def __init__(self, c: CCore) -> None:
-        self._c = c
-
-    def _get(self, i: int) -> float:
-        return float(self._c._lib.ob_b_est(self._c._ptr, i))
-
-    zeta_dot = property(lambda self: self._get(0))
-    zeta = property(lambda self: self._get(1))
-    beta = property(lambda self: self._get(2))
-    beta_dot = property(lambda self: self._get(3))
-    x3 = property(lambda self: self._get(4))
-    tip_l = property(lambda self: self._get(5))
-    tip_r = property(lambda self: self._get(6))
-    ground_slope = property(lambda self: self._get(7))
-
-
-class _LawView:
+class _LawView(_IndexedView):
     """``core.law``: the bench law's plan and progress (``set_plan``, ``k``, ``settle``, ``run``, ``done``)."""
 
-    __slots__ = ("_c",)
-
-    def __init__(self, c: CCore) -> None:
-        self._c = c
-
-    def _get(self, i: int) -> int:
-        return int(self._c._lib.ob_b_excite(self._c._ptr, i))
-
-    k = property(lambda self: self._get(0))
-    settle = property(lambda self: self._get(1))
-    run = property(lambda self: self._get(2))
-    done = property(lambda self: bool(self._get(3)))
+    __slots__ = ()
+    ACCESSOR = "ob_b_excite"
+    FIELDS = {"k": (0, int), "settle": (1, int), "run": (2, int), "done": (3, bool)}
 
     def set_plan(self, kind: str = "prbs", kp_v_rad: float = 40.0, amplitude_v: float = 1.0,
                  u_limit_v: float = 4.0, hold_rad: float = 0.0, steps_rad: tuple = (0.0,),

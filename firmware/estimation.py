@@ -14,6 +14,59 @@ from firmware.records import H_S, Inputs
 G1_MIN_M = 1e-3  # floor of g1 = dl2/dzeta (eq. 5); the linkage gives 0.5 .. 0.55 m
 
 
+class Limits:
+    """Designed ranges of the estimator's inputs and states (docs/ranges.md), from the parameters alone.
+
+    The estimator saturates every input to its range at entry, so a fault value (a garbage frame that
+    passed the HAL, a reading the supervisor trips on in this very tick) cannot carry into a filter
+    state, and a fixed-point port knows its scaling. Each range lies beyond the supervisor's trip on that
+    signal, so every trip decision is the one the raw value gives; nominal readings never reach them.
+    """
+
+    __slots__ = ("th", "rate", "zd", "bd", "p", "x3", "tip", "bias", "g1", "rv", "f31", "c32", "f33", "m3")
+
+    def __init__(self, p: dict[str, float]) -> None:
+        # IMU roll: at |vartheta| >= 2 beta_max + zeta_max, |beta| = |zeta + vartheta| > beta_max whether
+        # or not the joint is inside zeta_max (else that trips): BOOM_LIMIT either way, as unsaturated
+        self.th = 2.0 * p["beta_max_rad"] + p["zeta_max_rad"]
+        # gyro: a 1 Hz swing across the whole accepted roll range peaks at 2 pi th; the gyro and the
+        # differentiated roll then differ far beyond plaus_rate_tol_rad_s (PL_RATE) as unsaturated
+        self.rate = 2.0 * math.pi * self.th
+        # stroke-derived joint rate: the SAFE trip is |zeta_dot| > zeta_dot_max_rad_s, and every motion
+        # monitor's threshold is below it, so a clamp at twice it changes no decision
+        self.zd = 2.0 * p["zeta_dot_max_rad_s"]
+        self.bd = self.zd + self.rate  # beta_dot = zeta_dot + vartheta_dot (eq. 3)
+        # pressures (offset-corrected): the supervisor's RANGE trip is 2 Ps on the raw reading
+        self.p = 2.0 * p["ps_pa"]
+        self.x3 = (p["a1_m2"] + p["a2_m2"]) * self.p / p["i_p_kgm2"]  # eq. 12 at |P1|, |P2| <= 2 Ps
+        # tip heights: more than the boom's length (2 half_span) above the ground is no ground reading
+        # (the ultrasonic's range is 10 m); the tip check (tip_min_m) and atan() see the same sign
+        self.tip = 2.0 * p["half_span_m"]
+        # gyro-bias tracker: a residual bias beyond plaus_rate_tol_rad_s trips PL_RATE anyway
+        self.bias = p["plaus_rate_tol_rad_s"]
+        # what follows from the saturations (no clamp needed): g1 <= lPQ lPR / l2 at the shortest cylinder
+        # (eq. 5, sin <= 1); the chamber volumes at the stroke ends (floored as in update()) bound A/V;
+        # eq. 9 with -P <= p1, p2 <= P; eq. 13; and eq. 16's model part m3 at u_max with theta4, theta5
+        # moved by at most adapt_max (adapt.py)
+        s20 = p["stroke_at_l20_m"]
+        a1, a2 = p["a1_m2"], p["a2_m2"]
+        self.g1 = p["l_pq_m"] * p["l_pr_m"] / max(p["l20_m"] - s20, 1e-3)
+        v1 = max(p["v01_m3"] - a1 * s20, 1e-7)
+        v2 = max(p["v02_m3"] - a2 * (p["stroke_max_m"] - s20), 1e-7)
+        self.rv = a1 / v1 + a2 / v2
+        self.f31 = self.rv * math.sqrt(p["ps_pa"] + self.p)
+        self.c32 = a1 * a1 / v1 + a2 * a2 / v2
+        self.f33 = self.rv * 2.0 * self.p
+        ad = 1.0 + p["adapt_max"]
+        self.m3 = (ad * p["theta4"] * self.f31 * p["u_max_v"]
+                   + ad * p["theta5"] * p["f32_comp"] * self.c32 * self.g1 * self.bd + p["theta6"] * self.f33)
+
+
+def sat(x: float, lim: float) -> float:
+    """x saturated to [-lim, lim] (a finite x: the HAL never hands NaN; ob_satf in C)."""
+    return -lim if x < -lim else (lim if x > lim else x)
+
+
 class SVF2:
     """2nd-order state-variable filter, critically damped at w: y'' = w^2 (u - y) - 2 w y'.
 
@@ -49,7 +102,7 @@ class Estimator:
     __slots__ = (
         # parameters (derived once in configure)
         "lk", "smax", "a1", "a2", "v01", "v02", "ps", "pr",
-        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span", "bias_a",
+        "inv_ip", "tip_off_l", "tip_off_r", "imu_off", "gyro_off", "p_off_a", "p_off_b", "inv_span", "bias_a", "lim",
         # filters
         "svf_l2", "svf_roll", "svf_gyro",
         # outputs
@@ -96,6 +149,7 @@ class Estimator:
         self.inv_span = 0.5 / p["half_span_m"]
         tau = p["gyro_bias_tau_s"]
         self.bias_a = H_S / tau if tau > 0.0 else 0.0
+        self.lim = Limits(p)
         self.svf_l2 = SVF2(p["svf_rad_s"])
         self.primed = False
 
@@ -127,10 +181,13 @@ class Estimator:
         stroke = inp.stroke_m.value
         smax = self.smax
         stroke = 0.0 if stroke < 0.0 else (smax if stroke > smax else stroke)  # see kinematics()
+        lim = self.lim  # every input saturated to its designed range (Limits) before it reaches a state
+        th = sat(inp.imu_roll_rad.value - self.imu_off, lim.th)
+        thd = sat(inp.imu_rate_rad_s.value - self.gyro_off, lim.rate)
         if not self.primed:
             self.svf_l2.reset(self.lk.l2_m(stroke))
-            self.svf_roll.reset(inp.imu_roll_rad.value - self.imu_off)
-            self.svf_gyro.reset(inp.imu_rate_rad_s.value - self.gyro_off)
+            self.svf_roll.reset(th)
+            self.svf_gyro.reset(thd)
             self.gyro_bias = 0.0
             self.primed = True
         self.kinematics(stroke)
@@ -138,10 +195,8 @@ class Estimator:
         svf.step(self.l2)
         g1 = self.g1
         # eq. 2 inverted: zeta_dot = x_L_dot / g1, x_L_dot from the SVF (model_notes #20)
-        zd = svf.yd / g1
+        zd = sat(svf.yd / g1, lim.zd)
         self.zeta_dot = zd
-        th = inp.imu_roll_rad.value - self.imu_off
-        thd = inp.imu_rate_rad_s.value - self.gyro_off
         self.vartheta = th
         self.vartheta_dot = thd - self.gyro_bias  # residual bias (drift since `zero`) tracked below
         self.beta = self.zeta + th  # eq. 3
@@ -158,12 +213,12 @@ class Estimator:
         # gyro bias drift: the gyro minus the differentiated roll (equal filters, so real motion cancels) is the
         # residual bias plus noise; a first-order low-pass (gyro_bias_tau_s) of it is subtracted next tick.
         # Not fed back into this difference, so the plausibility check above still sees the raw gyro.
-        self.gyro_bias += self.bias_a * (self.roll_rate_diff - self.gyro_bias)
+        self.gyro_bias = sat(self.gyro_bias + self.bias_a * (self.roll_rate_diff - self.gyro_bias), lim.bias)
         # pressures, x3 = (A1 P1 - A2 P2)/I_P (eq. 12, I_P per model_notes #6b)
         # transducer offsets (zeroed with the pump off) removed here, so x3, f31 and f33 see the corrected
         # pressures; the supervisor's over-pressure check stays on the raw reading (what the transmitter sent)
-        p1 = inp.p_a_pa.value - self.p_off_a
-        p2 = inp.p_b_pa.value - self.p_off_b
+        p1 = sat(inp.p_a_pa.value - self.p_off_a, lim.p)
+        p2 = sat(inp.p_b_pa.value - self.p_off_b, lim.p)
         self.p1 = p1
         self.p2 = p2
         a1 = self.a1
@@ -197,8 +252,8 @@ class Estimator:
         self.c32 = a1 * r1v + a2 * r2v  # f32 = c32 g1 * (rate), eq. 13
         self.f33 = (r1v + r2v) * (p1 - p2)  # eq. 13 with P_L
         # tips: boom-to-ground angle (positive: right tip higher above the ground)
-        hl = inp.tip_left_m.value - self.tip_off_l
-        hr = inp.tip_right_m.value - self.tip_off_r
+        hl = sat(inp.tip_left_m.value - self.tip_off_l, lim.tip)
+        hr = sat(inp.tip_right_m.value - self.tip_off_r, lim.tip)
         self.tip_l = hl
         self.tip_r = hr
         ga = math.atan((hr - hl) * self.inv_span)

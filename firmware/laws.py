@@ -18,7 +18,7 @@ Named variants (LAW_VARIANTS): a law plus parameter overrides; the "-paper" ones
 
 from __future__ import annotations
 
-from firmware.estimation import Estimator
+from firmware.estimation import Estimator, sat
 from firmware.fmath import dsf, f32, sf
 from firmware.observers import Observers
 from firmware.params import F32_ZETA_DOT, choice
@@ -162,7 +162,7 @@ class RFC(Law):
 class VFPI(Law):
     """PI with velocity feed-forward (paper section 4.2, item 4); needs no pressures."""
 
-    __slots__ = ("kp", "ki", "kf", "pend_ff", "integ", "e", "u_unsat")
+    __slots__ = ("kp", "ki", "kf", "pend_ff", "integ", "e", "u_unsat", "integ_max")
 
     uses_pressures = False
 
@@ -180,6 +180,9 @@ class VFPI(Law):
         self.ki = p["vfpi_ki"]
         self.kf = p["vfpi_kf"]
         self.pend_ff = choice(p, "vfpi_pendulum_ff") == 1
+        # designed range of the integral (docs/ranges.md): beyond u_max / ki the integral term alone asks
+        # for more than the valve's full command (ki = 0: the floor keeps the bound finite, the term is off)
+        self.integ_max = p["u_max_v"] / max(self.ki, 1e-3)
 
     def reset(self) -> None:
         super().reset()
@@ -198,7 +201,7 @@ class VFPI(Law):
         e = self.e
         # conditional integration: freeze while saturated in the direction of e
         if not (saturated and ((self.u_unsat > 0.0) == (e > 0.0))):
-            self.integ += H_S * e
+            self.integ = sat(self.integ + H_S * e, self.integ_max)
 
     def round32(self) -> None:
         self.integ = f32(self.integ)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+from firmware.estimation import Limits, sat
 from firmware.fmath import f32
 from firmware.params import OBS_ESO, OBS_FTDO_EXPLICIT, OBS_FTDO_IMPLICIT, choice
 from firmware.records import H_S
@@ -33,7 +34,7 @@ class Observers:
     """D1, D1' and D2 estimates (d1, d1dot, d2) from y2 = x2 and y3 = x3 measurements."""
 
     __slots__ = ("kind", "a1", "a2", "a3", "a4", "a5", "b1", "n_iter", "w1", "w2", "d1_max", "d2_max",
-                 "z0", "z1", "z2", "z3", "z4", "m2", "m3", "d1", "d1dot", "d2", "enabled")
+                 "y2_lim", "y3_lim", "z2_lim", "z0", "z1", "z2", "z3", "z4", "m2", "m3", "d1", "d1dot", "d2", "enabled")
 
     def __init__(self, p: dict[str, float], enabled: bool = True) -> None:
         self.enabled = enabled
@@ -55,6 +56,19 @@ class Observers:
         self.w2 = p["eso_w2_rad_s"]
         self.d1_max = p["d1_max"]
         self.d2_max = p["d2_max"]
+        # designed ranges (docs/ranges.md), anti-windup for a fault or a held observer, inactive nominally:
+        # z0 estimates y2 = beta_dot, which the estimator keeps inside Limits, and an estimate beyond is
+        # wrong by construction; z2 = D1' moves at most a3 per second (z2' = -a3 sgn e): ten seconds of
+        # full slew. z3 is not held to the range of x3: after arming with a model error it runs well
+        # beyond it (2.3 times in the lab --param-error 0.3 run) while z4 finds D2. Its error
+        # e3 = z3 - y3 obeys e3' = -a4 |e3|^(1/2) sgn e3 + (z4 + m3 - x3'), the bracket within
+        # 2 (m3 + d2_max) (Limits.m3; x3' = m3 + D2 in the plant), so |e3| stays within (2 (m3 + d2_max) / a4)^2
+        # (the ESO's error gain 1/w2^2 is smaller still)
+        lim = Limits(p)
+        self.y2_lim = lim.bd
+        e3 = 2.0 * (lim.m3 + self.d2_max) / self.a4
+        self.y3_lim = lim.x3 + e3 * e3
+        self.z2_lim = 10.0 * self.a3
 
     def reset(self, y2: float, y3: float) -> None:
         self.z0 = y2
@@ -95,6 +109,9 @@ class Observers:
             self._eso(y2, y3)
         elif k == OBS_FTDO_EXPLICIT:
             self._explicit(y2, y3)
+        self.z0 = sat(self.z0, self.y2_lim)
+        self.z3 = sat(self.z3, self.y3_lim)
+        self.z2 = sat(self.z2, self.z2_lim)
         d1 = self.z1
         dm = self.d1_max
         if d1 > dm:

@@ -88,6 +88,10 @@ class Reference:
                 raise ValueError(f"{name} = {v!r} is not finite")
         if abs(amplitude_rad) + abs(offset_rad) > self.r_max:
             raise ValueError(f"|amplitude| + |offset| = {abs(amplitude_rad) + abs(offset_rad)} rad exceeds ref_max_rad {self.r_max}")
+        if kind == "sine" and abs(freq_rad_s) > self.pf.w:
+            # the designed range of x1d' .. x1d''' (docs/ranges.md) is r_max w_f^n: a sine beyond the
+            # prefilter's bandwidth would be a reference the prefilter itself never hands on
+            raise ValueError(f"sine freq_rad_s {freq_rad_s} exceeds ref_prefilter_rad_s {self.pf.w}")
         self.kind = KINDS[kind]
         self.amp = amplitude_rad
         self.w = freq_rad_s

@@ -41,8 +41,8 @@ void ob_adapt_step(ob_adapt_t *a, float d2, float r4, float r5)
     am = a->a_max;
     a4 = a->a4 + k * r4;
     a5 = a->a5 + k * r5;
-    a4 = a4 < -am ? -am : (a4 > am ? am : a4);
-    a5 = a5 < -am ? -am : (a5 > am ? am : a5);
+    a4 = ob_satf(a4, am);
+    a5 = ob_satf(a5, am);
     a->a4 = a4;
     a->a5 = a5;
     a->th4 = a->th4n * (1.0f + a4);

@@ -57,9 +57,16 @@ typedef struct {
     float w2h, den, h, e, yd, u_last;
 } ob_svf2_t;
 
+/* estimation.py Limits: designed ranges of the inputs and states (docs/ranges.md), from the parameters */
+typedef struct {
+    float th, rate, zd, bd, p, x3, tip, bias; /* the saturations */
+    float g1, rv, f31, c32, f33, m3;          /* what follows from them */
+} ob_limits_t;
+
 typedef struct {
     /* parameters (derived once in configure) */
     ob_linkage_t lk;
+    ob_limits_t lim; /* every input saturated to it at entry */
     float smax; /* stroke_max_m: the stroke is clamped to 0 .. smax */
     float a1, a2, v01, v02, ps, pr, inv_ip, tip_off_l, tip_off_r, imu_off, gyro_off, p_off_a, p_off_b, inv_span;
     float bias_a; /* gyro-bias tracker step h / gyro_bias_tau_s (0: off) */
@@ -92,6 +99,7 @@ typedef struct {
     float a1, a2, a3, a4, a5, b1;
     int16_t n_iter;
     float w1, w2, d1_max, d2_max;
+    float y2_lim, y3_lim, z2_lim; /* designed ranges of z0, z3, z2 (observers.py configure) */
     float z0, z1, z2, z3, z4, m2, m3, d1, d1dot, d2;
     bool enabled;
 } ob_observers_t;
@@ -123,7 +131,7 @@ typedef struct {
     /* VFPI */
     float kp, ki, kf;
     bool pend_ff;
-    float integ, e, u_unsat;
+    float integ, e, u_unsat, integ_max;
     /* excite (bench) */
     ob_excite_t ex;
 } ob_law_t;
@@ -232,6 +240,7 @@ void ob_svf2_init(ob_svf2_t *s, float w);
 void ob_svf2_reset(ob_svf2_t *s, float y);
 void ob_svf2_step(ob_svf2_t *s, float u);
 float ob_svf2_y(const ob_svf2_t *s);
+void ob_limits_init(ob_limits_t *l, const ob_params_t *p);
 void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p);
 void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p);
 void ob_estimator_kinematics(ob_estimator_t *e, float stroke);

@@ -34,6 +34,38 @@ float ob_svf2_y(const ob_svf2_t *s)
     return s->u_last - s->e;
 }
 
+/* estimation.py Limits (the reasons are given there) */
+void ob_limits_init(ob_limits_t *l, const ob_params_t *p)
+{
+    l->th = 2.0f * p->beta_max_rad + p->zeta_max_rad;
+    l->rate = OB_TWO_PI_F * l->th;
+    l->zd = 2.0f * p->zeta_dot_max_rad_s;
+    l->bd = l->zd + l->rate;
+    l->p = 2.0f * p->ps_pa;
+    l->x3 = (p->a1_m2 + p->a2_m2) * l->p / p->i_p_kgm2; /* i_p > 0 by the parameter range */
+    l->tip = 2.0f * p->half_span_m;
+    l->bias = p->plaus_rate_tol_rad_s;
+    {
+        float s20 = p->stroke_at_l20_m;
+        float a1 = p->a1_m2;
+        float a2 = p->a2_m2;
+        float l2min = p->l20_m - s20;
+        float v1 = p->v01_m3 - a1 * s20;
+        float v2 = p->v02_m3 - a2 * (p->stroke_max_m - s20);
+        float ad = 1.0f + p->adapt_max;
+        l2min = l2min > 1e-3f ? l2min : 1e-3f;
+        v1 = v1 > 1e-7f ? v1 : 1e-7f;
+        v2 = v2 > 1e-7f ? v2 : 1e-7f;
+        l->g1 = p->l_pq_m * p->l_pr_m / l2min;
+        l->rv = a1 / v1 + a2 / v2;
+        l->f31 = l->rv * ob_sqrtf(p->ps_pa + l->p);
+        l->c32 = a1 * a1 / v1 + a2 * a2 / v2;
+        l->f33 = l->rv * 2.0f * l->p;
+        l->m3 = ad * p->theta4 * l->f31 * p->u_max_v + ad * p->theta5 * p->f32_comp * l->c32 * l->g1 * l->bd +
+                p->theta6 * l->f33;
+    }
+}
+
 void ob_estimator_init(ob_estimator_t *e, const ob_params_t *p)
 {
     ob_svf2_init(&e->svf_l2, p->svf_rad_s);
@@ -72,6 +104,7 @@ void ob_estimator_configure(ob_estimator_t *e, const ob_params_t *p)
     e->p_off_b = p->p_b_offset_pa;
     e->inv_span = 0.5f / p->half_span_m;
     e->bias_a = p->gyro_bias_tau_s > 0.0f ? OB_H_S / p->gyro_bias_tau_s : 0.0f;
+    ob_limits_init(&e->lim, p);
     ob_svf2_init(&e->svf_l2, p->svf_rad_s);
     e->primed = false;
 }
@@ -87,7 +120,7 @@ void ob_estimator_kinematics(ob_estimator_t *e, float stroke)
     float g1;
     float l2g;
     /* clamped to the usable stroke (a reading beyond it is the supervisor's BOOM_LIMIT) */
-    stroke = stroke < 0.0f ? 0.0f : (stroke > e->smax ? e->smax : stroke);
+    stroke = ob_clampf(stroke, 0.0f, e->smax);
     x_l = stroke - lk->stroke_at_l20_m;
     l2 = ob_linkage_l2_m(lk, stroke);
     e->l2 = l2;
@@ -136,21 +169,22 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     float hl;
     float hr;
     float ga;
-    stroke = stroke < 0.0f ? 0.0f : (stroke > e->smax ? e->smax : stroke); /* see kinematics */
+    const ob_limits_t *lim = &e->lim; /* every input saturated to its designed range before it reaches a state */
+    stroke = ob_clampf(stroke, 0.0f, e->smax); /* see kinematics */
+    th = ob_satf(inp->imu_roll_rad.value - e->imu_off, lim->th);
+    thd = ob_satf(inp->imu_rate_rad_s.value - e->gyro_off, lim->rate);
     if (!e->primed) {
         ob_svf2_reset(&e->svf_l2, stroke - e->lk.stroke_at_l20_m); /* filters x_L = l2 - l20: same derivative */
-        ob_svf2_reset(&e->svf_roll, inp->imu_roll_rad.value - e->imu_off);
-        ob_svf2_reset(&e->svf_gyro, inp->imu_rate_rad_s.value - e->gyro_off);
+        ob_svf2_reset(&e->svf_roll, th);
+        ob_svf2_reset(&e->svf_gyro, thd);
         e->gyro_bias = 0.0f;
         e->primed = true;
     }
     ob_estimator_kinematics(e, stroke);
     ob_svf2_step(&e->svf_l2, e->x_l);
     g1 = e->g1;
-    zd = e->svf_l2.yd / g1; /* eq. 2 inverted; g1 >= OB_G1_MIN_M */
+    zd = ob_satf(e->svf_l2.yd / g1, lim->zd); /* eq. 2 inverted; g1 >= OB_G1_MIN_M */
     e->zeta_dot = zd;
-    th = inp->imu_roll_rad.value - e->imu_off;
-    thd = inp->imu_rate_rad_s.value - e->gyro_off;
     e->vartheta = th;
     e->vartheta_dot = thd - e->gyro_bias; /* residual bias (drift since `zero`) tracked below */
     e->beta = e->zeta + th; /* eq. 3 */
@@ -161,9 +195,9 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     e->vartheta_ddot = e->svf_gyro.yd; /* the gyro low-pass's derivative: pendulum acceleration (zeta'') */
     /* gyro bias drift: gyro minus differentiated roll (equal filters: real motion cancels), low-passed with
      * gyro_bias_tau_s, subtracted next tick; not fed back into roll_rate_diff (plausibility sees the raw gyro) */
-    e->gyro_bias += e->bias_a * (e->roll_rate_diff - e->gyro_bias);
-    p1 = inp->p_a_pa.value - e->p_off_a;
-    p2 = inp->p_b_pa.value - e->p_off_b;
+    e->gyro_bias = ob_satf(e->gyro_bias + e->bias_a * (e->roll_rate_diff - e->gyro_bias), lim->bias);
+    p1 = ob_satf(inp->p_a_pa.value - e->p_off_a, lim->p);
+    p2 = ob_satf(inp->p_b_pa.value - e->p_off_b, lim->p);
     e->p1 = p1;
     e->p2 = p2;
     a1 = e->a1;
@@ -197,8 +231,8 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     e->f31_neg = f31n > fmin ? f31n : fmin;
     e->c32 = a1 * r1v + a2 * r2v;
     e->f33 = (r1v + r2v) * (p1 - p2);
-    hl = inp->tip_left_m.value - e->tip_off_l;
-    hr = inp->tip_right_m.value - e->tip_off_r;
+    hl = ob_satf(inp->tip_left_m.value - e->tip_off_l, lim->tip);
+    hr = ob_satf(inp->tip_right_m.value - e->tip_off_r, lim->tip);
     e->tip_l = hl;
     e->tip_r = hr;
     ga = ob_atanf((hr - hl) * e->inv_span);

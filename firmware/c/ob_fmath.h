@@ -38,6 +38,18 @@ float ob_expm1f(float x);
 /* natural log, x > 0 (x <= 0: -88.7): max error 2 ulp. */
 float ob_logf(float x);
 
+/* x saturated to [-lim, lim] (estimation.py sat; x finite) and clamped to [lo, hi]: the one form of
+ * every clamp in the core */
+static inline float ob_satf(float x, float lim)
+{
+    return x < -lim ? -lim : (x > lim ? lim : x);
+}
+
+static inline float ob_clampf(float x, float lo, float hi)
+{
+    return x < lo ? lo : (x > hi ? hi : x);
+}
+
 /* Modular microsecond-clock difference a - b as signed (|a - b| < 2^31 us, about 35 min). */
 int32_t ob_sdiff_us(uint32_t a, uint32_t b);
 

@@ -56,7 +56,7 @@ static float eig3sym_min(float a11, float a12, float a13, float a22, float a23, 
     b23 = a23 / p;
     detb = b11 * (b22 * b33 - b23 * b23) - b12 * (b12 * b33 - b23 * b13) + b13 * (b12 * b23 - b22 * b13);
     r = detb / 2.0f;
-    r = r < -1.0f ? -1.0f : (r > 1.0f ? 1.0f : r);
+    r = ob_satf(r, 1.0f);
     phi = ob_acosf(r) / 3.0f;
     return q + 2.0f * p * ob_cosf(phi + 2.0f * OB_PI_F / 3.0f);
 }
@@ -89,6 +89,7 @@ void ob_law_configure(ob_law_t *l, const ob_params_t *p)
         l->ki = p->vfpi_ki;
         l->kf = p->vfpi_kf;
         l->pend_ff = ob_choice(p->vfpi_pendulum_ff) == 1;
+        l->integ_max = p->u_max_v / (l->ki > 1e-3f ? l->ki : 1e-3f); /* laws.py configure: designed range */
     }
 }
 
@@ -102,7 +103,7 @@ void ob_law_init(ob_law_t *l, int16_t name, const ob_params_t *p)
     l->m2 = 0.0f;
     l->kp = l->ki = l->kf = 0.0f;
     l->pend_ff = false;
-    l->integ = l->e = l->u_unsat = 0.0f;
+    l->integ = l->e = l->u_unsat = l->integ_max = 0.0f;
     ob_law_configure(l, p);
     if (name == OB_LAW_EXCITE) {
         (void)ob_excite_set_plan(l, OB_EXC_PRBS, 40.0f, 1.0f, 4.0f, 0.0f, steps, 1, 2.0f, 60.0f, 0.3f, 1, 0.05f,
@@ -243,7 +244,7 @@ void ob_law_post(ob_law_t *l, float u_applied, bool saturated)
         float e = l->e;
         /* conditional integration: freeze while saturated in the direction of e */
         if (!(saturated && ((l->u_unsat > 0.0f) == (e > 0.0f)))) {
-            l->integ += OB_H_S * e;
+            l->integ = ob_satf(l->integ + OB_H_S * e, l->integ_max);
         }
     }
 }

@@ -1,11 +1,6 @@
 /* linkage.py: the P-Q-R linkage, the one home of the cylinder kinematics (eq. 1, 2, 5). */
 #include "ob_core.h"
 
-static float clamp1(float c)
-{
-    return c < -1.0f ? -1.0f : (c > 1.0f ? 1.0f : c);
-}
-
 void ob_linkage_init(ob_linkage_t *k, float l_pq_m, float l_pr_m, float l20_m, float stroke_at_l20_m)
 {
     k->l_pq_m = l_pq_m;
@@ -16,8 +11,8 @@ void ob_linkage_init(ob_linkage_t *k, float l_pq_m, float l_pr_m, float l20_m, f
     k->two_a_m2 = 2.0f * l_pq_m * l_pr_m; /* >= 2 * 0.05^2 by the parameter ranges */
     k->lqlr_m2 = 0.5f * k->two_a_m2;
     k->cos_zeta0 = ob_linkage_cos_angle(k, l20_m);
-    k->zeta0_rad = ob_acosf(clamp1(k->cos_zeta0));
-    k->sin_zeta0 = ob_sqrtf(1.0f - clamp1(k->cos_zeta0) * clamp1(k->cos_zeta0));
+    k->zeta0_rad = ob_acosf(ob_satf(k->cos_zeta0, 1.0f));
+    k->sin_zeta0 = ob_sqrtf(1.0f - ob_satf(k->cos_zeta0, 1.0f) * ob_satf(k->cos_zeta0, 1.0f));
 }
 
 float ob_linkage_l2_m(const ob_linkage_t *k, float stroke_m)
@@ -46,7 +41,7 @@ float ob_linkage_zeta_rad(const ob_linkage_t *k, float x_l_m, float *cos_angle, 
     float sz;
     float cz;
     if (c < -1.0f || c > 1.0f) { /* beyond the linkage's reach (garbage stroke): clamp like Python */
-        c = clamp1(c);
+        c = ob_satf(c, 1.0f);
         dc = c - c0;
     }
     s = ob_sqrtf(1.0f - c * c);

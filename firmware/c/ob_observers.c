@@ -6,11 +6,6 @@ static float sgn(float x)
     return x > 0.0f ? 1.0f : (x < 0.0f ? -1.0f : 0.0f);
 }
 
-static float clampf(float x, float lim)
-{
-    return x > lim ? lim : (x < -lim ? -lim : x);
-}
-
 void ob_observers_init(ob_observers_t *o, const ob_params_t *p, bool enabled)
 {
     o->enabled = enabled;
@@ -42,6 +37,15 @@ void ob_observers_configure(ob_observers_t *o, const ob_params_t *p)
     o->w2 = p->eso_w2_rad_s;
     o->d1_max = p->d1_max;
     o->d2_max = p->d2_max;
+    { /* designed ranges of the estimates (the reasons: observers.py configure) */
+        ob_limits_t lim;
+        float e3;
+        ob_limits_init(&lim, p);
+        e3 = 2.0f * (lim.m3 + o->d2_max) / o->a4; /* a4 > 0 by the parameter ranges */
+        o->y2_lim = lim.bd;
+        o->y3_lim = lim.x3 + e3 * e3;
+        o->z2_lim = 10.0f * o->a3;
+    }
 }
 
 void ob_observers_reset(ob_observers_t *o, float y2, float y3)
@@ -65,8 +69,8 @@ void ob_observers_prime(ob_observers_t *o, float y2, float y3, float m2, float m
 {
     o->z0 = y2;
     o->z3 = y3;
-    o->z1 = o->d1 = clampf(-m2, o->d1_max);
-    o->z4 = o->d2 = clampf(-m3, o->d2_max);
+    o->z1 = o->d1 = ob_satf(-m2, o->d1_max);
+    o->z4 = o->d2 = ob_satf(-m3, o->d2_max);
     o->z2 = o->d1dot = 0.0f;
     o->m2 = m2;
     o->m3 = m3;
@@ -208,8 +212,11 @@ void ob_observers_correct(ob_observers_t *o, float y2, float y3)
     } else if (o->kind == OB_OBS_FTDO_EXPLICIT) {
         observers_explicit(o, y2, y3);
     }
-    d1 = o->z1 = clampf(o->z1, o->d1_max);
-    d2 = o->z4 = clampf(o->z4, o->d2_max);
+    o->z0 = ob_satf(o->z0, o->y2_lim);
+    o->z3 = ob_satf(o->z3, o->y3_lim);
+    o->z2 = ob_satf(o->z2, o->z2_lim);
+    d1 = o->z1 = ob_satf(o->z1, o->d1_max);
+    d2 = o->z4 = ob_satf(o->z4, o->d2_max);
     o->d1 = d1;
     o->d1dot = o->z2;
     o->d2 = d2;

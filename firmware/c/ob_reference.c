@@ -58,6 +58,9 @@ int16_t ob_reference_set(ob_reference_t *r, int16_t kind, float amplitude_rad, f
     if (ob_fabsf(amplitude_rad) + ob_fabsf(offset_rad) > r->r_max) {
         return 3;
     }
+    if (kind == OB_REF_SINE && ob_fabsf(freq_rad_s) > r->pf.w) { /* reference.py set: the designed range */
+        return 4;
+    }
     r->kind = kind;
     r->amp = amplitude_rad;
     r->w = freq_rad_s;
@@ -82,7 +85,6 @@ void ob_reference_update(ob_reference_t *r, uint32_t now_us, float beta, float g
 {
     int16_t k = r->kind;
     float x;
-    float rm;
     if (!r->primed) {
         ob_reference_reset_to(r, beta, ground_slope);
     }
@@ -119,8 +121,7 @@ void ob_reference_update(ob_reference_t *r, uint32_t now_us, float beta, float g
     } else {
         x = r->offset;
     }
-    rm = r->r_max;
-    x = x < -rm ? -rm : (x > rm ? rm : x);
+    x = ob_satf(x, r->r_max);
     prefilter3_step(&r->pf, x);
     r->r0 = r->pf.x;
     r->r1 = r->pf.v;
