@@ -7,10 +7,12 @@ back), ``tick(now_us)``, ``arm``, ``reset``, ``disarm``, ``note_overrun``, ``not
 ``sup.mode/faults/latched/crit/press_bad/peak_*``, ``est.zeta_dot/beta/...``, ``law.set_plan`` (bench
 law) and ``last_now_us``. ``make_core(params, law, core="py"|"c")`` picks one.
 
-The C is compiled on first use with the system C compiler (``$CC`` or ``cc``) into ``firmware/c/build/``
-(or ``$XDG_CACHE_HOME/openboom`` when the package directory is read-only), keyed by a hash of the sources
-and flags, and loaded with ctypes. Import has no side effect; a missing compiler raises ``CCoreError``
-naming what to install. Times go to C as the uint32 microsecond counter (``now_us & 0xFFFFFFFF``).
+The C is compiled by the install (``pip install [-e] .``, ``make setup``: setup.py calls ``build``) with
+the system C compiler (``$CC`` or ``cc``) into ``firmware/c/build/``, keyed by a hash of the sources,
+compiler and flags, and loaded with ctypes. Sources edited since (or an install without a compiler) are
+compiled on first use instead, into the same directory (or ``$XDG_CACHE_HOME/openboom`` when the package
+directory is read-only). Import has no side effect; a missing compiler raises ``CCoreError`` naming what
+to install. ``python -m firmware.ccore`` builds it and prints the path. Times go to C as the uint32 microsecond counter (``now_us & 0xFFFFFFFF``).
 """
 
 from __future__ import annotations
@@ -83,8 +85,11 @@ _lib = None
 _lock = threading.Lock()
 
 
+INSTALL_DIR = os.path.join(C_DIR, "build")  # where the install (setup.py) puts the library
+
+
 def _cache_dir() -> str:
-    d = os.path.join(C_DIR, "build")
+    d = INSTALL_DIR
     try:
         os.makedirs(d, exist_ok=True)
         if os.access(d, os.W_OK):
@@ -100,25 +105,33 @@ def compiler() -> str:
     cc = os.environ.get("CC") or "cc"
     path = shutil.which(cc)
     if path is None:
-        raise CCoreError(f"no C compiler {cc!r} on PATH: the C core is compiled on first use "
-                         "(apt-get install gcc, or set CC)")
+        raise CCoreError(f"no C compiler {cc!r} on PATH: the C core (firmware/c) is compiled with the system C "
+                         "compiler at install and otherwise on first use (apt-get install gcc, or set CC)")
     return path
 
 
-def library_path() -> str:
-    """Build (if needed) and return the path of the shared library."""
-    cc = compiler()
-    srcs = CORE_SOURCES + ("ob_binding.c",)
+def library_name(cc: str) -> str:
+    """libobcore-<hash>.so, the hash over the sources, the compiler's path and the flags: a library built
+    from other sources (an edited .c, another compiler) is never loaded."""
     h = hashlib.sha256()
-    for name in srcs + HEADERS:
+    for name in CORE_SOURCES + ("ob_binding.c",) + HEADERS:
         with open(os.path.join(C_DIR, name), "rb") as fh:
             h.update(name.encode() + b"\0" + fh.read())
     h.update(" ".join((cc,) + CFLAGS).encode())
-    out = os.path.join(_cache_dir(), f"libobcore-{h.hexdigest()[:16]}.so")
+    return f"libobcore-{h.hexdigest()[:16]}.so"
+
+
+def build(out_dir: str) -> str:
+    """Compile the shared library into out_dir (atomically; kept if already there); returns its path.
+    Raises CCoreError naming the missing compiler or carrying the compiler's messages."""
+    cc = compiler()
+    out = os.path.join(out_dir, library_name(cc))
     if os.path.exists(out):
         return out
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".so", dir=os.path.dirname(out))
+    os.makedirs(out_dir, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".so", dir=out_dir)
     os.close(fd)
+    srcs = CORE_SOURCES + ("ob_binding.c",)
     cmd = [cc, *CFLAGS, "-fPIC", "-shared", "-o", tmp, *[os.path.join(C_DIR, s) for s in srcs], "-lm"]
     try:
         r = subprocess.run(cmd, capture_output=True, text=True)
@@ -129,6 +142,16 @@ def library_path() -> str:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
+
+
+def library_path() -> str:
+    """The library the install built, else one built before on first use, else build it now (the
+    fallback: sources edited since the install, or an install without a compiler)."""
+    cc = compiler()
+    installed = os.path.join(INSTALL_DIR, library_name(cc))
+    if os.path.exists(installed):
+        return installed
+    return build(_cache_dir())
 
 
 def lib() -> ctypes.CDLL:
@@ -440,3 +463,11 @@ def make_core(params: dict[str, float] | None = None, law: str = "nrcdc", core: 
         from firmware.core import Core
         return Core(params, law=law, float32=float32)
     raise ValueError(f"--core must be py or c, got {core!r}")
+
+
+if __name__ == "__main__":
+    import sys
+    try:
+        print(library_path())
+    except CCoreError as e:
+        sys.exit(f"firmware.ccore: {e}")

@@ -161,6 +161,26 @@ def test_missing_compiler_is_a_clear_error(monkeypatch):
         ccore.compiler()
 
 
+def test_install_step_builds_the_library(tmp_path, monkeypatch):
+    """setup.py's build step (what pip install and make setup run) compiles the C core into the package and
+    ships it in a wheel; without a compiler it stops naming the compiler (compile-on-first-use stays the
+    fallback)."""
+    import importlib.util
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("openboom_setup", os.path.join(repo, "setup.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # not __main__: defines the step, does not call setup()
+    monkeypatch.delenv("OPENBOOM_NO_CCORE", raising=False)
+    path = mod.build_ccore(str(tmp_path))
+    name = ccore.library_name(ccore.compiler())
+    assert path == str(tmp_path / "firmware" / "c" / "build" / name)
+    assert ctypes.CDLL(path).ob_b_sizeof_core() > 0
+    assert ccore.library_path() == os.path.join(ccore.INSTALL_DIR, name)  # the installed one is what loads
+    monkeypatch.setenv("CC", "no-such-cc-xyz")
+    with pytest.raises(SystemExit, match="openboom install: no C compiler 'no-such-cc-xyz'"):
+        mod.build_ccore(str(tmp_path))
+
+
 # ---- replay equivalence on recorded runs, closed loop -------------------------------------------------
 
 def _check(log, wrap=False):
