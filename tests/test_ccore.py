@@ -212,11 +212,13 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
         assert runs["c"][key] == pytest.approx(runs["py"][key], rel=0.01), (key, runs)
     assert runs["c"]["modes"] == runs["py"]["modes"]
     r = _check(seamlog.read(str(tmp_path / "py" / "seam.bin")), wrap=(scenario, law) in WRAP)
-    if scenario == "field" or law == "vfpi":
-        # the issue's aim (1e-4 V) holds where the law is not the FTDO's sliding mode: for the C core against
-        # the reference fed the same binary32 seam, and absolutely for the laws without the friction term's
-        # derivative th3 Sf'(zeta_dot) zeta'' (NRCDC/FLC: the steep Sf' times the gyro's 40 rad/s derivative
-        # makes the reference itself move ~2e-4 V when only its inputs are rounded to binary32)
+    if scenario == "field" or law in ("rfc", "vfpi"):
+        # the issue's aim (1e-4 V) holds here. Not on the lab NRCDC/FLC runs, for any binary32 core
+        # (docs/porting.md, "Why the replay bound is not 1e-4 V everywhere"): at a pressure limit eq. 9's
+        # f31 of the demanded sign falls 40x (p1 at tank, p2 at supply), u = N / (theta4 f31) amplifies
+        # every rounding by 1 / (theta4 f31) ~ 3.4 V per unit of N while N chatters across 0, and the seam's
+        # stroke (1 um DBC LSB, not binary32) rounded by 3.7e-9 m already moves the double reference by
+        # 2.7e-3 V there; hence _check's per-log bound, twice that measured sensitivity
         assert r["max_du_c_vs_py32_v"] <= 1e-4, r["max_du_c_vs_py32_v"]
         if law in ("rfc", "vfpi"):
             assert r["max_du_c_v"] <= 1e-4
