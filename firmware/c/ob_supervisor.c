@@ -11,6 +11,16 @@ static uint32_t age_us(uint32_t now_us, uint32_t *since_us) /* modular age, held
     return age;
 }
 
+/* a persistence timer: started on the first tick its condition holds, returns its age (age_us) */
+static uint32_t timer_age(bool *on, uint32_t *since_us, uint32_t now_us)
+{
+    if (!*on) {
+        *on = true;
+        *since_us = now_us;
+    }
+    return age_us(now_us, since_us);
+}
+
 /* StuckMonitor.update: the time (us) the value has been frozen while commanded */
 static uint32_t stuck_update(ob_stuck_t *m, const ob_sample_t *s, uint32_t now_us, bool commanded)
 {
@@ -393,11 +403,7 @@ void ob_supervisor_check_estimates(ob_supervisor_t *s, const ob_estimator_t *est
             crit = true;
         }
         if (ob_fabsf(est->roll_rate_diff) > s->pl_rate_tol) {
-            if (!s->pl_rate_on) {
-                s->pl_rate_on = true;
-                s->pl_rate_since = now_us;
-            }
-            if (age_us(now_us, &s->pl_rate_since) >= s->pl_window) {
+            if (timer_age(&s->pl_rate_on, &s->pl_rate_since, now_us) >= s->pl_window) {
                 f |= OB_F_PLAUSIBILITY_RATE;
                 crit = true;
             }
@@ -412,11 +418,7 @@ void ob_supervisor_check_estimates(ob_supervisor_t *s, const ob_estimator_t *est
             }
             s->slope_slow += s->slope_a * (gs - s->slope_slow);
             if (ob_fabsf(gs - s->slope_slow) > s->pl_tips_tol) {
-                if (!s->pl_tips_on) {
-                    s->pl_tips_on = true;
-                    s->pl_tips_since = now_us;
-                }
-                if (age_us(now_us, &s->pl_tips_since) >= s->pl_window) {
+                if (timer_age(&s->pl_tips_on, &s->pl_tips_since, now_us) >= s->pl_window) {
                     f |= OB_F_PLAUSIBILITY_TIPS;
                     s->degr = true;
                 }
@@ -477,11 +479,7 @@ uint32_t ob_supervisor_check_motion(ob_supervisor_t *s, float zd, float err, uin
             s->peak_spool_err = r;
         }
         if (r > s->spool_tol) {
-            if (!s->spool_on) {
-                s->spool_on = true;
-                s->spool_since = now_us;
-            }
-            if (age_us(now_us, &s->spool_since) >= w) {
+            if (timer_age(&s->spool_on, &s->spool_since, now_us) >= w) {
                 f |= OB_F_SPOOL;
             }
         } else {
@@ -495,11 +493,7 @@ uint32_t ob_supervisor_check_motion(ob_supervisor_t *s, float zd, float err, uin
     dt = s->dir_tol;
     if (active && s->active_us > s->dir_settle && ((o > dm && zd < -dt) || (o < -dm && zd > dt))) {
         uint32_t d;
-        if (!s->dir_on) {
-            s->dir_on = true;
-            s->dir_since = now_us;
-        }
-        d = age_us(now_us, &s->dir_since);
+        d = timer_age(&s->dir_on, &s->dir_since, now_us);
         if (d > s->peak_dir_us) {
             s->peak_dir_us = d;
         }
@@ -513,11 +507,7 @@ uint32_t ob_supervisor_check_motion(ob_supervisor_t *s, float zd, float err, uin
     azd = zd >= 0.0f ? zd : -zd;
     am = m >= 0.0f ? m : -m;
     if (azd > s->fast_k * am + s->fast_tol) {
-        if (!s->fast_on) {
-            s->fast_on = true;
-            s->fast_since = now_us;
-        }
-        if (age_us(now_us, &s->fast_since) >= w) {
+        if (timer_age(&s->fast_on, &s->fast_since, now_us) >= w) {
             f |= OB_F_MOTION;
         }
     } else {
@@ -530,11 +520,7 @@ uint32_t ob_supervisor_check_motion(ob_supervisor_t *s, float zd, float err, uin
             s->peak_track_err = ae;
         }
         if (ae > s->track_max) {
-            if (!s->track_tmr_on) {
-                s->track_tmr_on = true;
-                s->track_since = now_us;
-            }
-            if (age_us(now_us, &s->track_since) >= s->track_window) {
+            if (timer_age(&s->track_tmr_on, &s->track_since, now_us) >= s->track_window) {
                 f |= OB_F_TRACKING;
             }
         } else {
