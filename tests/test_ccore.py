@@ -302,3 +302,38 @@ def test_replay_equivalence_bench_excitation(tmp_path, scenario, kind):
     assert s["completed"], s
     r = _check(seamlog.read(str(tmp_path / "seam.bin")))
     assert r["max_du_c_v"] <= 1e-4
+
+
+def test_fault_values_are_saturated_at_the_estimators_entry():
+    """Garbage that passed the HAL (a roll of 3 rad, a gyro at 50 rad/s, 60 MPa, tips at 50 m) reaches no state
+    beyond its designed range (docs/ranges.md), in either core, and the supervisor still trips on it in the
+    same tick as the raw value would (BOOM_LIMIT from |beta| > beta_max, RANGE from the raw pressure)."""
+    from firmware.core import Core
+    from firmware.estimation import Limits
+    from firmware.params import defaults
+    lim = Limits(defaults())
+    cores = (Core(), ccore.CCore())
+    for c in cores:
+        c.set_reference("step", amplitude_rad=0.03)
+    for k in range(1, 60):
+        for c in cores:
+            i = c.inputs
+            bad = k >= 40
+            spool = c.command.u_v / c.u_max if c.command.enable else 0.0
+            for s, v in ((i.stroke_m, 0.09), (i.p_a_pa, 6e7 if bad else 3e6), (i.p_b_pa, 4e6),
+                         (i.tip_left_m, 50.0 if bad else 1.0), (i.tip_right_m, 1.0),
+                         (i.imu_roll_rad, 3.0 if bad else 0.0), (i.imu_rate_rad_s, 50.0 if bad else 0.0),
+                         (i.valve_spool, spool)):
+                s.update(v + 1e-6 * (k % 7), k * 1000)
+            c.tick(k * 1000)
+            if k == 20:
+                assert c.arm(), c.arm_reason()
+            if k == 40:
+                assert c.mode == Mode.SAFE and c.telemetry.faults & Fault.BOOM_LIMIT and c.telemetry.faults & Fault.RANGE
+    py, c = cores
+    e = py.est
+    assert e.vartheta == lim.th and e.p1 == lim.p and e.tip_l == lim.tip and abs(e.vartheta_dot) <= lim.rate + lim.bias
+    assert abs(e.zeta_dot) <= lim.zd and abs(e.beta_dot) <= lim.bd and abs(e.x3) <= lim.x3
+    for n in ("beta", "beta_dot", "x3", "tip_l", "ground_slope", "zeta_dot"):
+        assert getattr(c.est, n) == pytest.approx(getattr(e, n), rel=1e-5, abs=1e-6), n
+    assert abs(py.obs.z0) <= py.obs.y2_lim and abs(py.obs.z3) <= py.obs.y3_lim
