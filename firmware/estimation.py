@@ -29,8 +29,10 @@ class Limits:
         # IMU roll: at |vartheta| >= 2 beta_max + zeta_max, |beta| = |zeta + vartheta| > beta_max whether
         # or not the joint is inside zeta_max (else that trips): BOOM_LIMIT either way, as unsaturated
         self.th = 2.0 * p["beta_max_rad"] + p["zeta_max_rad"]
-        # gyro: a 1 Hz swing across the whole accepted roll range peaks at 2 pi th; the gyro and the
-        # differentiated roll then differ far beyond plaus_rate_tol_rad_s (PL_RATE) as unsaturated
+        # gyro: 2 pi th, the peak rate of a 1 Hz swing across the whole accepted roll range. A real roll that
+        # fast takes beta past beta_max (BOOM_LIMIT) within 2 beta_max / rate < 0.13 s; a gyro reading beyond
+        # it against a slower roll differs from the differentiated roll far beyond plaus_rate_tol_rad_s
+        # (PL_RATE), saturated or not
         self.rate = 2.0 * math.pi * self.th
         # stroke-derived joint rate: the SAFE trip is |zeta_dot| > zeta_dot_max_rad_s, and every motion
         # monitor's threshold is below it, so a clamp at twice it changes no decision
