@@ -2,9 +2,14 @@
 seed, with the verdict, and NRCDC on the identified calibration against NRCDC on the truth (issue 17).
 
 For each (machine, seed): ``boom-bench identify --sil`` (pump-off zero, excite with the machine's plan and
-the information check, identify from the log, verdict). For seed 1 of each machine: NRCDC's Me on the
-scenario's terrain with the identified calibration and with the true parameters. Prints one table and
-writes ``--json``. Runs in two forked workers (the runs are deterministic and independent).
+the information check, identify from the log, verdict), then NRCDC's Me on the scenario's terrain with the
+identified calibration against NRCDC with the true parameters. Prints one table and writes ``--json``.
+Runs in two forked workers (the runs are deterministic and independent).
+
+Each row is judged by the issue's done-when (``judge``): usable with theta4..6 and I_P within 5 % of the
+truth and 95 % intervals no wider than +-10 % (theta4, theta5), or refused with a reason and advice; and
+NRCDC on the identified calibration within 1.2x of its Me on the truth. Exit 1 if any row fails (CI runs
+it), 2 on bad arguments.
 
     python -m host_tools.bench.ident_sweep --seeds 1-3 --json out/ident_sweep.json
 """
@@ -24,6 +29,27 @@ from sim_target.params import DATA_DIR
 MACHINES = {"lab": ("lab", None), "field": ("field", None),
             "field24": ("field", str(DATA_DIR / "field24.toml")), "compact15": ("field", str(DATA_DIR / "compact15.toml"))}
 LAW = ("theta4", "theta5", "theta6", "i_p_kgm2")
+ERR_MAX_PCT, CI_MAX_PCT, ME_RATIO_MAX = 5.0, 10.0, 1.2  # issue 17's done-when
+
+
+def judge(r: dict) -> list[str]:
+    """What a row misses of the done-when (empty: it passes)."""
+    if "err_pct" not in r:
+        return [f"identify failed (rc {r['rc']})"]
+    bad = []
+    if r["usable"]:
+        bad += [f"{k} {r['err_pct'][k]:+.2f} % (> {ERR_MAX_PCT:g} %)" for k in LAW
+                if abs(r["err_pct"][k]) > ERR_MAX_PCT]
+        bad += [f"{k} interval +-{r['ci_pct'][k]:.2f} % (> {CI_MAX_PCT:g} %)" for k in ("theta4", "theta5")
+                if r["ci_pct"][k] > CI_MAX_PCT]
+    elif not (r["verdict"].get("weak") and r["verdict"].get("advice")):
+        bad.append(f"refused without a reason and advice (rc {r['rc']})")
+    ratio = r.get("me_ratio")
+    if ratio is None:
+        bad.append("no NRCDC score")
+    elif ratio > ME_RATIO_MAX:
+        bad.append(f"NRCDC Me {ratio:.3f}x of the truth's (> {ME_RATIO_MAX:g}x)")
+    return bad
 
 
 def identify_one(args) -> dict:
@@ -109,22 +135,29 @@ def main(argv=None) -> int:
     sys.stdout.flush()
     me_jobs = []
     for r in rows:
-        if r["seed"] == seeds[0] and r["calibration"]:
-            me_jobs += [(r["machine"], r["calibration"]), (r["machine"], "truth")]
-    mes = pool_map(nrcdc_me, me_jobs) if me_jobs else []
-    me = {}
-    for (m, which), v in zip(me_jobs, mes):
-        me.setdefault(m, {})["identified" if which != "truth" else "truth"] = v
-    for m, d in me.items():
-        if "identified" in d and "truth" in d:
-            print(f"NRCDC Me {m}: identified {d['identified']:.4f} deg, truth {d['truth']:.4f} deg "
-                  f"({d['identified'] / d['truth']:.3f}x)")
+        if r["calibration"]:
+            me_jobs.append((r["machine"], r["calibration"]))
+    truths = sorted({m for m, _ in me_jobs})
+    mes = pool_map(nrcdc_me, me_jobs + [(m, "truth") for m in truths]) if me_jobs else []
+    me_true = dict(zip(truths, mes[len(me_jobs):]))
+    me_id = dict(zip([c for _, c in me_jobs], mes[:len(me_jobs)]))
+    failed = 0
+    for r in rows:
+        if r["calibration"] in me_id:
+            r["me_deg"] = {"identified": me_id[r["calibration"]], "truth": me_true[r["machine"]]}
+            r["me_ratio"] = r["me_deg"]["identified"] / r["me_deg"]["truth"]
+        r["misses"] = judge(r)
+        failed += bool(r["misses"])
+        me_txt = (f"NRCDC Me {r['me_deg']['identified']:.4f} deg vs truth {r['me_deg']['truth']:.4f} deg "
+                  f"({r['me_ratio']:.3f}x)" if "me_ratio" in r else "NRCDC not scored")
+        print(f"{r['machine']:10s} {r['seed']:4d}  {me_txt}: " + ("; ".join(r["misses"]) or "passes"))
+    me = {m: {"truth": v} for m, v in me_true.items()}
     if a.json:
         from hal.logdir import write_json_atomic
         os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-        write_json_atomic(a.json, {"rows": rows, "nrcdc_me_deg": me})
-    ok = all(r.get("usable") or r.get("rc") == 5 for r in rows)
-    return 0 if ok else 1
+        write_json_atomic(a.json, {"rows": rows, "nrcdc_me_deg_truth": me, "failed": failed})
+    print(f"ident-sweep: {len(rows) - failed}/{len(rows)} rows meet the done-when")
+    return 0 if failed == 0 else 1
 
 
 if __name__ == "__main__":

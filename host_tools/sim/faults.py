@@ -18,7 +18,10 @@ Per case the run checks, every millisecond:
   ``BUDGET_MS`` of the fault becoming *detectable* (defined per case by ``detect``, from the design's
   per-signal timeouts in ``DESIGN_TIMEOUT_US`` and thresholds, not from the supervisor's own state);
   benign cases (``expect == "ACTIVE"``) must stay ACTIVE;
-- the plant's true tip heights stay above the ground, and above ``tip_min_m`` after the injection;
+- the plant's true tip heights stay above the ground, and above ``tip_min_m`` after the injection until
+  the valve has closed in SAFE; from then the joint is locked and the tips follow the chassis as a rigid
+  boom's do (no safe state can change that; raising the boom is the operator's), so the check becomes
+  that the joint holds (within ``JOINT_HOLD_TOL_RAD`` of where it stopped);
 - SAFE latches: it is left only by an explicit ``core.reset()``; for the ``reset`` subset the reset is
   tried while the fault is present (must be refused) and after it cleared (must be accepted), then the
   boom is re-armed and must run ACTIVE to the end.
@@ -71,6 +74,9 @@ SPOOL_TAU_S, SPOOL_RES_TAU_S, SPOOL_TOL = 0.025, 0.05, 0.35
 # (from 2 s after arming); nor faster than 0.5 rad/s per unit of the expected spool plus 0.2 rad/s
 DIR_TAU_S, DIR_MIN, DIR_TOL_RAD_S, MOTION_WINDOW_US = 0.1, 0.3, 0.05, 15_000
 FAST_RAD_S, FAST_TOL_RAD_S = 0.5, 0.2
+# SAFE: once the spool is back within 5 % of centre the joint is locked (the valve's null leakage lets it creep);
+# from then the tips follow the chassis like the rigid boom's, and the check is that the joint holds
+SPOOL_CLOSED, JOINT_HOLD_TOL_RAD = 0.05, 0.02
 
 
 # ---- injection helpers ----------------------------------------------------------------------------------
@@ -616,7 +622,14 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
                 return False
             tl, tr = plant.tip_left_height_m, plant.tip_right_height_m
             st["min_tip"] = min(st["min_tip"], tl, tr)
-            if k >= k_inj:
+            if mode == Mode.SAFE and "zeta_held" not in st and abs(plant.spool) < SPOOL_CLOSED:
+                st["zeta_held"] = plant.zeta_rad  # the valve has closed: from here the joint is locked
+            if "zeta_held" in st:
+                # a locked boom follows the chassis like the rigid one: what the terrain then does to its tips
+                # is no longer the fault's; the safe state's promise is that the joint stays where it stopped
+                st["joint_drift"] = max(st.get("joint_drift", 0.0), abs(plant.zeta_rad - st["zeta_held"]))
+                st["min_tip_locked"] = min(st.get("min_tip_locked", math.inf), tl, tr)
+            elif k >= k_inj:
                 st["min_tip_after"] = min(st.get("min_tip_after", math.inf), tl, tr)
             if k >= 1000 and (tl <= 0.0 or tr <= 0.0):
                 errors.append(f"boom tip touched the ground at t={now / 1e6:.3f} s ({tl:.3f}, {tr:.3f} m)")
@@ -706,6 +719,9 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
     min_after = st.get("min_tip_after", math.inf)
     if not errors and min_after < FIELD_TIP_MIN_M:
         errors.append(f"a true tip went to {min_after:.3f} m after the injection, below tip_min_m = {FIELD_TIP_MIN_M} m")
+    if not errors and st.get("joint_drift", 0.0) > JOINT_HOLD_TOL_RAD:
+        errors.append(f"in SAFE the joint moved {st['joint_drift']:.4f} rad after the valve closed "
+                      f"(> {JOINT_HOLD_TOL_RAD} rad): the safe state does not hold the boom")
     if case.exception and not errors and not exceptions:
         errors.append("no exception reached the tick's handler")
     reaction = None
@@ -737,7 +753,10 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
         notes.append(f"valve-side timeouts {valve_timeouts}")
     if wd_cuts:
         notes.append(f"watchdog cut the valve power {wd_cuts}x")
-    notes.append(f"min tip {min_tip:.3f} m ({min_after:.3f} m after the injection)")
+    notes.append(f"min tip {min_tip:.3f} m ({min_after:.3f} m after the injection"
+                 + (f", until the valve closed in SAFE; then locked, joint held within "
+                    f"{st['joint_drift'] * 1e3:.1f} mrad, the chassis took a tip to {st['min_tip_locked']:.3f} m"
+                    if "zeta_held" in st else "") + ")")
     if errors and latched:
         errors.append(f"latched {Fault(latched)!r}")
     detail = "; ".join(errors) if errors else case.why + "; " + "; ".join(notes)
