@@ -74,3 +74,18 @@ def test_nrcdc_on_the_identified_calibration_within_1p2_of_true(tmp):
         pool.close()
         pool.join()
     assert me_id <= 1.2 * me_true, (me_id, me_true)
+
+
+def test_the_sweep_judges_each_row_by_the_done_when():
+    """``make ident-sweep`` (CI runs it on seeds 1-3 of every machine) fails a row that misses the target."""
+    law = ident_sweep.LAW
+    good = {"rc": 0, "usable": True, "err_pct": dict.fromkeys(law, 1.0), "ci_pct": dict.fromkeys(law, 4.0),
+            "verdict": {"weak": {}, "advice": []}, "me_ratio": 1.05}
+    assert ident_sweep.judge(good) == []
+    assert "theta5" in ident_sweep.judge({**good, "err_pct": {**good["err_pct"], "theta5": -6.0}})[0]
+    assert "interval" in ident_sweep.judge({**good, "ci_pct": {**good["ci_pct"], "theta4": 12.0}})[0]
+    assert "1.2" in ident_sweep.judge({**good, "me_ratio": 1.3})[0]
+    refused = {**good, "usable": False, "rc": 5, "err_pct": dict.fromkeys(law, 9.0)}
+    assert ident_sweep.judge({**refused, "verdict": {"weak": {"theta4": "+-12 %"}, "advice": ["longer"]}}) == []
+    assert "reason" in ident_sweep.judge(refused)[0]
+    assert ident_sweep.judge({"rc": 1}) != []
