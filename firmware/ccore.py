@@ -440,6 +440,7 @@ class CCore:
         tm.saturated = t.saturated
         tm.ground_angle_rad = t.ground_angle_rad
         tm.tick_count = t.tick_count
+        tm.op_refused = t.op_refused
         self._last_now = now_us
         return cmd
 

@@ -21,8 +21,9 @@ from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m
 from firmware.observers import Observers
 from firmware.params import F32_ZETA_DOT, check, choice, defaults
 from firmware.paramspec import ParamError
-from firmware.records import H_S, Inputs, Mode, Telemetry, ValveCommand
-from firmware.reference import REF_TERRAIN, Reference
+from firmware.records import (H_S, OP_ARM, OP_DISARM, OP_HEIGHT_KEEP, OP_HEIGHT_TERRAIN, OP_RESET, Inputs, Mode,
+                              Telemetry, ValveCommand)
+from firmware.reference import REF_HOLD, REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
 
 VALVE_LIN_V = 0.01  # deadband compensation is linear inside |u| < this (no chatter around 0)
@@ -35,7 +36,7 @@ class Core:
     __slots__ = ("p", "law_name", "law", "fallback", "est", "ref", "obs", "sup", "inputs", "command",
                  "telemetry", "u_prev", "du_max", "u_max", "float32", "param_error", "gain_min_eig",
                  "th4", "th5", "th6", "adapt", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null",
-                 "v_db2", "v_comp", "obs_held")
+                 "v_db2", "v_comp", "obs_held", "op_count", "op_prev", "op_refused")
 
     def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
         if law not in LAW_NAMES + BENCH_LAWS:
@@ -50,6 +51,9 @@ class Core:
         self.prev_mode = Mode.INIT
         self.last_now_us = 0
         self.obs_held = False
+        self.op_count = 0  # op_request.count of the last OPERATOR_CMD acted on
+        self.op_prev = -1  # its request code; -1: not synchronised (no frame yet, or the terminal was lost)
+        self.op_refused = False
         p = defaults()
         self.p = p
         self.est = Estimator(p)
@@ -148,6 +152,30 @@ class Core:
                                m3_model(e, self.th4, self.th5, self.th6, 0.0, self.m3_zeta))
         return ok
 
+    def operator(self, count: int, request: float, height_mode: float) -> None:
+        """A new OPERATOR_CMD frame from the cab terminal (in the tick, after the monitors ran, so arm and
+        reset see this tick's faults). DISARM acts on every frame; ARM and RESET only on an edge: a request
+        that differs from the previous good frame's, never on the first frame after start or after a
+        loss (a terminal that boots, or comes back, with a key held does not arm). A height mode other
+        than KEEP selects terrain following or the fixed (level) reference."""
+        self.op_count = count
+        req = int(request)
+        hm = int(height_mode)
+        if hm != OP_HEIGHT_KEEP:
+            kind = REF_TERRAIN if hm == OP_HEIGHT_TERRAIN else REF_HOLD
+            if self.ref.kind != kind:
+                self.ref.select(kind)
+                self.sup.terrain = kind == REF_TERRAIN
+        prev = self.op_prev
+        self.op_prev = req
+        if req == OP_DISARM:
+            self.sup.disarm()
+        elif prev >= 0 and req != prev:
+            if req == OP_ARM:
+                self.op_refused = not self.arm()
+            elif req == OP_RESET:
+                self.op_refused = not self.reset()
+
     def arm_reason(self) -> str:
         return self.sup.arm_reason
 
@@ -201,6 +229,11 @@ class Core:
         sup.check_inputs(inp, now_us)
         est.update(inp)
         sup.check_estimates(est, now_us)
+        opr = inp.op_request
+        if opr.count != self.op_count:
+            self.operator(opr.count, opr.value, inp.op_height_mode.value)
+        elif sup.op_lost:
+            self.op_prev = -1  # the next frame after the loss only synchronises
         mode = sup.mode
         ref = self.ref
         ref.update(now_us, est.beta, est.ground_slope, not (sup.tipl_bad or sup.tipr_bad))
@@ -294,6 +327,7 @@ class Core:
         tm.saturated = sat
         tm.ground_angle_rad = est.ground_angle
         tm.tick_count = self.tick_count
+        tm.op_refused = self.op_refused
         self.last_now_us = now_us
         if self.float32:
             self._round32()

@@ -120,6 +120,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("timeout_imu_us", "us", 25_000.0, 1e3, 1e6, "IMU freshness"),
     _P("timeout_tip_us", "us", 150_000.0, 1e3, 1e7, "ultrasonic tip freshness"),
     _P("timeout_valve_us", "us", 30_000.0, 1e3, 1e6, "valve status freshness"),
+    _P("timeout_operator_us", "us", 300_000.0, 1e4, 1e7, "cab terminal OPERATOR_CMD freshness (3 x its 100 ms "
+       "cycle); once a terminal was seen, silence beyond it takes ACTIVE/DEGRADED to STANDBY"),
     _P("zeta_max_rad", "rad", 0.20, 0.01, 1.0, "|zeta| limit (stroke range is about +-0.17 rad)"),
     _P("beta_max_rad", "rad", 0.35, 0.01, 1.5, "|beta| limit"),
     _P("tip_min_m", "m", 0.0, 0.0, 5.0, "tip too close to the ground below this (0 disables: the lab floor sits 0.52 m below)"),

@@ -95,6 +95,8 @@ class Inputs:
         "imu_roll_rad",  # pendulum absolute roll vartheta from the IMU (EKF_EULER), rad
         "imu_rate_rad_s",  # pendulum roll rate from the IMU gyro (IMU_SHORT), rad/s
         "valve_spool",  # valve spool actual, fraction of full opening, -1..1
+        "op_request",  # cab terminal OPERATOR_CMD request code (OP_NONE/ARM/DISARM/RESET); count = frames
+        "op_height_mode",  # the same frame's height mode (OP_HEIGHT_KEEP/TERRAIN/FIXED)
         "link",
     )
 
@@ -107,7 +109,14 @@ class Inputs:
         self.imu_roll_rad = Sample(0.0)
         self.imu_rate_rad_s = Sample(0.0)
         self.valve_spool = Sample(0.0)
+        self.op_request = Sample(0.0)
+        self.op_height_mode = Sample(0.0)
         self.link = LinkHealth()
+
+
+# OPERATOR_CMD codes (the DBC's VAL_ tables; the HAL range-checks them, so the core sees only these)
+OP_NONE, OP_ARM, OP_DISARM, OP_RESET = 0, 1, 2, 3
+OP_HEIGHT_KEEP, OP_HEIGHT_TERRAIN, OP_HEIGHT_FIXED = 0, 1, 2
 
 
 class Mode(IntEnum):
@@ -148,6 +157,7 @@ class Fault(IntFlag):
     MOTION = 1 << 23  # the joint moves against a sustained command, or faster than the opening allows
     SPOOL = 1 << 24  # the valve's reported spool does not follow the command (stuck, hard over, frozen)
     TRACKING = 1 << 25  # boom angle error beyond the tracking bound for its window
+    OPERATOR = 1 << 26  # the cab terminal was seen and is now silent (timeout) or its last frame was refused
 
 
 class ValveCommand:
@@ -182,6 +192,7 @@ class Telemetry:
         "saturated",
         "ground_angle_rad",  # boom-to-ground angle from the tips
         "tick_count",
+        "op_refused",  # the last operator arm/reset request was refused (CTRL_STATUS OpRefused)
     )
 
     def __init__(self) -> None:
@@ -200,3 +211,4 @@ class Telemetry:
         self.saturated = False
         self.ground_angle_rad = 0.0
         self.tick_count = 0
+        self.op_refused = False

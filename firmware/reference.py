@@ -99,6 +99,20 @@ class Reference:
         self.dur = max(duration_s, 1e-3)
         self.primed = False
 
+    def select(self, kind: int) -> None:
+        """Switch to REF_TERRAIN or REF_HOLD (offset 0: boom level) in the tick, bumpless: the prefilter
+        goes on from where the reference is (from the sine's own value and derivatives if it was not in
+        use) and terrain following starts its low-pass there, moving to the ground slope at its rate."""
+        pf = self.pf
+        if self.kind == REF_SINE:
+            pf.x = self.r0
+            pf.v = self.r1
+            pf.a = self.r2
+        self.kind = kind
+        self.offset = 0.0
+        self.amp = 0.0
+        self.slope_lpf = pf.x
+
     def reset_to(self, beta: float, ground_slope: float) -> None:
         """Start the prefilter and terrain low-pass from the current state (no jump at arming)."""
         self.pf.reset(beta)

@@ -41,9 +41,9 @@ from firmware.records import Inputs
 
 MAGIC = b"OBSEAM\r\n"
 SCHEMA = "openboom.seamlog"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the cab terminal's op_request / op_height_mode samples (OPERATOR_CMD)
 SAMPLES = ("stroke_m", "p_a_pa", "p_b_pa", "tip_left_m", "tip_right_m", "imu_roll_rad", "imu_rate_rad_s",
-           "valve_spool")
+           "valve_spool", "op_request", "op_height_mode")
 LINK_FIELDS = ("bus_off", "error_frames", "send_failures", "e2e_errors", "wrong_dlc", "unknown_ids",
                "serial_crc_errors", "serial_bytes_dropped", "valve_fault", "valve_enabled")
 _BOOL_LINK = ("bus_off", "valve_fault", "valve_enabled")
@@ -100,7 +100,7 @@ class SeamWriter:
     def on_tick(self, now_us: int) -> None:
         if self._off + TICK.size > len(self._buf):
             self.flush()
-        s0, s1, s2, s3, s4, s5, s6, s7 = self._samples
+        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9 = self._samples
         lk = self._link
         core = self.core
         cmd = core.command
@@ -111,6 +111,7 @@ class SeamWriter:
             s2.value, s2.t_us, s2.status, s2.count, s3.value, s3.t_us, s3.status, s3.count,
             s4.value, s4.t_us, s4.status, s4.count, s5.value, s5.t_us, s5.status, s5.count,
             s6.value, s6.t_us, s6.status, s6.count, s7.value, s7.t_us, s7.status, s7.count,
+            s8.value, s8.t_us, s8.status, s8.count, s9.value, s9.t_us, s9.status, s9.count,
             lk.bus_off, lk.error_frames, self._send_failures_seen, lk.e2e_errors, lk.wrong_dlc, lk.unknown_ids,
             lk.serial_crc_errors, lk.serial_bytes_dropped, lk.valve_fault, lk.valve_enabled,
             cmd.u_v, cmd.enable, tm.mode, tm.faults, tm.beta_rad, tm.x1d_rad)

@@ -51,6 +51,7 @@ F_EXC = int(Fault.TICK_EXCEPTION)
 F_MOTION = int(Fault.MOTION)
 F_SPOOL = int(Fault.SPOOL)
 F_TRACK = int(Fault.TRACKING)
+F_OPERATOR = int(Fault.OPERATOR)
 STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
 #                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
 EXC_HOLD_TICKS = 100  # TICK_EXCEPTION stays red this many clean ticks after the last exception (no reset
@@ -157,7 +158,7 @@ class Supervisor:
         "dir_tol", "fast_k", "fast_tol", "mon_window", "track_max", "track_window", "spool_since",
         "dir_since", "fast_since", "track_since", "peak_spool_err", "peak_dir_us", "peak_track_err", "u_max",
         "spool_res", "spool_res_a", "dir_open", "dir_a", "dir_settle", "active_us", "track_on",
-        "press_lost", "press_ok_since", "press_settle",
+        "press_lost", "press_ok_since", "press_settle", "to_op", "fr_op", "op_lost",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -186,6 +187,7 @@ class Supervisor:
         self.x1d_prev = 0.0  # the reference of the last tick, rad
         self.spool_meas = 0.0
         self.spool_fresh = False
+        self.op_lost = False  # a cab terminal was seen and its OPERATOR_CMD is now older than to_op
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
@@ -194,6 +196,7 @@ class Supervisor:
         self.to_imu = int(p["timeout_imu_us"])
         self.to_tip = int(p["timeout_tip_us"])
         self.to_valve = int(p["timeout_valve_us"])
+        self.to_op = int(p["timeout_operator_us"])
         self.zeta_max = p["zeta_max_rad"]
         self.beta_max = p["beta_max_rad"]
         self.tip_min = p["tip_min_m"]
@@ -224,6 +227,7 @@ class Supervisor:
         self.fr_pb = Freshness()
         self.fr_tipl = Freshness()
         self.fr_tipr = Freshness()
+        self.fr_op = Freshness()
         self.rm_send = RateMonitor(0.05, p["send_fail_max"])
         self.rm_err = RateMonitor(0.1, p["error_frames_max"])
         self.rm_crc = RateMonitor(0.1, p["serial_crc_max"])
@@ -296,6 +300,16 @@ class Supervisor:
         b = self.fr_tipr.bits(inp.tip_right_m, now_us, self.to_tip, F_TIPR)
         tr = b != 0
         f |= b
+        # cab terminal (OPERATOR_CMD): watched once one was seen (a bench or SIL core armed in-process has
+        # none); silent beyond to_op or its last frame refused -> OPERATOR: arm and reset are refused,
+        # and a silent terminal takes ACTIVE/DEGRADED to STANDBY (_decide): no motion without a working
+        # operator stop. Neither critical nor degrading: the machine itself is healthy.
+        op = inp.op_request
+        self.op_lost = False
+        if op.status != _ST_NO:
+            if self.fr_op.bits(op, now_us, self.to_op, F_OPERATOR):
+                f |= F_OPERATOR
+                self.op_lost = self.fr_op.stale
         # stuck (identical fresh values while the valve is commanded)
         cmd = abs(self.u_prev) > self.stuck_u
         w = self.stuck_window
@@ -543,6 +557,8 @@ class Supervisor:
             self.mode = M_SAFE
             self.latched = self.faults
             self.trip_us = now_us
+        elif self.op_lost:
+            self.mode = M_STANDBY  # the cab terminal is silent: the operator could not stop the boom
         elif self.degr:
             self.mode = M_DEGRADED
         else:

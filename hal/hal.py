@@ -18,6 +18,7 @@ from hal import protocol as P
 from hal.candriver import DriverStats
 from hal.e2e import E2ESender
 from hal.ionode import IoNodeDriver
+from hal.operator import OperatorDriver
 from hal.sbg import SbgDriver
 from hal.ultrasonic import UltrasonicDriver
 from hal.valve import ValveDriver
@@ -26,8 +27,12 @@ _MAX_FRAMES_PER_POLL = 512  # bounds the tick's work under a babbling-node flood
 _STATE_CHECK_US = 100_000
 
 # DTC failure mode identifiers (J1939 FMI) by firmware.records.Fault bit index
-_FMI_BY_BIT = {0: 9, 1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 2, 7: 19, 8: 12, 12: 19, 13: 19, 17: 12, 18: 19, 19: 19}
+_FMI_BY_BIT = {0: 9, 1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 2, 7: 19, 8: 12, 12: 19, 13: 19, 17: 12, 18: 19, 19: 19,
+               26: 9}
 DTC_BASE = 0x100
+_CS = P.CTRL_STATUS
+_S_MODE, _S_SAT, _S_BUSOFF = _CS.index("Mode"), _CS.index("Saturated"), _CS.index("BusOff")
+_S_OPREF, _S_FAULTS, _S_TICK = _CS.index("OpRefused"), _CS.index("Faults"), _CS.index("TickCount")
 
 
 class Hal:
@@ -38,8 +43,9 @@ class Hal:
         self.valve = ValveDriver(inputs)
         self.ionode = IoNodeDriver(inputs)
         self.ultrasonic = UltrasonicDriver(inputs)
+        self.operator = OperatorDriver(inputs)  # the cab terminal's OPERATOR_CMD
         self.sbg = SbgDriver(serial_port, inputs) if serial_port is not None else None
-        self.drivers = (self.valve, self.ionode, self.ultrasonic)
+        self.drivers = (self.valve, self.ionode, self.ultrasonic, self.operator)
         self.stats = DriverStats()  # bus-level: frames, unknown_ids, bus_errors, bus_off, send_failures
         self.foreign = 0  # frames with one of our own TX IDs sent by another node (masquerade)
         self._dispatch: dict[int, Any] = {}
@@ -166,11 +172,12 @@ class Hal:
         if nxt >= 0:
             self._next_status_us = nxt
             v = self._status_vals
-            v[3] = int(telemetry.mode)
-            v[4] = 1 if telemetry.saturated else 0
-            v[5] = 1 if self.link.bus_off else 0
-            v[6] = int(telemetry.faults) & 0xFFFFFFFF
-            v[7] = telemetry.tick_count & 0xFF
+            v[_S_MODE] = int(telemetry.mode)
+            v[_S_SAT] = 1 if telemetry.saturated else 0
+            v[_S_BUSOFF] = 1 if self.link.bus_off else 0
+            v[_S_OPREF] = 1 if telemetry.op_refused else 0
+            v[_S_FAULTS] = int(telemetry.faults) & 0xFFFFFFFF
+            v[_S_TICK] = telemetry.tick_count & 0xFF
             data = self._status_msg.data
             P.CTRL_STATUS.encode_into(data, v)
             self._status_sender.protect(data)
@@ -199,6 +206,7 @@ class Hal:
         out["valve"] = self.valve.stats.as_dict()
         out["ionode"] = self.ionode.stats.as_dict()
         out["ultrasonic"] = self.ultrasonic.stats.as_dict()
+        out["operator"] = self.operator.stats.as_dict()
         if self.sbg is not None:
             p = self.sbg.parser
             out["sbg"] = {**self.sbg.stats.as_dict(), "crc_errors": p.crc_errors, "etx_errors": p.etx_errors,

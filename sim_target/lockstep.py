@@ -39,6 +39,7 @@ from hal.hal import Hal
 from sim_target.excitation import make_excitation
 from sim_target.faults import FaultKnob
 from sim_target.ionode import IoNodeEmulator
+from sim_target.operator import OperatorEmulator, OperatorOps
 from sim_target.metrics import roll_metrics_deg, saturation_indices
 from sim_target.params import load_plant, nominal_calibration
 from sim_target.plant import Plant
@@ -136,7 +137,7 @@ class PlantSide:
     def __init__(self, bus, imu_fd: int, scenario: Scenario, seed: int, controller: str = "nrcdc",
                  plant_file: str | None = None, faults: dict[str, FaultKnob] | None = None,
                  still: bool = False, pump_off: bool = False, excitation: str | None = None,
-                 sensor_options: dict | None = None) -> None:
+                 sensor_options: dict | None = None, cab: bool = True) -> None:
         self.ps = load_plant(plant_file or scenario.plant)
         p = self.ps.truth
         self.excitation = make_excitation("none" if still else (excitation or scenario.plant), seed=seed,
@@ -149,7 +150,9 @@ class PlantSide:
         self.ionode = IoNodeEmulator(bus, self.sensors)
         self.ultrasonic = UltrasonicEmulator(bus, self.sensors)
         self.sbg = SbgEmulator(imu_fd, self.sensors)
-        self.emulators = (self.valve, self.ionode, self.ultrasonic, self.sbg)
+        # the cab terminal (OPERATOR_CMD); off when the controller process brings its own (boomctl --arm)
+        self.operator = OperatorEmulator(bus) if cab else None
+        self.emulators = (self.valve, self.ionode, self.ultrasonic, self.sbg) + ((self.operator,) if cab else ())
         self.now_us = 0
         self.watchdog = SilWatchdog(self.valve, lambda: self.now_us)
         self.blocked = controller in REFERENCES
@@ -163,7 +166,8 @@ class PlantSide:
         elif hasattr(self, name) and hasattr(getattr(self, name), "knob"):
             getattr(self, name).knob = knob
         else:
-            raise ValueError(f"no sensor or device named {name!r}; known: {', '.join(list(models) + ['valve', 'ionode', 'ultrasonic', 'sbg'])}")
+            raise ValueError(f"no sensor or device named {name!r}; known: "
+                             f"{', '.join(list(models) + ['valve', 'ionode', 'ultrasonic', 'sbg', 'operator'])}")
 
     def step(self, now_us: int) -> None:
         v = self.valve
@@ -260,7 +264,7 @@ class Rig:
             self.core.set_reference(sc.reference, **sc.reference_args)
             self.hal = Hal(self.bus_ctrl, self.serial, self.core.inputs)
             self.app = App(self.hal, self.core, watchdog=self.side.watchdog)
-            self.ops = self.core  # operator calls (arm); the seam writer when recording
+            self.ops = self.core  # in-process operator calls; the seam writer when recording
             self.logdir = None
             if cfg.log_dir is not None:
                 from hal.logdir import LogDir
@@ -270,6 +274,11 @@ class Rig:
                 self._closers.insert(0, self.logdir.close)
                 self.ops = self.logdir.attach(self.app, self.hal, self.core, law=law, params=params,
                                               reference={"kind": sc.reference, "args": dict(sc.reference_args)})
+            if cfg.controller not in BENCH:
+                # the control laws are armed, reset and disarmed the machine's way: cab terminal key presses
+                # (OPERATOR_CMD on the bus, the real driver, the core's tick); the bench law's session arms
+                # in-process (its tool is the operator at the bench)
+                self.ops = OperatorOps(self.side.operator, self.ops)
         except BaseException:
             self.close()
             raise
@@ -280,6 +289,7 @@ class Rig:
         self.serial_stalls = 0
         self.armed = False
         self.arm_refusals = 0
+        self._arm_pressed = False
         self.wants_arm = cfg.controller in LAWS + VARIANTS
 
     @property
@@ -310,9 +320,18 @@ class Rig:
         self.side.step(now)
         self._serial_barrier()
         self.app.step(now)
-        if self.wants_arm and not self.armed and now >= self.cfg.arm_at_s * 1e6 and self.k % 50 == 0:
-            self.armed = self.ops.arm()
-            self.arm_refusals += not self.armed
+        if self.wants_arm and not self.armed:
+            self._arm(now)
+
+    def _arm(self, now_us: int) -> None:
+        """Arm from ``arm_at_s`` on: an arm key press every 50 ms until the core runs (a press that left it
+        not ACTIVE 50 ms later counts as a refusal)."""
+        if self.core.mode == Mode.ACTIVE or self.core.mode == Mode.DEGRADED:
+            self.armed = True
+        elif now_us >= self.cfg.arm_at_s * 1e6 and (now_us // 1000) % 50 == 0:
+            self.arm_refusals += self._arm_pressed
+            self._arm_pressed = True
+            self.ops.arm()
 
     def run_realtime(self, duration_s: float, after_tick: Callable[[int], None] | None = None,
                      clock: SimClock | None = None):
@@ -327,10 +346,8 @@ class Rig:
         def on_tick(now_us: int) -> None:
             if hook is not None:
                 hook(now_us)
-            if (self.wants_arm and not self.armed and now_us >= self.cfg.arm_at_s * 1e6
-                    and (now_us // 1000) % 50 == 0):
-                self.armed = self.ops.arm()
-                self.arm_refusals += not self.armed
+            if self.wants_arm and not self.armed:
+                self._arm(now_us)
             if after_tick is not None:
                 after_tick(now_us)
 

@@ -118,6 +118,9 @@ void ob_core_init(ob_core_t *c, int16_t law)
     c->tick_count = 0;
     c->last_now_us = 0;
     c->obs_held = false;
+    c->op_count = 0;
+    c->op_prev = -1;
+    c->op_refused = false;
     ob_params_defaults(&p);
     c->p = p;
     ob_estimator_init(&c->est, &p);
@@ -281,6 +284,32 @@ bool ob_core_watchdog_ok(const ob_core_t *c)
     return (m == OB_MODE_STANDBY || is_active(m)) && !c->sup.crit;
 }
 
+/* core.py Core.operator: a new OPERATOR_CMD frame; DISARM on every frame, ARM/RESET on an edge only */
+void ob_core_operator(ob_core_t *c, uint32_t count, float request, float height_mode)
+{
+    int16_t req = (int16_t)request;
+    int16_t hm = (int16_t)height_mode;
+    int16_t prev = c->op_prev;
+    c->op_count = count;
+    if (hm != OB_OP_HEIGHT_KEEP) {
+        int16_t kind = hm == OB_OP_HEIGHT_TERRAIN ? OB_REF_TERRAIN : OB_REF_HOLD;
+        if (c->ref.kind != kind) {
+            ob_reference_select(&c->ref, kind);
+            c->sup.terrain = kind == OB_REF_TERRAIN;
+        }
+    }
+    c->op_prev = req;
+    if (req == OB_OP_DISARM) {
+        ob_supervisor_disarm(&c->sup);
+    } else if (prev >= 0 && req != prev) {
+        if (req == OB_OP_ARM) {
+            c->op_refused = !ob_core_arm(c);
+        } else if (req == OB_OP_RESET) {
+            c->op_refused = !ob_core_reset(c);
+        }
+    }
+}
+
 void ob_core_tick(ob_core_t *c, uint32_t now_us)
 {
     ob_supervisor_t *sup = &c->sup;
@@ -298,6 +327,11 @@ void ob_core_tick(ob_core_t *c, uint32_t now_us)
     ob_supervisor_check_inputs(sup, &c->inputs, now_us);
     ob_estimator_update(est, &c->inputs);
     ob_supervisor_check_estimates(sup, est, now_us);
+    if (c->inputs.op_request.count != c->op_count) {
+        ob_core_operator(c, c->inputs.op_request.count, c->inputs.op_request.value, c->inputs.op_height_mode.value);
+    } else if (sup->op_lost) {
+        c->op_prev = -1; /* the next frame after the loss only synchronises */
+    }
     mode = sup->mode;
     ob_reference_update(&c->ref, now_us, est->beta, est->ground_slope, !(sup->tipl_bad || sup->tipr_bad));
     if (sup->press_lost) {
@@ -394,5 +428,6 @@ void ob_core_tick(ob_core_t *c, uint32_t now_us)
     tm->saturated = sat;
     tm->ground_angle_rad = est->ground_angle;
     tm->tick_count = c->tick_count;
+    tm->op_refused = c->op_refused;
     c->last_now_us = now_us;
 }

@@ -189,6 +189,10 @@ typedef struct {
     /* pressures back: DEGRADED for press_settle while the re-primed observers converge */
     bool press_lost, press_ok_on;
     uint32_t press_ok_since, press_settle;
+    /* cab terminal (OPERATOR_CMD): watched once seen; op_lost: silent beyond to_op */
+    uint32_t to_op;
+    ob_fresh_t fr_op;
+    bool op_lost;
 } ob_supervisor_t;
 
 /* ---- core.py ---------------------------------------------------------------------------------- */
@@ -211,6 +215,9 @@ typedef struct {
     uint32_t tick_count;
     uint32_t last_now_us;
     bool obs_held; /* the observers are held while the pressures are lost */
+    uint32_t op_count; /* op_request.count of the last OPERATOR_CMD acted on */
+    int16_t op_prev;   /* its request code; -1: not synchronised */
+    bool op_refused;   /* the last arm/reset request was refused */
 } ob_core_t;
 
 /* parameters */
@@ -244,6 +251,7 @@ void ob_reference_configure(ob_reference_t *r, const ob_params_t *p);
 int16_t ob_reference_set(ob_reference_t *r, int16_t kind, float amplitude_rad, float freq_rad_s, float phase_rad,
                          uint32_t t0_us, float offset_rad, float f0_hz, float f1_hz, float duration_s);
 void ob_reference_reset_to(ob_reference_t *r, float beta, float ground_slope);
+void ob_reference_select(ob_reference_t *r, int16_t kind); /* OB_REF_TERRAIN or OB_REF_HOLD, bumpless */
 void ob_reference_update(ob_reference_t *r, uint32_t now_us, float beta, float ground_slope, bool tips_ok);
 
 /* observers.py */
@@ -305,6 +313,7 @@ void ob_core_disarm(ob_core_t *c);
 void ob_core_note_overrun(ob_core_t *c, uint32_t missed_cycles);
 void ob_core_note_exception(ob_core_t *c, uint32_t now_us);
 bool ob_core_watchdog_ok(const ob_core_t *c);
+void ob_core_operator(ob_core_t *c, uint32_t count, float request, float height_mode);
 void ob_core_tick(ob_core_t *c, uint32_t now_us);
 
 #endif

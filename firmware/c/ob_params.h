@@ -87,6 +87,7 @@ typedef struct {
     float timeout_imu_us; /* us, 1000.0 .. 1000000.0: IMU freshness */
     float timeout_tip_us; /* us, 1000.0 .. 10000000.0: ultrasonic tip freshness */
     float timeout_valve_us; /* us, 1000.0 .. 1000000.0: valve status freshness */
+    float timeout_operator_us; /* us, 10000.0 .. 10000000.0: cab terminal OPERATOR_CMD freshness (3 x its 100 ms cycle); once a ter */
     float zeta_max_rad; /* rad, 0.01 .. 1.0: |zeta| limit (stroke range is about +-0.17 rad) */
     float beta_max_rad; /* rad, 0.01 .. 1.5: |beta| limit */
     float tip_min_m; /* m, 0.0 .. 5.0: tip too close to the ground below this (0 disables: the lab floor sits */
@@ -116,7 +117,7 @@ typedef struct {
     float press_settle_us; /* us, 0.0 .. 10000000.0: after the pressures return, stay DEGRADED (pressure-free law) this lon */
 } ob_params_t;
 
-#define OB_N_PARAMS 90
+#define OB_N_PARAMS 91
 
 typedef struct {
     const char *name;
@@ -192,6 +193,7 @@ typedef struct {
     {"timeout_imu_us", "us", 25000.0f, 1000.0f, 1000000.0f, false}, \
     {"timeout_tip_us", "us", 150000.0f, 1000.0f, 10000000.0f, false}, \
     {"timeout_valve_us", "us", 30000.0f, 1000.0f, 1000000.0f, false}, \
+    {"timeout_operator_us", "us", 300000.0f, 10000.0f, 10000000.0f, false}, \
     {"zeta_max_rad", "rad", 0.2f, 0.01f, 1.0f, false}, \
     {"beta_max_rad", "rad", 0.35f, 0.01f, 1.5f, false}, \
     {"tip_min_m", "m", 0.0f, 0.0f, 5.0f, false}, \

@@ -21,6 +21,15 @@
 #define OB_MODE_DEGRADED 3u
 #define OB_MODE_SAFE 4u
 
+/* OPERATOR_CMD codes (records.OP_*) */
+#define OB_OP_NONE 0
+#define OB_OP_ARM 1
+#define OB_OP_DISARM 2
+#define OB_OP_RESET 3
+#define OB_OP_HEIGHT_KEEP 0
+#define OB_OP_HEIGHT_TERRAIN 1
+#define OB_OP_HEIGHT_FIXED 2
+
 /* Fault flags (bit positions stable: on the wire and in logs) */
 #define OB_F_STROKE_STALE 0x00000001UL
 #define OB_F_PRESSURE_STALE 0x00000002UL
@@ -48,6 +57,7 @@
 #define OB_F_MOTION 0x00800000UL
 #define OB_F_SPOOL 0x01000000UL
 #define OB_F_TRACKING 0x02000000UL
+#define OB_F_OPERATOR 0x04000000UL
 
 typedef struct {
     float value;
@@ -78,6 +88,8 @@ typedef struct {
     ob_sample_t imu_roll_rad;
     ob_sample_t imu_rate_rad_s;
     ob_sample_t valve_spool;
+    ob_sample_t op_request;
+    ob_sample_t op_height_mode;
     ob_link_t link;
 } ob_inputs_t;
 
@@ -103,6 +115,7 @@ typedef struct {
     bool saturated;
     float ground_angle_rad;
     uint32_t tick_count;
+    bool op_refused;
 } ob_telemetry_t;
 
 #endif

@@ -78,6 +78,20 @@ void ob_reference_reset_to(ob_reference_t *r, float beta, float ground_slope)
     r->primed = true;
 }
 
+/* reference.py Reference.select: in the tick; the prefilter goes on from where the reference is */
+void ob_reference_select(ob_reference_t *r, int16_t kind)
+{
+    if (r->kind == OB_REF_SINE) {
+        r->pf.x = r->r0;
+        r->pf.v = r->r1;
+        r->pf.a = r->r2;
+    }
+    r->kind = kind;
+    r->offset = 0.0f;
+    r->amp = 0.0f;
+    r->slope_lpf = r->pf.x;
+}
+
 void ob_reference_update(ob_reference_t *r, uint32_t now_us, float beta, float ground_slope, bool tips_ok)
 {
     int16_t k = r->kind;

@@ -124,6 +124,7 @@ void ob_supervisor_init(ob_supervisor_t *s, const ob_params_t *p)
     s->x1d_prev = 0.0f;
     s->spool_meas = 0.0f;
     s->spool_fresh = false;
+    s->op_lost = false;
     ob_supervisor_configure(s, p);
 }
 
@@ -134,6 +135,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->to_imu = (uint32_t)p->timeout_imu_us;
     s->to_tip = (uint32_t)p->timeout_tip_us;
     s->to_valve = (uint32_t)p->timeout_valve_us;
+    s->to_op = (uint32_t)p->timeout_operator_us;
     s->zeta_max = p->zeta_max_rad;
     s->beta_max = p->beta_max_rad;
     s->tip_min = p->tip_min_m;
@@ -167,6 +169,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     fresh_init(&s->fr_pb);
     fresh_init(&s->fr_tipl);
     fresh_init(&s->fr_tipr);
+    fresh_init(&s->fr_op);
     ratemon_init(&s->rm_send, 0.05f, p->send_fail_max);
     ratemon_init(&s->rm_err, 0.1f, p->error_frames_max);
     ratemon_init(&s->rm_crc, 0.1f, p->serial_crc_max);
@@ -256,6 +259,14 @@ void ob_supervisor_check_inputs(ob_supervisor_t *s, const ob_inputs_t *inp, uint
     b = sample_bits(&s->fr_tipr, &inp->tip_right_m, now_us, s->to_tip, OB_F_TIP_RIGHT_STALE);
     tr = b != 0;
     f |= b;
+    /* cab terminal: watched once seen; silent or refused -> OPERATOR (arm/reset refused), silent -> STANDBY */
+    s->op_lost = false;
+    if (inp->op_request.status != OB_ST_NO_DATA) {
+        if (sample_bits(&s->fr_op, &inp->op_request, now_us, s->to_op, OB_F_OPERATOR) != 0) {
+            f |= OB_F_OPERATOR;
+            s->op_lost = s->fr_op.stale;
+        }
+    }
     cmd = ob_fabsf(s->u_prev) > s->stuck_u;
     w = s->stuck_window;
     imu_frozen = stuck_update(&s->st_rate, &inp->imu_rate_rad_s, now_us, true) > w;
@@ -361,6 +372,8 @@ static void supervisor_decide(ob_supervisor_t *s, uint32_t now_us)
         s->mode = OB_MODE_SAFE;
         s->latched = s->faults;
         s->trip_us = now_us;
+    } else if (s->op_lost) {
+        s->mode = OB_MODE_STANDBY; /* the cab terminal is silent: the operator could not stop the boom */
     } else if (s->degr) {
         s->mode = OB_MODE_DEGRADED;
     } else {

@@ -1,0 +1,92 @@
+"""Cab terminal link: OPERATOR_CMD (E2E protected) in both directions of the seam.
+
+``OperatorDriver`` (the controller's receive side, one of the Hal's drivers): a good frame writes
+``inputs.op_request`` and ``inputs.op_height_mode`` (same time stamp, their ``count`` advances together);
+a frame failing E2E (CRC, DataID nibble: a masqueraded frame, wrong sequence) or the DLC is not used and
+counted like every other E2E error (``link.e2e_errors``, the supervisor's rate monitor); a REPEATED
+counter (a frozen terminal) carries no new data, so the operator timeout shows it; a code outside the
+DBC's value table is refused (OUT_OF_RANGE). The core acts on the samples in its tick (firmware/core.py).
+
+``CabTerminal`` (the terminal's send side: ``boomctl run --arm``, ``boom-bench operator``, and the SIL
+emulator ``sim_target.operator`` build on it): ``step(now_us)`` sends the cyclic frame every 100 ms
+(the DBC's cycle); ``press(request)`` sends one frame carrying the request at once (after one NONE frame
+when the last one sent was not NONE, so that it is an edge), and the next cyclic frames go back to NONE.
+"""
+
+from __future__ import annotations
+
+import can
+
+from firmware.records import OP_HEIGHT_FIXED, OP_NONE, OP_RESET, Inputs, SampleStatus
+from hal import protocol as P
+from hal.candriver import CanDriver
+from hal.e2e import E2ESender
+
+_C = P.OPERATOR_CMD
+_I_REQ = _C.index("Request")
+_I_HM = _C.index("HeightMode")
+REQUESTS = {"none": 0, "arm": 1, "disarm": 2, "reset": 3}
+HEIGHT_MODES = {"keep": 0, "terrain": 1, "fixed": 2}
+
+
+class OperatorDriver(CanDriver):
+    def __init__(self, inputs: Inputs) -> None:
+        super().__init__(inputs)
+        self._req = inputs.op_request
+        self._hm = inputs.op_height_mode
+        self.cmd = self._add_rx(_C, self._on_cmd, (inputs.op_request, inputs.op_height_mode))
+
+    def _on_cmd(self, v, now_us: int) -> bool:
+        req, hm = v[_I_REQ], v[_I_HM]
+        if not (0 <= req <= OP_RESET and 0 <= hm <= OP_HEIGHT_FIXED):
+            self.stats.range_errors += 1
+            self._req.reject(SampleStatus.OUT_OF_RANGE)
+            self._hm.reject(SampleStatus.OUT_OF_RANGE)
+            return False
+        # height mode first: the core sees a new frame by op_request.count
+        self._hm.update(float(hm), now_us)
+        self._req.update(float(req), now_us)
+        return True
+
+
+class CabTerminal:
+    """The cab terminal's sender of OPERATOR_CMD on ``bus`` (any python-can bus from ``open_bus``)."""
+
+    def __init__(self, bus: can.BusABC, height_mode: int = 0, data_id: int | None = None) -> None:
+        self.bus = bus
+        self.height_mode = int(height_mode)
+        self.sender = E2ESender(_C.data_id if data_id is None else data_id)
+        self.period_us = _C.cycle_us
+        self.next_us = 0
+        self.last_request = OP_NONE
+        self.sent = 0
+        self.send_failures = 0
+        self.presses = 0
+
+    def frame(self, request: int) -> can.Message:
+        data = _C.encode([0, 0, 0, int(request), self.height_mode])
+        self.sender.protect(data)
+        return can.Message(arbitration_id=_C.frame_id, is_extended_id=False, data=data)
+
+    def send(self, request: int) -> bool:
+        try:
+            self.bus.send(self.frame(request), timeout=0.01)
+        except (can.CanError, OSError, ValueError):
+            self.send_failures += 1
+            return False
+        self.sent += 1
+        self.last_request = int(request)
+        return True
+
+    def step(self, now_us: int) -> None:
+        """The cyclic frame (request NONE) when due."""
+        if now_us >= self.next_us:
+            self.next_us = now_us + self.period_us
+            self.send(OP_NONE)
+
+    def press(self, request: int) -> bool:
+        """One key press: the request in a frame of its own, now (an edge after the NONE before it)."""
+        self.presses += 1
+        if self.last_request != OP_NONE:
+            self.send(OP_NONE)
+        return self.send(request)

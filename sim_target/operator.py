@@ -1,0 +1,70 @@
+"""Cab terminal emulator: OPERATOR_CMD (E2E protected) every 100 ms, and one frame at once per key press.
+
+The SIL's operator: ``Rig.ops.arm()`` / ``reset()`` / ``disarm()`` are key presses here, so the lockstep
+runs and the fault matrix arm and reset through the bus and the real driver (``hal.operator``), exactly
+as ``boomctl run --arm`` and ``boom-bench operator`` do with ``hal.operator.CabTerminal``. A press sends
+one frame carrying the request (after a NONE frame if the last one was not NONE: ARM and RESET act on an
+edge); the cyclic frames carry NONE. Faults: the knob (``off``: silent terminal; ``garbage``), and the
+E2E hooks of ``CanEmulator`` (``repeat`` with frames -1: a frozen terminal; ``bad_crc``; ``masquerade``).
+"""
+
+from __future__ import annotations
+
+import can
+
+from firmware.records import OP_ARM, OP_DISARM, OP_NONE, OP_RESET
+from hal import protocol as P
+from hal.e2e import E2ESender
+from sim_target.can_device import CanEmulator, Schedule
+
+_C = P.OPERATOR_CMD
+
+
+class OperatorEmulator(CanEmulator):
+    def __init__(self, bus: can.BusABC, *, height_mode: int = 0, seed: int = 0) -> None:
+        super().__init__(bus, seed)
+        self.height_mode = int(height_mode)
+        self.knob = None
+        self.sender = E2ESender(_C.data_id)
+        self.sched = Schedule(_C.cycle_us, 0)
+        self.now_us = 0
+        self.last_request = OP_NONE
+        self.presses = 0
+
+    def _send(self, request: int) -> None:
+        self.send_frame(_C, (0, 0, 0, request, self.height_mode), self.sender, self.knob, self.now_us)
+        self.last_request = request
+
+    def step(self, now_us: int) -> None:
+        self.now_us = now_us
+        self._flush_errors()
+        if self.sched.due(now_us):
+            self._send(OP_NONE)
+
+    def press(self, request: int) -> None:
+        """One key press, sent now (between ticks: the controller reads it in its next poll)."""
+        self.presses += 1
+        if self.last_request != OP_NONE:
+            self._send(OP_NONE)
+        self._send(request)
+
+
+class OperatorOps:
+    """``Rig.ops``: the operator's calls as cab terminal key presses. They return None: the result is the
+    controller's (its mode, ``arm_reason()``, CTRL_STATUS OpRefused) after its next tick."""
+
+    def __init__(self, emulator: OperatorEmulator, inner=None) -> None:
+        self.emulator = emulator
+        self.inner = inner  # the in-process ops (core or seam writer) for everything but the key presses
+
+    def __getattr__(self, name: str):
+        return getattr(self.inner, name)
+
+    def arm(self) -> None:
+        self.emulator.press(OP_ARM)
+
+    def reset(self) -> None:
+        self.emulator.press(OP_RESET)
+
+    def disarm(self) -> None:
+        self.emulator.press(OP_DISARM)
