@@ -10,7 +10,9 @@ DBC's value table is refused (OUT_OF_RANGE). The core acts on the samples in its
 ``CabTerminal`` (the terminal's send side: ``boomctl run --arm``, ``boom-bench operator``, and the SIL
 emulator ``sim_target.operator`` build on it): ``step(now_us)`` sends the cyclic frame every 100 ms
 (the DBC's cycle); ``press(request)`` sends one frame carrying the request at once (after one NONE frame
-when the last one sent was not NONE, so that it is an edge), and the next cyclic frames go back to NONE.
+when the last one sent was not NONE, so that it is an edge); the key's release (NONE) follows
+``release_us`` later from ``step`` (the controller reads the press frame in a poll of its own), and the
+cyclic frames carry NONE.
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ class OperatorDriver(CanDriver):
 class CabTerminal:
     """The cab terminal's sender of OPERATOR_CMD on ``bus`` (any python-can bus from ``open_bus``)."""
 
-    def __init__(self, bus: can.BusABC, height_mode: int = 0, data_id: int | None = None) -> None:
+    def __init__(self, bus: can.BusABC, height_mode: int = 0, data_id: int | None = None,
+                 release_us: int = 20_000) -> None:
         self.bus = bus
         self.height_mode = int(height_mode)
         self.sender = E2ESender(_C.data_id if data_id is None else data_id)
@@ -62,6 +65,9 @@ class CabTerminal:
         self.sent = 0
         self.send_failures = 0
         self.presses = 0
+        self.release_after_us = release_us
+        self.release_at = -1
+        self.now_us = 0
 
     def frame(self, request: int) -> can.Message:
         data = _C.encode([0, 0, 0, int(request), self.height_mode])
@@ -79,7 +85,13 @@ class CabTerminal:
         return True
 
     def step(self, now_us: int) -> None:
-        """The cyclic frame (request NONE) when due."""
+        """The key's release after a press, and the cyclic frame (request NONE) when due."""
+        self.now_us = now_us
+        if self.release_at >= 0:
+            if now_us < self.release_at:
+                return
+            self.release_at = -1
+            self.send(OP_NONE)
         if now_us >= self.next_us:
             self.next_us = now_us + self.period_us
             self.send(OP_NONE)
@@ -89,4 +101,6 @@ class CabTerminal:
         self.presses += 1
         if self.last_request != OP_NONE:
             self.send(OP_NONE)
-        return self.send(request)
+        ok = self.send(request)
+        self.release_at = self.now_us + self.release_after_us
+        return ok

@@ -4,7 +4,8 @@ The SIL's operator: ``Rig.ops.arm()`` / ``reset()`` / ``disarm()`` are key press
 runs and the fault matrix arm and reset through the bus and the real driver (``hal.operator``), exactly
 as ``boomctl run --arm`` and ``boom-bench operator`` do with ``hal.operator.CabTerminal``. A press sends
 one frame carrying the request (after a NONE frame if the last one was not NONE: ARM and RESET act on an
-edge); the cyclic frames carry NONE. Faults: the knob (``off``: silent terminal; ``garbage``), and the
+edge); the key's release, a NONE frame, follows 2 ms later (the controller polls every 1 ms, so it reads
+the press frame on its own), and the cyclic frames, held back meanwhile, carry NONE. Faults: the knob (``off``: silent terminal; ``garbage``), and the
 E2E hooks of ``CanEmulator`` (``repeat`` with frames -1: a frozen terminal; ``bad_crc``; ``masquerade``).
 """
 
@@ -18,6 +19,7 @@ from hal.e2e import E2ESender
 from sim_target.can_device import CanEmulator, Schedule
 
 _C = P.OPERATOR_CMD
+RELEASE_US = 2000  # the key's release (NONE) this long after the press frame
 
 
 class OperatorEmulator(CanEmulator):
@@ -30,6 +32,7 @@ class OperatorEmulator(CanEmulator):
         self.now_us = 0
         self.last_request = OP_NONE
         self.presses = 0
+        self.release_us = -1  # a press frame went out: NONE at this time, cyclic frames held until then
 
     def _send(self, request: int) -> None:
         self.send_frame(_C, (0, 0, 0, request, self.height_mode), self.sender, self.knob, self.now_us)
@@ -38,6 +41,11 @@ class OperatorEmulator(CanEmulator):
     def step(self, now_us: int) -> None:
         self.now_us = now_us
         self._flush_errors()
+        if self.release_us >= 0:
+            if now_us < self.release_us:
+                return
+            self.release_us = -1
+            self._send(OP_NONE)
         if self.sched.due(now_us):
             self._send(OP_NONE)
 
@@ -47,6 +55,7 @@ class OperatorEmulator(CanEmulator):
         if self.last_request != OP_NONE:
             self._send(OP_NONE)
         self._send(request)
+        self.release_us = self.now_us + RELEASE_US
 
 
 class OperatorOps:

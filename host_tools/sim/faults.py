@@ -60,7 +60,7 @@ FIELD_TIP_MIN_M = 0.25
 # supervisor against these, not against its own parameters
 DESIGN_TIMEOUT_US = {"stroke_m": 10_000, "p_a_pa": 20_000, "p_b_pa": 20_000, "imu_roll_rad": 25_000,
                      "imu_rate_rad_s": 25_000, "tip_left_m": 150_000, "tip_right_m": 150_000,
-                     "valve_spool": 30_000}
+                     "valve_spool": 30_000, "op_request": 300_000}
 STUCK_WINDOW_US = 30_000  # identical values this long while the valve is commanded (|u| > 1 V)
 PLAUS_WINDOW_US = 30_000  # a plausibility error must persist this long
 RATE_LIMITS = {"serial_crc_errors": 5, "error_frames": 10, "e2e_errors": 5, "send_failures": 3}
@@ -375,6 +375,45 @@ def _valve_fault_clear(ctx: Ctx) -> None:
     ctx.rig.side.valve.fault_bits &= ~(1 << 4)
 
 
+def _disarm_and(inject: Callable[[Ctx], None]) -> Callable[[Ctx], None]:
+    def both(ctx: Ctx) -> None:
+        ctx.rig.ops.disarm()  # a cab terminal key press: STANDBY in the next tick
+        inject(ctx)
+    return both
+
+
+def _noop(ctx: Ctx) -> None:
+    pass
+
+
+def _arm_while_red(ctx: Ctx, k: int, errors: list) -> bool:
+    """After the disarm and the left tip going silent: an arm press while TIP_LEFT_STALE is red must be
+    refused (STANDBY, OpRefused, the reason naming it); one after the tip is back must be accepted."""
+    st, core = ctx.state, ctx.rig.core
+    k_inj, k_clear = ctx.t_inj_us // 1000, ctx.t_clear_us // 1000
+    if k == k_inj + 200:  # the tip has been silent > 150 ms
+        ctx.rig.ops.arm()
+        st["arm1"] = k + 1
+    elif k == st.get("arm1"):
+        why = core.arm_reason()
+        if core.mode != Mode.STANDBY or not core.telemetry.op_refused or "TIP_LEFT" not in why:
+            errors.append(f"arm with TIP_LEFT_STALE red not refused: {core.mode.name}, reason {why!r}")
+            return False
+        st["refused"] = why
+    elif k == k_clear + 300:
+        ctx.rig.ops.arm()
+        st["arm2"] = k + 1
+    elif k == st.get("arm2"):
+        if core.mode != Mode.ACTIVE:
+            errors.append(f"arm refused after the monitor went green: {core.arm_reason()}")
+            return False
+        st["seq_done"] = True
+    elif st.get("seq_done") and core.mode != Mode.ACTIVE:
+        errors.append(f"not ACTIVE after the re-arm: {core.mode.name}")
+        return False
+    return True
+
+
 @dataclass(frozen=True)
 class Case:
     name: str
@@ -390,6 +429,7 @@ class Case:
     exception: bool = False  # the case makes the tick raise: the app's handler must catch it
     param_error: float = 0.0  # controller parameters: the truth perturbed by +/- this (lockstep.PERTURBED)
     seed: int | None = None  # the run's seed (default: run_case's)
+    operator_seq: Callable[[Ctx, int, list], bool] | None = None  # key presses after tick k; False ends the run
 
 
 def _cases() -> dict[str, Case]:
@@ -485,6 +525,24 @@ def _cases() -> dict[str, Case]:
           "one CYL_POS frame with a corrupted CRC byte"),
         C("e2e_masquerade", "ionode", "E2E masquerade", "SAFE", _e2e("ionode", "masquerade", 1),
           rejected("stroke_m"), "CYL_POS protected with another message's DataID"),
+        # --- cab terminal (OPERATOR_CMD, E2E, 100 ms): silent -> STANDBY after 300 ms; arm/reset refused
+        C("operator_lost", "operator", "off", "STANDBY", _knob("operator", "off"), stale("op_request"),
+          "the cab terminal goes silent: no operator stop, so the boom is blocked (STANDBY, not latched)"),
+        C("operator_frozen", "operator", "E2E repeated", "STANDBY", _e2e("operator", "repeat", -1),
+          stale("op_request"), "the terminal keeps repeating its counter: no new data, as silent"),
+        C("operator_corrupt", "operator", "E2E bad CRC", "STANDBY", _e2e("operator", "bad_crc", -1),
+          stale("op_request"), "every OPERATOR_CMD with a corrupted CRC: refused, counted, then as silent"),
+        C("operator_masquerade", "operator", "E2E masquerade", "STANDBY", _e2e("operator", "masquerade", -1),
+          stale("op_request"), "OPERATOR_CMD protected with another message's DataID: refused, as silent"),
+        C("operator_bad_crc_once", "operator", "E2E bad CRC", "ACTIVE", _e2e("operator", "bad_crc", 1), None,
+          "one corrupted OPERATOR_CMD: refused and counted, benign"),
+        C("operator_arm_while_red", "operator", "arm while red", "STANDBY",
+          _disarm_and(_knob("tip_left", "off")), at_injection,
+          "disarm, left tip silent: an arm press is refused while TIP_LEFT_STALE is red, accepted after",
+          clear=_noop, operator_seq=_arm_while_red),
+        C("operator_reset_while_red", "operator", "reset while red", "SAFE", _knob("valve", "off"),
+          stale("valve_spool"), "SAFE on a silent valve status: a reset press is refused while it is red",
+          reset=True),
         # --- runaway: every sensor fresh and plausible, the loop's sign or the valve is wrong
         C("stroke_polarity_flip", "ionode", "wrong", "SAFE", _stroke_flip, motion_implausible,
           "stroke sensor polarity flips (mirrored about the reading at the flip: continuous, in range)"),
@@ -650,26 +708,40 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
             if case.expect == "DEGRADED" and mode == Mode.SAFE:
                 errors.append(f"SAFE where DEGRADED was designed (faults {Fault(core.sup.faults)!r})")
                 return False
+            # operator requests are cab terminal key presses (OPERATOR_CMD on the bus): pressed after tick k,
+            # acted on by the core in tick k + 1, judged here after it
+            chk = st.get("check")
+            if chk is not None and k >= chk[0]:
+                st["check"] = None
+                what = chk[1]
+                if what == "refused":
+                    st["reset_refused"] = core.mode == Mode.SAFE and core.telemetry.op_refused
+                    if not st["reset_refused"]:
+                        errors.append(f"reset accepted while the fault is present (faults {Fault(chk[2])!r})")
+                        return False
+                elif what == "accepted":
+                    st["reset_accepted"] = core.mode == Mode.STANDBY
+                    if not st["reset_accepted"]:
+                        errors.append(f"reset refused after the fault cleared: {core.arm_reason()}")
+                        return False
+                    rig.ops.arm()
+                    st["check"] = (k + 1, "rearmed")
+                elif what == "rearmed":
+                    if core.mode != Mode.ACTIVE:
+                        errors.append(f"re-arm refused after reset: {core.arm_reason()}")
+                        return False
+                    st["k_rearm"] = k
             if st["k_try1"] is not None and k >= st["k_try1"] and not st["tried1"]:
                 st["tried1"] = True
-                still = core.sup.faults
-                ok = rig.ops.reset()
-                st["reset_refused"] = (not ok) and core.mode == Mode.SAFE
-                if not st["reset_refused"]:
-                    errors.append(f"reset accepted while the fault is present (faults {Fault(still)!r})")
-                    return False
+                rig.ops.reset()
+                st["check"] = (k + 1, "refused", core.sup.faults)
             if st["k_try2"] is not None and k >= st["k_try2"] and not st["tried2"]:
                 st["tried2"] = True
-                ok = rig.ops.reset()
+                rig.ops.reset()
                 st["resets"] += 1
-                st["reset_accepted"] = ok and core.mode == Mode.STANDBY
-                if not st["reset_accepted"]:
-                    errors.append(f"reset refused after the fault cleared: {core.arm_reason()}")
-                    return False
-                if not rig.ops.arm():
-                    errors.append(f"re-arm refused after reset: {core.arm_reason()}")
-                    return False
-                st["k_rearm"] = k
+                st["check"] = (k + 1, "accepted")
+            if case.operator_seq is not None and not case.operator_seq(ctx, k, errors):
+                return False
             if st["resets"] and k > st.get("k_rearm", 10**9) and mode != Mode.ACTIVE:
                 errors.append(f"not ACTIVE after reset and re-arm: {mode.name} at t={now / 1e6:.3f} s "
                               f"(faults {Fault(core.sup.faults)!r})")
@@ -724,6 +796,10 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
                 errors.append(f"reaction {reaction:.0f} ms > {BUDGET_MS:.0f} ms")
     if case.reset and not errors and not (reset_refused and reset_accepted):
         errors.append("reset sequence not completed")
+    if case.operator_seq is not None and not errors and not ctx.state.get("seq_done"):
+        errors.append("operator key-press sequence not completed")
+    if case.operator_seq is not None and not errors:
+        notes.append(f"arm refused while red ({ctx.state.get('refused')}), accepted after, ACTIVE to the end")
     if name == "can_send_fail" and valve_timeouts < 1 and not errors:
         errors.append("the valve's own command timeout did not fire")
     mode_name = case.expect if (t_reached is not None or (case.expect == "ACTIVE" and not errors)) else worst.name
