@@ -325,11 +325,8 @@ class CCore:
         return float(self._lib.ob_core_gain_check(self._ptr, paper_form))
 
     def gain_report(self) -> str:
-        g = self.gain_min_eig
-        if g > 0.0:
-            return f"eq. 29 Lambda positive definite (smallest eigenvalue {g:.4g})"
-        return (f"eq. 29 Lambda not positive definite: smallest eigenvalue {g:.4g} "
-                f"(k1={self.p['k1']}, k2={self.p['k2']}, k3={self.p['k3']})")
+        from firmware.core import gain_report_text
+        return gain_report_text(self.gain_min_eig, self.p)
 
     def set_reference(self, kind: str, **args: float) -> None:
         self._refcheck.set(kind, **args)  # the Python checks and messages (ValueError)

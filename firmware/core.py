@@ -16,13 +16,23 @@ import math
 from firmware.adapt import ValveAdapt
 from firmware.estimation import Estimator
 from firmware.excitelaw import Excite
-from firmware.fmath import f32, gain_check
+from firmware.fmath import TWO_OVER_PI, f32, gain_check, gain_check_impl
 from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m2_model, m3_model
 from firmware.observers import Observers
 from firmware.params import F32_ZETA_DOT, check, choice, defaults
 from firmware.paramspec import ParamError
-from firmware.records import (H_S, OP_ARM, OP_DISARM, OP_HEIGHT_KEEP, OP_HEIGHT_TERRAIN, OP_RESET, Inputs, Mode,
-                              Telemetry, ValveCommand)
+from firmware.records import (
+    H_S,
+    OP_ARM,
+    OP_DISARM,
+    OP_HEIGHT_KEEP,
+    OP_HEIGHT_TERRAIN,
+    OP_RESET,
+    Inputs,
+    Mode,
+    Telemetry,
+    ValveCommand,
+)
 from firmware.reference import REF_HOLD, REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
 
@@ -110,23 +120,28 @@ class Core:
         return ok and self.sup.gain_ok
 
     def gain_check(self, paper_form: bool = False) -> float:
-        """Smallest eigenvalue of eq. 29's Lambda over the stroke range (theta2n-corrected unless paper_form)."""
+        """The arming interlock: smallest eigenvalue of the implemented error dynamics' Lambda
+        (fmath.lambda_impl, with the 1/g1 of d alpha2 / d x2) over 21 stroke positions of the calibrated
+        range, each at its own g1. ``paper_form``: eq. 29 as printed (theta1, no 1/g1, largest g1)."""
         p = self.p
         e = self.est
-        g1_max = 0.0
         n = 21
-        for i in range(n):  # worst-case |g1| over the usable stroke
+        k1, k2, k3, th2, th3 = p["k1"], p["k2"], p["k3"], p["theta2"], p["theta3"]
+        sf_max = TWO_OVER_PI * p["sf_gain_s_rad"]  # dSf/dx2 at x2 = 0
+        g1_max = 0.0
+        lam = math.inf
+        for i in range(n):
             e.kinematics(p["stroke_max_m"] * i / (n - 1))
-            g1_max = max(g1_max, abs(e.g1))
+            g1 = abs(e.g1)
+            g1_max = max(g1_max, g1)
+            lam = min(lam, gain_check_impl(k1, k2, k3, th2, th3, p["sf_dmin"], sf_max, g1))
         e.kinematics(p["stroke_at_l20_m"])
-        th_a = p["theta1"] if paper_form else p["theta2"]
-        return gain_check(p["k1"], p["k2"], p["k3"], th_a, p["theta3"], p["sf_dmin"], g1_max)
+        if paper_form:
+            return gain_check(k1, k2, k3, p["theta1"], th3, p["sf_dmin"], g1_max)
+        return lam
 
     def gain_report(self) -> str:
-        if self.gain_min_eig > 0.0:
-            return f"eq. 29 Lambda positive definite (smallest eigenvalue {self.gain_min_eig:.4g})"
-        return (f"eq. 29 Lambda not positive definite: smallest eigenvalue {self.gain_min_eig:.4g} "
-                f"(k1={self.p['k1']}, k2={self.p['k2']}, k3={self.p['k3']})")
+        return gain_report_text(self.gain_min_eig, self.p)
 
     def set_reference(self, kind: str, **args: float) -> None:
         """Reference kind sine (amplitude_rad, freq_rad_s), step, chirp, terrain, hold (see reference.py)."""
@@ -343,6 +358,16 @@ class Core:
         self.fallback.round32()
         self.u_prev = f32(self.u_prev)
         self.command.u_v = f32(self.command.u_v)
+
+
+def gain_report_text(lam: float, p: dict[str, float]) -> str:
+    """The interlock's verdict in words (both cores)."""
+    if lam > 0.0:
+        return (f"gain interlock: Lambda of the implemented error dynamics positive definite over the stroke "
+                f"(smallest eigenvalue {lam:.4g})")
+    return (f"gain interlock: Lambda of the implemented error dynamics (eq. 29 with the 1/g1 of model_notes #25) "
+            f"not positive definite over the stroke: smallest eigenvalue {lam:.4g} (k1={p['k1']}, k2={p['k2']}, "
+            f"k3={p['k3']}; raise k3 or lower k1, docs/safety.md)")
 
 
 def make_law(name: str, p: dict[str, float]) -> Law:

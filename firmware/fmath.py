@@ -68,5 +68,28 @@ def lambda29(k1: float, k2: float, k3: float, theta_a: float, theta3: float, sf_
 
 def gain_check(k1: float, k2: float, k3: float, theta_a: float, theta3: float, sf_dmin: float,
                g1_max: float) -> float:
-    """Smallest eigenvalue of eq. 29's Lambda at the worst-case g1 (largest |g1|); > 0 means PD."""
+    """Smallest eigenvalue of eq. 29's Lambda as printed (no 1/g1) at the largest |g1|; the paper's form,
+    kept for model_notes #4/#26. The interlock uses ``gain_check_impl``."""
     return eig3sym(*lambda29(k1, k2, k3, theta_a, theta3, sf_dmin, g1_max))[0]
+
+
+def lambda_impl(k1: float, k2: float, k3: float, theta2: float, theta3: float, sf_dmin: float, sf_dmax: float,
+                g1: float) -> tuple[float, float, float, float, float, float]:
+    """Lambda of the error dynamics the law implements (laws.Backstepping, eq. 20-27 corrected), at one g1.
+
+    With alpha2 = n / g1 (eq. 23) and u of eq. 27 (no -g1 z2 term): z1' = z2 - k1 z1,
+    z2' = -k2 z2 + g1 z3 + D1~, z3' = -k3 z3 - (d alpha2 / d x2) D1~ + D2~, where the law's alpha2c' uses
+    the estimated x2' and so carries d alpha2 / d x2 = (theta2 + theta3 Sf' - k1 - k2) / g1 times D1~
+    (model_notes #25: the paper prints theta1 and drops the 1/g1). V = (z1^2 + z2^2 + z3^2) / 2 and
+    |ab| <= (a^2 + b^2) / 2 on the D~ products give V' <= -z' Lambda z + (D~ terms) with this Lambda;
+    Sf' ranges over sf_dmin .. sf_dmax, and the bound is linear in it, so its ends are the worst case.
+    """
+    base = k1 + k2 - theta2
+    n = max(abs(base - theta3 * sf_dmin), abs(base - theta3 * sf_dmax)) / abs(g1)
+    return k1, -0.5, 0.0, k2 - 0.5, -0.5 * g1, 0.5 * (2.0 * k3 - n - 1.0)
+
+
+def gain_check_impl(k1: float, k2: float, k3: float, theta2: float, theta3: float, sf_dmin: float,
+                    sf_dmax: float, g1: float) -> float:
+    """Smallest eigenvalue of ``lambda_impl`` at one g1 (m/rad); > 0 means positive definite."""
+    return eig3sym(*lambda_impl(k1, k2, k3, theta2, theta3, sf_dmin, sf_dmax, g1))[0]

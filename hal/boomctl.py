@@ -7,9 +7,14 @@ The loop is ``firmware.app.App.run_realtime``: absolute deadlines on the monoton
 overrun and lateness counters; overruns of more than two periods are reported to the supervisor. The
 status (CTRL_STATUS, and DTC frames on fault changes) goes out on the CAN bus at the DBC's rates.
 
-``--arm`` requests ACTIVE (as an operator would) once the inputs are fresh: every 50 ms from 0.3 s on,
-until accepted; a later SAFE stays latched (no automatic re-arm). Without ``--arm`` the controller sits
-in STANDBY with the valve neutral and disabled.
+Operator requests come only as OPERATOR_CMD frames from a cab terminal on the bus (``hal.operator``; the
+core acts on them in its tick: arm and reset with every monitor green, disarm, the height mode). ``--arm``
+makes this process that cab terminal as well: it opens a second handle on the same bus (``open_bus``),
+sends the terminal's cyclic frame for the whole run and one arm key press once the controller is in
+STANDBY with no fault (from 0.3 s on); a refusal is reported (``arm_reason``), never retried, and a later
+SAFE stays latched (reset: ``boom-bench operator --can ... reset``, with the terminal's link). Without
+``--arm`` the controller sits in STANDBY with the valve neutral and disabled until a cab terminal arms it
+(``boom-bench operator --can ... arm``): one terminal per bus.
 
 An exception in a tick (HAL poll, core, HAL send) does not stop the loop: the core latches SAFE with
 TICK_EXCEPTION and the neutral, disabled command still goes out every cycle (``App.step``). Should the
@@ -40,10 +45,11 @@ from firmware.calibration import CalibrationError, load
 from firmware.ccore import make_core
 from firmware.core import Core
 from firmware.laws import LAW_NAMES
-from firmware.records import Mode, ValveCommand
+from firmware.records import OP_ARM, Mode, ValveCommand
 from hal.bus import BusConfigError, open_bus
 from hal.hal import Hal
 from hal.logdir import CAN_FORMATS, LogDir, can_name, write_json_atomic
+from hal.operator import CabTerminal
 from hal.watchdog import LinuxWatchdog
 
 REFERENCES = {  # the SIL scenarios' references (sim_target.scenarios), so a bench run matches `serve`
@@ -51,22 +57,24 @@ REFERENCES = {  # the SIL scenarios' references (sim_target.scenarios), so a ben
     "field": ("terrain", {}),
 }
 ARM_FROM_US = 300_000
-ARM_EVERY_US = 50_000
 SETTLE_US = 2_000_000  # tracking figures start this long after ACTIVE
 SAFE_TICKS = 5
 
 
 class Monitor:
-    """The off-tick hook: arming, mode counts, measured tracking error and a status line (no growth)."""
+    """The off-tick hook: the --arm cab terminal, mode counts, measured tracking error and a status line."""
 
     __slots__ = ("core", "ops", "want_arm", "armed", "arm_requests", "arm_refusals", "mode_ms", "active_since_us",
                  "n_err", "sum_e2", "max_e", "status", "status_every_us", "next_status_us", "app",
-                 "last_reason")
+                 "last_reason", "cab", "pressed_us")
 
-    def __init__(self, core: Core, want_arm: bool, status=None, status_every_s: float = 1.0) -> None:
+    def __init__(self, core: Core, want_arm: bool, status=None, status_every_s: float = 1.0,
+                 cab: CabTerminal | None = None) -> None:
         self.core = core
-        self.ops: Any = core  # operator calls go here: the core, or the seam writer when recording (--log)
+        self.ops: Any = core  # in-process calls (the stop's disarm): the core, or the seam writer (--log)
         self.app: Any = None
+        self.cab = cab  # with --arm: this process's cab terminal (OPERATOR_CMD on its own bus handle)
+        self.pressed_us = -1
         self.want_arm = want_arm
         self.armed = False
         self.arm_requests = 0
@@ -96,13 +104,22 @@ class Monitor:
                 self.sum_e2 += e * e
                 if abs(e) > self.max_e:
                     self.max_e = abs(e)
-        if (self.want_arm and not self.armed and now_us >= ARM_FROM_US and now_us % ARM_EVERY_US < 1000
-                and mode == Mode.STANDBY):
-            self.arm_requests += 1
-            self.armed = self.ops.arm()
-            if not self.armed:
-                self.arm_refusals += 1
-                self.last_reason = core.arm_reason()
+        cab = self.cab
+        if cab is not None:
+            if self.want_arm and not self.armed:
+                if active:
+                    self.armed = True
+                elif self.pressed_us < 0:
+                    if now_us >= ARM_FROM_US and mode == Mode.STANDBY and not core.telemetry.faults:
+                        self.arm_requests += 1
+                        self.pressed_us = now_us
+                        cab.now_us = now_us
+                        cab.press(OP_ARM)  # one key press: acted on in the controller's next tick
+                elif now_us - self.pressed_us >= 50_000:
+                    self.want_arm = False  # refused (or lost): reported, not retried
+                    self.arm_refusals += 1
+                    self.last_reason = core.arm_reason() or f"not armed: mode {core.mode.name}"
+            cab.step(now_us)
         if self.status is not None and now_us >= self.next_status_us:
             self.next_status_us += self.status_every_us
             self._status_line(now_us)
@@ -163,7 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--scenario", choices=tuple(REFERENCES), default="lab",
                    help="reference: lab = 0.05 sin(t) rad bench trajectory, field = terrain following")
     r.add_argument("--duration", type=float, default=None, help="seconds (default: until SIGINT/SIGTERM)")
-    r.add_argument("--arm", action="store_true", help="request ACTIVE once the inputs are fresh")
+    r.add_argument("--arm", action="store_true", help="be the cab terminal too: OPERATOR_CMD frames on a second "
+                   "handle of the bus, one arm key press once STANDBY with no fault (refusal reported, not retried)")
     r.add_argument("--log", metavar="DIR", help="record the run: can.log, imu.sbg, seam.bin, meta.json "
                    "(hal.logdir; `boom-bench replay DIR` re-runs the core over it)")
     r.add_argument("--can-format", choices=tuple(CAN_FORMATS), default="log",
@@ -201,6 +219,7 @@ def run(args) -> int:
     wdog = None
     clean_stop = [False]
     old = {}
+    closers: list = []
     try:
         try:
             port = serial.serial_for_url(args.serial, baudrate=args.baud, timeout=0)
@@ -219,7 +238,12 @@ def run(args) -> int:
         kind, ref_args = REFERENCES[args.scenario]
         core.set_reference(kind, **ref_args)
         hal = Hal(bus, port, core.inputs)
-        mon = Monitor(core, args.arm, None if args.quiet else sys.stderr)
+        cab = None
+        if args.arm:
+            cab_bus = open_bus(args.can)  # the cab terminal is another node: its own handle on the bus
+            closers.append(cab_bus.shutdown)
+            cab = CabTerminal(cab_bus)
+        mon = Monitor(core, args.arm, None if args.quiet else sys.stderr, cab=cab)
         if args.watchdog:
             try:
                 wdog = LinuxWatchdog(args.watchdog)
@@ -283,6 +307,8 @@ def run(args) -> int:
             port.close()
         if wdog is not None:
             wdog.close(disarm=clean_stop[0])
+        for close in closers:
+            close()
         bus.shutdown()
 
 

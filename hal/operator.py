@@ -29,6 +29,7 @@ _I_REQ = _C.index("Request")
 _I_HM = _C.index("HeightMode")
 REQUESTS = {"none": 0, "arm": 1, "disarm": 2, "reset": 3}
 HEIGHT_MODES = {"keep": 0, "terrain": 1, "fixed": 2}
+_DRAIN_MAX = 256
 
 
 class OperatorDriver(CanDriver):
@@ -55,7 +56,7 @@ class CabTerminal:
     """The cab terminal's sender of OPERATOR_CMD on ``bus`` (any python-can bus from ``open_bus``)."""
 
     def __init__(self, bus: can.BusABC, height_mode: int = 0, data_id: int | None = None,
-                 release_us: int = 20_000) -> None:
+                 release_us: int = 20_000, on_frame=None) -> None:
         self.bus = bus
         self.height_mode = int(height_mode)
         self.sender = E2ESender(_C.data_id if data_id is None else data_id)
@@ -68,6 +69,7 @@ class CabTerminal:
         self.release_after_us = release_us
         self.release_at = -1
         self.now_us = 0
+        self.on_frame = on_frame  # optional callable(msg) for every frame this handle receives
 
     def frame(self, request: int) -> can.Message:
         data = _C.encode([0, 0, 0, int(request), self.height_mode])
@@ -85,8 +87,18 @@ class CabTerminal:
         return True
 
     def step(self, now_us: int) -> None:
-        """The key's release after a press, and the cyclic frame (request NONE) when due."""
+        """The key's release after a press, and the cyclic frame (request NONE) when due. Also drains what
+        the terminal's own bus handle received (it reads nothing; a virtual bus would queue it forever)."""
         self.now_us = now_us
+        for _ in range(_DRAIN_MAX):
+            try:
+                msg = self.bus.recv(0)
+            except (can.CanError, OSError, ValueError):
+                break
+            if msg is None:
+                break
+            if self.on_frame is not None:
+                self.on_frame(msg)
         if self.release_at >= 0:
             if now_us < self.release_at:
                 return

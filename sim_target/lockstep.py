@@ -39,8 +39,8 @@ from hal.hal import Hal
 from sim_target.excitation import make_excitation
 from sim_target.faults import FaultKnob
 from sim_target.ionode import IoNodeEmulator
-from sim_target.operator import OperatorEmulator, OperatorOps
 from sim_target.metrics import roll_metrics_deg, saturation_indices
+from sim_target.operator import OperatorEmulator, OperatorOps
 from sim_target.params import load_plant, nominal_calibration
 from sim_target.plant import Plant
 from sim_target.sbg import Pty, SbgEmulator

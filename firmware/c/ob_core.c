@@ -186,23 +186,35 @@ bool ob_core_set_params(ob_core_t *c, const ob_params_t *params)
     return ok && c->sup.gain_ok;
 }
 
+/* core.py Core.gain_check: the implemented error dynamics' Lambda over 21 stroke positions, each at its g1;
+ * paper_form: eq. 29 as printed (theta1, no 1/g1, largest g1) */
 float ob_core_gain_check(ob_core_t *c, bool paper_form)
 {
     const ob_params_t *p = &c->p;
     ob_estimator_t *e = &c->est;
     float g1_max = 0.0f;
+    float lam = 3.0e38f;
+    float sf_max = OB_TWO_OVER_PI_F * p->sf_gain_s_rad; /* dSf/dx2 at x2 = 0 */
     int16_t i;
     const int16_t n = 21;
-    for (i = 0; i < n; i++) { /* worst-case |g1| over the usable stroke */
+    for (i = 0; i < n; i++) {
         float g;
+        float l;
         ob_estimator_kinematics(e, p->stroke_max_m * (float)i / (float)(n - 1));
         g = ob_fabsf(e->g1);
         if (g > g1_max) {
             g1_max = g;
         }
+        l = ob_gain_check_impl(p->k1, p->k2, p->k3, p->theta2, p->theta3, p->sf_dmin, sf_max, g);
+        if (l < lam) {
+            lam = l;
+        }
     }
     ob_estimator_kinematics(e, p->stroke_at_l20_m);
-    return ob_gain_check(p->k1, p->k2, p->k3, paper_form ? p->theta1 : p->theta2, p->theta3, p->sf_dmin, g1_max);
+    if (paper_form) {
+        return ob_gain_check(p->k1, p->k2, p->k3, p->theta1, p->theta3, p->sf_dmin, g1_max);
+    }
+    return lam;
 }
 
 int16_t ob_core_set_reference(ob_core_t *c, int16_t kind, float amplitude_rad, float freq_rad_s, float phase_rad,

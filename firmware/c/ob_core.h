@@ -280,6 +280,8 @@ float ob_m3_model(const ob_estimator_t *est, float th4, float th5, float th6, fl
 float ob_sf(float x2, float c);
 float ob_dsf(float x2, float c);
 float ob_gain_check(float k1, float k2, float k3, float theta_a, float theta3, float sf_dmin, float g1_max);
+float ob_gain_check_impl(float k1, float k2, float k3, float theta2, float theta3, float sf_dmin, float sf_dmax,
+                         float g1);
 /* 0 ok, 1 kind, 2 steps count; times in s are rounded to ticks here */
 int16_t ob_excite_set_plan(ob_law_t *l, int16_t kind, float kp_v_rad, float amplitude_v, float u_limit_v,
                            float hold_rad, const float steps_rad[4], int16_t n_steps, float settle_s,

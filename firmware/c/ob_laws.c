@@ -67,6 +67,17 @@ float ob_gain_check(float k1, float k2, float k3, float theta_a, float theta3, f
     return eig3sym_min(k1, -0.5f, 0.0f, k2 - 0.5f, -0.5f * g1_max, 0.5f * (2.0f * k3 - n - 1.0f));
 }
 
+/* fmath.gain_check_impl: Lambda of the implemented error dynamics at one g1 (with the 1/g1 of #25) */
+float ob_gain_check_impl(float k1, float k2, float k3, float theta2, float theta3, float sf_dmin, float sf_dmax,
+                         float g1)
+{
+    float base = k1 + k2 - theta2;
+    float na = ob_fabsf(base - theta3 * sf_dmin);
+    float nb = ob_fabsf(base - theta3 * sf_dmax);
+    float n = (na > nb ? na : nb) / ob_fabsf(g1);
+    return eig3sym_min(k1, -0.5f, 0.0f, k2 - 0.5f, -0.5f * g1, 0.5f * (2.0f * k3 - n - 1.0f));
+}
+
 void ob_law_configure(ob_law_t *l, const ob_params_t *p)
 {
     l->u_max = p->u_max_v;

@@ -58,7 +58,7 @@ typedef struct {
     float svf_rad_s; /* rad/s, 10.0 .. 2000.0: state-variable filter bandwidth for zeta_dot from the stroke */
     float k1; /* 1/s, 0.01 .. 10000.0: position error gain (eq. 21) */
     float k2; /* 1/s, 0.01 .. 10000.0: velocity error gain (eq. 23) */
-    float k3; /* 1/s, 0.01 .. 10000.0: pressure error gain (eq. 27); eq. 29 needs k3 >= 27.5 here, >= 52.5 wi */
+    float k3; /* 1/s, 0.01 .. 10000.0: pressure error gain (eq. 27); the interlock (eq. 29 with the 1/g1 of m */
     float sf_dmin; /* s/rad, 0.0 .. 100000.0: lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound) */
     float f32_mode; /* -, 0.0 .. 1.0: NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix) */
     float f32_comp; /* -, 0.0 .. 1.0: fraction of the f32 term (theta5 f32, eq. 27) the laws compensate and  */
@@ -164,7 +164,7 @@ typedef struct {
     {"svf_rad_s", "rad/s", 200.0f, 10.0f, 2000.0f, false}, \
     {"k1", "1/s", 50.0f, 0.01f, 10000.0f, false}, \
     {"k2", "1/s", 4.0f, 0.01f, 10000.0f, false}, \
-    {"k3", "1/s", 30.0f, 0.01f, 10000.0f, false}, \
+    {"k3", "1/s", 60.0f, 0.01f, 10000.0f, false}, \
     {"sf_dmin", "s/rad", 0.0f, 0.0f, 100000.0f, false}, \
     {"f32_mode", "-", 1.0f, 0.0f, 1.0f, true}, \
     {"f32_comp", "-", 0.7f, 0.0f, 1.0f, false}, \
