@@ -241,6 +241,7 @@ class Rig:
         self.cfg = cfg
         self.scenario = SCENARIOS[cfg.scenario]
         channel = f"sil-{os.getpid()}-{next(_channel_ids)}"
+        self.channel = channel  # another node can join: open_bus(f"interface=virtual,channel={rig.channel}")
         self._closers: list[Callable[[], None]] = []
         try:
             self.bus_plant = open_bus(f"interface=virtual,channel={channel}")

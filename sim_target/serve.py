@@ -66,8 +66,10 @@ class Server:
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(pty_link)
                 os.symlink(self.pty.path, pty_link)
+            # no cab terminal here: the controller process brings its own (boomctl --arm) or one runs on the
+            # bus (boom-bench operator); two would break the E2E stream
             self.side = PlantSide(bus, self.pty.master, self.scenario, seed, "nrcdc", plant_file=plant_file,
-                                  excitation=excitation)
+                                  excitation=excitation, cab=False)
             self.side.valve.timeout_us = int(valve_timeout_ms * 1000)
             if imu_tcp is not None:
                 ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
