@@ -52,6 +52,7 @@ T_INJ_S = 3.0  # the loop has armed at 0.3 s and settled
 DURATION_S = 4.5
 RESET_DURATION_S = 5.0
 CLEAR_AFTER_S = 0.3  # reset subset: the fault lasts this long
+REARM_AFTER_MS = 300  # reset subset: the operator presses arm this long after the accepted reset
 BUDGET_MS = 50.0  # design.md: detect and react within 20-50 ms
 # field deployment setting: a tip reading below the sensor's 0.23 m install minimum (field_knowledge.md)
 # is a near-contact or an echo off the boom structure; either latches SAFE (BOOM_LIMIT)
@@ -724,6 +725,8 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
                     if not st["reset_accepted"]:
                         errors.append(f"reset refused after the fault cleared: {core.arm_reason()}")
                         return False
+                    st["check"] = (k + REARM_AFTER_MS, "arm")
+                elif what == "arm":
                     rig.ops.arm()
                     st["check"] = (k + 1, "rearmed")
                 elif what == "rearmed":
