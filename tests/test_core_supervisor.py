@@ -180,7 +180,7 @@ def test_gain_check_refuses_active_naming_the_eigenvalue():
         feed(c, k * 1000)
         c.tick(k * 1000)
     assert not c.arm()
-    assert "smallest eigenvalue -97.9" in c.arm_reason()
+    assert "smallest eigenvalue -97.86" in c.arm_reason()
     assert c.telemetry.faults & Fault.GAIN_CHECK
 
 

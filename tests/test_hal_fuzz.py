@@ -22,6 +22,8 @@ RANGES = {
     "p_b_pa": (-1e6, 60e6),
     "tip_left_m": (0.0, 10.0),
     "tip_right_m": (0.0, 10.0),
+    "op_request": (0.0, 3.0),  # OPERATOR_CMD codes only (values 4..15 of the 4-bit field are refused)
+    "op_height_mode": (0.0, 2.0),
     "imu_roll_rad": (-math.pi, math.pi),
     "imu_rate_rad_s": (-S.RATE_LIMIT_RAD_S, S.RATE_LIMIT_RAD_S),
     "valve_spool": (-1.0, 1.0),
@@ -68,7 +70,7 @@ def test_100k_random_can_frames():
         check_samples(inp)
         if i % 1000 == 0:
             hal.poll(i * 100)  # timeouts path
-    drivers = (hal.valve, hal.ionode, hal.ultrasonic)
+    drivers = (hal.valve, hal.ionode, hal.ultrasonic, hal.operator)
     total = 0
     for d in drivers:
         st = d.stats

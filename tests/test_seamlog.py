@@ -24,7 +24,10 @@ def lab_log(tmp_path_factory):
 def test_replay_reproduces_every_command(lab_log):
     log = seamlog.read(os.path.join(lab_log, "seam.bin"))
     assert not log.truncated
-    assert [e["op"] for k, e in log.items if k == "event"] == ["arm"]
+    # the arm came from the cab terminal as an OPERATOR_CMD frame: a tick input, not an in-process call
+    assert [e["op"] for k, e in log.items if k == "event"] == []
+    req = log.arrays()["op_request.value"]
+    assert (req == 1.0).sum() >= 1 and (req == 0.0).sum() > 100
     res = R.replay(log)
     assert res["ticks"] == 2000
     assert res["mismatches"] == 0 and res["exact"]
