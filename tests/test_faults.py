@@ -45,7 +45,7 @@ def test_fault_case(name):
 def test_matrix_covers_the_issue():
     cases = F.CASES.values()
     assert len(F.CASES) >= 24
-    for dev in ("ionode", "ultrasonic", "sbg", "valve", "bus", "app"):
+    for dev in ("ionode", "ultrasonic", "sbg", "valve", "bus", "app", "operator"):
         assert any(c.device == dev for c in cases), dev
     kinds = {c.fault for c in cases}
     for k in ("off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent", "E2E repeated",
@@ -54,6 +54,10 @@ def test_matrix_covers_the_issue():
         assert k in kinds, k
     assert {"DEGRADED", "SAFE", "ACTIVE"} <= {c.expect for c in cases}
     assert sum(c.reset for c in cases) >= 4
+    ops = {c.name: c for c in cases if c.device == "operator"}  # issue 12 "Also": the cab terminal's frame
+    assert {"off", "E2E repeated", "E2E bad CRC", "E2E masquerade", "arm while red", "reset while red"} <= {
+        c.fault for c in ops.values()}
+    assert all(c.expect == "STANDBY" for c in ops.values() if c.fault in ("off", "E2E repeated", "E2E masquerade"))
 
 
 def test_a_wrong_expectation_fails():

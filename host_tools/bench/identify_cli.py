@@ -29,7 +29,6 @@ from host_tools.bench.ident.verdict import verdict
 
 def calibration_from(base: dict[str, float], res: ident.Identification, levant_safety: float = 2.0) -> tuple[dict, dict]:
     """Controller parameters with the identified theta, I_P and observer bounds; plus a report dict."""
-    from firmware import fmath
     from firmware.params import PARAM_TABLE
     out = {k: v for k, v in base.items() if k in PARAM_TABLE}
     notes = {}
@@ -51,20 +50,26 @@ def calibration_from(base: dict[str, float], res: ident.Identification, levant_s
     l1 = max(levant_safety * res.disturbance["d1_ddot_max_rad_s4"], PARAM_TABLE["ftdo_l1"].default)
     l2 = max(levant_safety * res.disturbance["d2_dot_max_per_m_s4"], PARAM_TABLE["ftdo_l2"].default)
     out["ftdo_l1"], out["ftdo_l2"] = l1, l2
-    k1, k2, k3 = (out.get(k, PARAM_TABLE[k].default) for k in ("k1", "k2", "k3"))
-    g1_max = 0.56
-    lam = fmath.gain_check(k1, k2, k3, out["theta2"], out["theta3"], out.get("sf_dmin", 0.0), g1_max)
+    k3 = out.get("k3", PARAM_TABLE["k3"].default)
+
+    def interlock(k3_try: float) -> float:
+        """The core's own gain interlock (Core.gain_check: implemented error dynamics over the stroke)."""
+        from firmware.core import Core
+        return Core({**out, "k3": k3_try}).gain_min_eig
+
+    lam = interlock(k3)
     if lam <= 0:
         lo, hi = k3, 1e4
-        for _ in range(60):
+        for _ in range(40):
             mid = 0.5 * (lo + hi)
-            if fmath.gain_check(k1, k2, mid, out["theta2"], out["theta3"], out.get("sf_dmin", 0.0), g1_max) > 0:
+            if interlock(mid) > 0:
                 hi = mid
             else:
                 lo = mid
-        notes["k3"] = f"raised from {k3:.4g} to {hi * 1.05:.4g} so that eq. 29's Lambda is positive definite"
+        notes["k3"] = (f"raised from {k3:.4g} to {hi * 1.05:.4g} so that the gain interlock's Lambda is positive "
+                       "definite over the stroke")
         out["k3"] = hi * 1.05
-        lam = fmath.gain_check(k1, k2, out["k3"], out["theta2"], out["theta3"], out.get("sf_dmin", 0.0), g1_max)
+        lam = interlock(out["k3"])
     report = {"ftdo_l1": l1, "ftdo_l2": l2, "eq29_lambda_min": lam, "notes": notes}
     return out, report
 

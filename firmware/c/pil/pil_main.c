@@ -5,7 +5,8 @@
  * two bit for bit. Format (little-endian 32-bit words), written by host_tools/dev/pil.py:
  *   header: magic "OBPL", version 1, law, OB_N_PARAMS, the params (float bits),
  *           reference kind, amplitude, w, phase, t0_us, offset, f0, f1, duration
- *   records: 1 = tick: now_us, 8 x (value, t_us, status, count), 10 link words
+ *   records: 1 = tick: now_us, PIL_N_SAMPLES x (value, t_us, status, count), 10 link words (samples in
+ *            ob_inputs_t order: the sensors, then the cab terminal's op_request and op_height_mode)
  *            2 = event: op, 16 argument words;  0 = end
  *   output per tick: u_v bits, enable, mode, faults; per arm/reset: 0xFFFFFFFF, result, 0, 0
  * With OB_PIL_CYCLES (target), the SysTick count around each tick goes out as a fifth word.
@@ -20,6 +21,10 @@
 #define OP_DISARM 2u
 #define OP_SET_REFERENCE 3u
 #define OP_NOTE_OVERRUN 4u
+
+#define PIL_N_SAMPLES 10u /* every ob_sample_t of ob_inputs_t (seamlog.SAMPLES) */
+#define PIL_L (1u + 4u * PIL_N_SAMPLES) /* first link word of a tick record */
+#define PIL_TICK_WORDS (PIL_L + 10u)
 
 static ob_core_t core; /* the driver's instance; the core itself has no static data */
 
@@ -53,7 +58,7 @@ int main(void)
     FILE *in = fopen("pil_in.bin", "rb");
     FILE *out = fopen("pil_out.bin", "wb");
     uint32_t h[4];
-    uint32_t w[OB_N_PARAMS + 43];
+    uint32_t w[OB_N_PARAMS + PIL_TICK_WORDS];
     ob_params_t p;
     uint32_t i;
     uint32_t ticks = 0;
@@ -93,25 +98,25 @@ int main(void)
             ob_link_t *lk = &core.inputs.link;
             uint32_t o[5];
             uint32_t k;
-            if (rd(in, w, 43) != 0) {
+            if (rd(in, w, PIL_TICK_WORDS) != 0) {
                 break;
             }
-            for (k = 0; k < 8u; k++) {
+            for (k = 0; k < PIL_N_SAMPLES; k++) {
                 s[k].value = fl(w[1 + 4 * k]);
                 s[k].t_us = w[2 + 4 * k];
                 s[k].status = (uint16_t)w[3 + 4 * k];
                 s[k].count = w[4 + 4 * k];
             }
-            lk->bus_off = w[33] != 0u;
-            lk->error_frames = w[34];
-            lk->send_failures = w[35];
-            lk->e2e_errors = w[36];
-            lk->wrong_dlc = w[37];
-            lk->unknown_ids = w[38];
-            lk->serial_crc_errors = w[39];
-            lk->serial_bytes_dropped = w[40];
-            lk->valve_fault = w[41] != 0u;
-            lk->valve_enabled = w[42] != 0u;
+            lk->bus_off = w[PIL_L + 0u] != 0u;
+            lk->error_frames = w[PIL_L + 1u];
+            lk->send_failures = w[PIL_L + 2u];
+            lk->e2e_errors = w[PIL_L + 3u];
+            lk->wrong_dlc = w[PIL_L + 4u];
+            lk->unknown_ids = w[PIL_L + 5u];
+            lk->serial_crc_errors = w[PIL_L + 6u];
+            lk->serial_bytes_dropped = w[PIL_L + 7u];
+            lk->valve_fault = w[PIL_L + 8u] != 0u;
+            lk->valve_enabled = w[PIL_L + 9u] != 0u;
 #ifdef OB_PIL_CYCLES
             {
                 uint32_t c0 = SYST_CVR;
