@@ -176,7 +176,7 @@ def test_plant_file_errors_name_the_section_key_and_value(tmp_path):
     from firmware.paramspec import ParamError
     text = (L.load_plant.__globals__["DATA_DIR"] / "field24.toml").read_text()
     p = tmp_path / "x.toml"
-    p.write_text(text.replace("k3 = 30.0", "k3 = -1.0"))
+    p.write_text(text.replace("k3 = 36.0", "k3 = -1.0"))
     with pytest.raises(ParamError, match=r"\[controller\].*k3"):
         load_plant(p)
     p.write_text(text + "\n[valve]\nx = 1\n")
