@@ -101,6 +101,9 @@ def test_values_arrive_through_the_real_drivers(rig):
     assert inp.imu_roll_rad.value == pytest.approx(s.imu_roll.value, rel=1e-6)
     assert inp.imu_rate_rad_s.value == pytest.approx(s.imu_rate.value, abs=1e-6)
     for name in Inputs.__slots__[:-1]:
+        if name.startswith("op_"):  # the cab terminal's samples: this rig has no terminal (test_operator.py)
+            assert getattr(inp, name).status == SampleStatus.NO_DATA, name
+            continue
         assert getattr(inp, name).status == SampleStatus.OK, name
     # rates: 500 Hz stroke and pressures, 50 Hz each tip, 200 Hz IMU, 100 Hz valve status
     assert inp.stroke_m.count == pytest.approx(150, abs=2)
