@@ -75,12 +75,12 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "measured by `boom-bench zero --pump-off`"),
     _P("svf_rad_s", "rad/s", 200.0, 10.0, 2000.0, "state-variable filter bandwidth for zeta_dot from the stroke"),
     # --- gains, eq. 21-27 (must pass the interlock: Core.gain_check, fmath.lambda_impl) ---------------
-    _P("k1", "1/s", 40.0, 0.01, 1e4, "position error gain (eq. 21); 40 with k3 = 46 (the lab's set: the old "
+    _P("k1", "1/s", 35.0, 0.01, 1e4, "position error gain (eq. 21); 35 with k3 = 41 (the lab's set: the old "
        "(50, 4, 30) fails the interlock)"),
     _P("k2", "1/s", 4.0, 0.01, 1e4, "velocity error gain (eq. 23)"),
-    _P("k3", "1/s", 46.0, 0.01, 1e4, "pressure error gain (eq. 27); the interlock (eq. 29 with the 1/g1 of "
-       "model_notes #25, over the stroke) needs k3 >= 42.5 at k1 = 40 and >= 52.1 at k1 = 50 on the lab set "
-       "((50, 4, 30) gave -22.1); 46 passes and does not limit-cycle (docs/safety.md 4.4)"),
+    _P("k3", "1/s", 41.0, 0.01, 1e4, "pressure error gain (eq. 27); the interlock (eq. 29 with the 1/g1 of "
+       "model_notes #25, over the stroke) needs k3 >= 37.8 at k1 = 35 and >= 52.1 at k1 = 50 on the lab set "
+       "((50, 4, 30) gave -22.1); 41 passes and does not limit-cycle (docs/safety.md 4.4)"),
     _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
     _C("f32_mode", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
     _P("f32_comp", "-", 0.7, 0.0, 1.0, "fraction of the f32 term (theta5 f32, eq. 27) the laws compensate and the "

@@ -152,8 +152,8 @@ def test_calibration_save_is_atomic(tmp_path, monkeypatch):
     (lambda t: t.replace("schema_version = 1", "schema_version = 2"), "schema_version"),
     (lambda t: t.replace('schema = "openboom.calibration"', 'schema = "other.tool"'), "schema"),
     (lambda t: t.replace("schema_version = 1\n", ""), "schema_version"),
-    (lambda t: t.replace("k1 = 40.0", "k1 = -3.0"), "k1"),
-    (lambda t: t.replace("k1 = 40.0", 'k1 = "fast"'), "k1"),
+    (lambda t: t.replace("k1 = 35.0", "k1 = -3.0"), "k1"),
+    (lambda t: t.replace("k1 = 35.0", 'k1 = "fast"'), "k1"),
     (lambda t: t.replace("[params]", "[parameters]"), "[params]"),
 ])
 def test_corrupt_or_mismatched_calibration_is_a_clear_error(tmp_path, mutate, words):

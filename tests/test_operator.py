@@ -238,8 +238,8 @@ def test_interlock_refuses_k3_30_and_passes_the_new_default(core):
     c = make_core(_lab(k1=50.0, k2=4.0, k3=30.0), "nrcdc", core=core)
     assert c.gain_min_eig == pytest.approx(-22.07, abs=0.05)
     assert not c.arm() and "not positive definite" in c.arm_reason() and "-22.07" in c.arm_reason()
-    c = make_core(_lab(), "nrcdc", core=core)  # the defaults: (40, 4, 46)
-    assert (c.p["k1"], c.p["k3"]) == (40.0, 46.0) and c.gain_min_eig == pytest.approx(3.231, abs=0.005)
+    c = make_core(_lab(), "nrcdc", core=core)  # the defaults: (35, 4, 41)
+    assert (c.p["k1"], c.p["k3"]) == (35.0, 41.0) and c.gain_min_eig == pytest.approx(3.098, abs=0.005)
     assert c.gain_check(paper_form=True) > 0  # the form as it was implemented passes (50, 4, 30) too:
     c = make_core(_lab(k1=50.0, k2=4.0, k3=30.0), "nrcdc", core=core)
     assert c.gain_check(paper_form=True) > 0 > c.gain_min_eig  # the missing 1/g1 made the difference

@@ -56,7 +56,7 @@ typedef struct {
     float p_a_offset_pa; /* Pa, -1000000.0 .. 1000000.0: subtracted from the chamber A (piston side) pressure reading; measured */
     float p_b_offset_pa; /* Pa, -1000000.0 .. 1000000.0: subtracted from the chamber B (rod side) pressure reading; measured by */
     float svf_rad_s; /* rad/s, 10.0 .. 2000.0: state-variable filter bandwidth for zeta_dot from the stroke */
-    float k1; /* 1/s, 0.01 .. 10000.0: position error gain (eq. 21); 40 with k3 = 46 (the lab's set: the old  */
+    float k1; /* 1/s, 0.01 .. 10000.0: position error gain (eq. 21); 35 with k3 = 41 (the lab's set: the old  */
     float k2; /* 1/s, 0.01 .. 10000.0: velocity error gain (eq. 23) */
     float k3; /* 1/s, 0.01 .. 10000.0: pressure error gain (eq. 27); the interlock (eq. 29 with the 1/g1 of m */
     float sf_dmin; /* s/rad, 0.0 .. 100000.0: lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound) */
@@ -162,9 +162,9 @@ typedef struct {
     {"p_a_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
     {"p_b_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
     {"svf_rad_s", "rad/s", 200.0f, 10.0f, 2000.0f, false}, \
-    {"k1", "1/s", 40.0f, 0.01f, 10000.0f, false}, \
+    {"k1", "1/s", 35.0f, 0.01f, 10000.0f, false}, \
     {"k2", "1/s", 4.0f, 0.01f, 10000.0f, false}, \
-    {"k3", "1/s", 46.0f, 0.01f, 10000.0f, false}, \
+    {"k3", "1/s", 41.0f, 0.01f, 10000.0f, false}, \
     {"sf_dmin", "s/rad", 0.0f, 0.0f, 100000.0f, false}, \
     {"f32_mode", "-", 1.0f, 0.0f, 1.0f, true}, \
     {"f32_comp", "-", 0.7f, 0.0f, 1.0f, false}, \
