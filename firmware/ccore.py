@@ -7,10 +7,12 @@ back), ``tick(now_us)``, ``arm``, ``reset``, ``disarm``, ``note_overrun``, ``not
 ``sup.mode/faults/latched/crit/press_bad/peak_*``, ``est.zeta_dot/beta/...``, ``law.set_plan`` (bench
 law) and ``last_now_us``. ``make_core(params, law, core="py"|"c")`` picks one.
 
-The C is compiled on first use with the system C compiler (``$CC`` or ``cc``) into ``firmware/c/build/``
-(or ``$XDG_CACHE_HOME/openboom`` when the package directory is read-only), keyed by a hash of the sources
-and flags, and loaded with ctypes. Import has no side effect; a missing compiler raises ``CCoreError``
-naming what to install. Times go to C as the uint32 microsecond counter (``now_us & 0xFFFFFFFF``).
+The C is compiled by the install (``pip install [-e] .``, ``make setup``: setup.py calls ``build``) with
+the system C compiler (``$CC`` or ``cc``) into ``firmware/c/build/``, keyed by a hash of the sources,
+compiler and flags, and loaded with ctypes. Sources edited since (or an install without a compiler) are
+compiled on first use instead, into the same directory (or ``$XDG_CACHE_HOME/openboom`` when the package
+directory is read-only). Import has no side effect; a missing compiler raises ``CCoreError`` naming what
+to install. ``python -m firmware.ccore`` builds it and prints the path. Times go to C as the uint32 microsecond counter (``now_us & 0xFFFFFFFF``).
 """
 
 from __future__ import annotations
@@ -83,8 +85,11 @@ _lib = None
 _lock = threading.Lock()
 
 
+INSTALL_DIR = os.path.join(C_DIR, "build")  # where the install (setup.py) puts the library
+
+
 def _cache_dir() -> str:
-    d = os.path.join(C_DIR, "build")
+    d = INSTALL_DIR
     try:
         os.makedirs(d, exist_ok=True)
         if os.access(d, os.W_OK):
@@ -100,25 +105,33 @@ def compiler() -> str:
     cc = os.environ.get("CC") or "cc"
     path = shutil.which(cc)
     if path is None:
-        raise CCoreError(f"no C compiler {cc!r} on PATH: the C core is compiled on first use "
-                         "(apt-get install gcc, or set CC)")
+        raise CCoreError(f"no C compiler {cc!r} on PATH: the C core (firmware/c) is compiled with the system C "
+                         "compiler at install and otherwise on first use (apt-get install gcc, or set CC)")
     return path
 
 
-def library_path() -> str:
-    """Build (if needed) and return the path of the shared library."""
-    cc = compiler()
-    srcs = CORE_SOURCES + ("ob_binding.c",)
+def library_name(cc: str) -> str:
+    """libobcore-<hash>.so, the hash over the sources, the compiler's path and the flags: a library built
+    from other sources (an edited .c, another compiler) is never loaded."""
     h = hashlib.sha256()
-    for name in srcs + HEADERS:
+    for name in CORE_SOURCES + ("ob_binding.c",) + HEADERS:
         with open(os.path.join(C_DIR, name), "rb") as fh:
             h.update(name.encode() + b"\0" + fh.read())
     h.update(" ".join((cc,) + CFLAGS).encode())
-    out = os.path.join(_cache_dir(), f"libobcore-{h.hexdigest()[:16]}.so")
+    return f"libobcore-{h.hexdigest()[:16]}.so"
+
+
+def build(out_dir: str) -> str:
+    """Compile the shared library into out_dir (atomically; kept if already there); returns its path.
+    Raises CCoreError naming the missing compiler or carrying the compiler's messages."""
+    cc = compiler()
+    out = os.path.join(out_dir, library_name(cc))
     if os.path.exists(out):
         return out
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".so", dir=os.path.dirname(out))
+    os.makedirs(out_dir, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".so", dir=out_dir)
     os.close(fd)
+    srcs = CORE_SOURCES + ("ob_binding.c",)
     cmd = [cc, *CFLAGS, "-fPIC", "-shared", "-o", tmp, *[os.path.join(C_DIR, s) for s in srcs], "-lm"]
     try:
         r = subprocess.run(cmd, capture_output=True, text=True)
@@ -129,6 +142,16 @@ def library_path() -> str:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
+
+
+def library_path() -> str:
+    """The library the install built, else one built before on first use, else build it now (the
+    fallback: sources edited since the install, or an install without a compiler)."""
+    cc = compiler()
+    installed = os.path.join(INSTALL_DIR, library_name(cc))
+    if os.path.exists(installed):
+        return installed
+    return build(_cache_dir())
 
 
 def lib() -> ctypes.CDLL:
@@ -177,13 +200,34 @@ def lib() -> ctypes.CDLL:
         return _lib
 
 
-class _SupView:
-    """``core.sup``: the supervisor fields the tools read."""
+class _IndexedView:
+    """Attributes read from the C core through one indexed accessor: FIELDS maps a name to (index, type),
+    read as ``type(lib.<ACCESSOR>(core, index))`` (ob_binding.c numbers them). The ``core.sup``,
+    ``core.est`` and ``core.law`` views are this with their own table."""
 
-    __slots__ = ("_c",)
+    __slots__ = ("_c", "_fn")
+    ACCESSOR = ""
+    FIELDS: dict[str, tuple[int, type]] = {}
 
     def __init__(self, c: CCore) -> None:
         self._c = c
+        self._fn = getattr(c._lib, self.ACCESSOR)
+
+    def __getattr__(self, name: str):
+        f = type(self).FIELDS.get(name)
+        if f is None:
+            raise AttributeError(f"{type(self).__name__} has no field {name!r}")
+        return f[1](self._fn(self._c._ptr, f[0]))
+
+
+class _SupView(_IndexedView):
+    """``core.sup``: the supervisor fields the tools read."""
+
+    __slots__ = ()
+    ACCESSOR = "ob_b_sup"
+    FIELDS = {"crit": (0, bool), "press_bad": (1, bool), "press_lost": (2, bool), "peak_spool_err": (3, float),
+              "peak_dir_us": (4, int), "peak_track_err": (5, float), "exceptions": (6, int), "degr": (7, bool),
+              "trip_us": (8, int)}
 
     @property
     def mode(self) -> int:
@@ -197,56 +241,22 @@ class _SupView:
     def latched(self) -> int:
         return int(self._c._lib.ob_b_latched(self._c._ptr))
 
-    def _get(self, i: int) -> float:
-        return float(self._c._lib.ob_b_sup(self._c._ptr, i))
 
-    crit = property(lambda self: bool(self._get(0)))
-    press_bad = property(lambda self: bool(self._get(1)))
-    press_lost = property(lambda self: bool(self._get(2)))
-    peak_spool_err = property(lambda self: self._get(3))
-    peak_dir_us = property(lambda self: int(self._get(4)))
-    peak_track_err = property(lambda self: self._get(5))
-    exceptions = property(lambda self: int(self._get(6)))
-    degr = property(lambda self: bool(self._get(7)))
-    trip_us = property(lambda self: int(self._get(8)))
+class _EstView(_IndexedView):
+    """``core.est``: the estimator outputs the tools read."""
+
+    __slots__ = ()
+    ACCESSOR = "ob_b_est"
+    FIELDS = {n: (i, float) for i, n in enumerate(("zeta_dot", "zeta", "beta", "beta_dot", "x3", "tip_l", "tip_r",
+                                                   "ground_slope"))}
 
 
-class _EstView:
-    """``core.est``: the estimator outputs the tools read (zeta_dot, zeta, beta, beta_dot, x3, tips, slope)."""
-
-    __slots__ = ("_c",)
-
-    def __init__(self, c: CCore) -> None:
-        self._c = c
-
-    def _get(self, i: int) -> float:
-        return float(self._c._lib.ob_b_est(self._c._ptr, i))
-
-    zeta_dot = property(lambda self: self._get(0))
-    zeta = property(lambda self: self._get(1))
-    beta = property(lambda self: self._get(2))
-    beta_dot = property(lambda self: self._get(3))
-    x3 = property(lambda self: self._get(4))
-    tip_l = property(lambda self: self._get(5))
-    tip_r = property(lambda self: self._get(6))
-    ground_slope = property(lambda self: self._get(7))
-
-
-class _LawView:
+class _LawView(_IndexedView):
     """``core.law``: the bench law's plan and progress (``set_plan``, ``k``, ``settle``, ``run``, ``done``)."""
 
-    __slots__ = ("_c",)
-
-    def __init__(self, c: CCore) -> None:
-        self._c = c
-
-    def _get(self, i: int) -> int:
-        return int(self._c._lib.ob_b_excite(self._c._ptr, i))
-
-    k = property(lambda self: self._get(0))
-    settle = property(lambda self: self._get(1))
-    run = property(lambda self: self._get(2))
-    done = property(lambda self: bool(self._get(3)))
+    __slots__ = ()
+    ACCESSOR = "ob_b_excite"
+    FIELDS = {"k": (0, int), "settle": (1, int), "run": (2, int), "done": (3, bool)}
 
     def set_plan(self, kind: str = "prbs", kp_v_rad: float = 40.0, amplitude_v: float = 1.0,
                  u_limit_v: float = 4.0, hold_rad: float = 0.0, steps_rad: tuple = (0.0,),
@@ -451,3 +461,11 @@ def make_core(params: dict[str, float] | None = None, law: str = "nrcdc", core: 
         from firmware.core import Core
         return Core(params, law=law, float32=float32)
     raise ValueError(f"--core must be py or c, got {core!r}")
+
+
+if __name__ == "__main__":
+    import sys
+    try:
+        print(library_path())
+    except CCoreError as e:
+        sys.exit(f"firmware.ccore: {e}")

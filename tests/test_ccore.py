@@ -161,6 +161,26 @@ def test_missing_compiler_is_a_clear_error(monkeypatch):
         ccore.compiler()
 
 
+def test_install_step_builds_the_library(tmp_path, monkeypatch):
+    """setup.py's build step (what pip install and make setup run) compiles the C core into the package and
+    ships it in a wheel; without a compiler it stops naming the compiler (compile-on-first-use stays the
+    fallback)."""
+    import importlib.util
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("openboom_setup", os.path.join(repo, "setup.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # not __main__: defines the step, does not call setup()
+    monkeypatch.delenv("OPENBOOM_NO_CCORE", raising=False)
+    path = mod.build_ccore(str(tmp_path))
+    name = ccore.library_name(ccore.compiler())
+    assert path == str(tmp_path / "firmware" / "c" / "build" / name)
+    assert ctypes.CDLL(path).ob_b_sizeof_core() > 0
+    assert ccore.library_path() == os.path.join(ccore.INSTALL_DIR, name)  # the installed one is what loads
+    monkeypatch.setenv("CC", "no-such-cc-xyz")
+    with pytest.raises(SystemExit, match="openboom install: no C compiler 'no-such-cc-xyz'"):
+        mod.build_ccore(str(tmp_path))
+
+
 # ---- replay equivalence on recorded runs, closed loop -------------------------------------------------
 
 def _check(log, wrap=False):
@@ -192,11 +212,13 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
         assert runs["c"][key] == pytest.approx(runs["py"][key], rel=0.01), (key, runs)
     assert runs["c"]["modes"] == runs["py"]["modes"]
     r = _check(seamlog.read(str(tmp_path / "py" / "seam.bin")), wrap=(scenario, law) in WRAP)
-    if scenario == "field" or law == "vfpi":
-        # the issue's aim (1e-4 V) holds where the law is not the FTDO's sliding mode: for the C core against
-        # the reference fed the same binary32 seam, and absolutely for the laws without the friction term's
-        # derivative th3 Sf'(zeta_dot) zeta'' (NRCDC/FLC: the steep Sf' times the gyro's 40 rad/s derivative
-        # makes the reference itself move ~2e-4 V when only its inputs are rounded to binary32)
+    if scenario == "field" or law in ("rfc", "vfpi"):
+        # the issue's aim (1e-4 V) holds here. Not on the lab NRCDC/FLC runs, for any binary32 core
+        # (docs/porting.md, "Why the replay bound is not 1e-4 V everywhere"): at a pressure limit eq. 9's
+        # f31 of the demanded sign falls 40x (p1 at tank, p2 at supply), u = N / (theta4 f31) amplifies
+        # every rounding by 1 / (theta4 f31) ~ 3.4 V per unit of N while N chatters across 0, and the seam's
+        # stroke (1 um DBC LSB, not binary32) rounded by 3.7e-9 m already moves the double reference by
+        # 2.7e-3 V there; hence _check's per-log bound, twice that measured sensitivity
         assert r["max_du_c_vs_py32_v"] <= 1e-4, r["max_du_c_vs_py32_v"]
         if law in ("rfc", "vfpi"):
             assert r["max_du_c_v"] <= 1e-4
@@ -280,3 +302,38 @@ def test_replay_equivalence_bench_excitation(tmp_path, scenario, kind):
     assert s["completed"], s
     r = _check(seamlog.read(str(tmp_path / "seam.bin")))
     assert r["max_du_c_v"] <= 1e-4
+
+
+def test_fault_values_are_saturated_at_the_estimators_entry():
+    """Garbage that passed the HAL (a roll of 3 rad, a gyro at 50 rad/s, 60 MPa, tips at 50 m) reaches no state
+    beyond its designed range (docs/ranges.md), in either core, and the supervisor still trips on it in the
+    same tick as the raw value would (BOOM_LIMIT from |beta| > beta_max, RANGE from the raw pressure)."""
+    from firmware.core import Core
+    from firmware.estimation import Limits
+    from firmware.params import defaults
+    lim = Limits(defaults())
+    cores = (Core(), ccore.CCore())
+    for c in cores:
+        c.set_reference("step", amplitude_rad=0.03)
+    for k in range(1, 60):
+        for c in cores:
+            i = c.inputs
+            bad = k >= 40
+            spool = c.command.u_v / c.u_max if c.command.enable else 0.0
+            for s, v in ((i.stroke_m, 0.09), (i.p_a_pa, 6e7 if bad else 3e6), (i.p_b_pa, 4e6),
+                         (i.tip_left_m, 50.0 if bad else 1.0), (i.tip_right_m, 1.0),
+                         (i.imu_roll_rad, 3.0 if bad else 0.0), (i.imu_rate_rad_s, 50.0 if bad else 0.0),
+                         (i.valve_spool, spool)):
+                s.update(v + 1e-6 * (k % 7), k * 1000)
+            c.tick(k * 1000)
+            if k == 20:
+                assert c.arm(), c.arm_reason()
+            if k == 40:
+                assert c.mode == Mode.SAFE and c.telemetry.faults & Fault.BOOM_LIMIT and c.telemetry.faults & Fault.RANGE
+    py, c = cores
+    e = py.est
+    assert e.vartheta == lim.th and e.p1 == lim.p and e.tip_l == lim.tip and abs(e.vartheta_dot) <= lim.rate + lim.bias
+    assert abs(e.zeta_dot) <= lim.zd and abs(e.beta_dot) <= lim.bd and abs(e.x3) <= lim.x3
+    for n in ("beta", "beta_dot", "x3", "tip_l", "ground_slope", "zeta_dot"):
+        assert getattr(c.est, n) == pytest.approx(getattr(e, n), rel=1e-5, abs=1e-6), n
+    assert abs(py.obs.z0) <= py.obs.y2_lim and abs(py.obs.z3) <= py.obs.y3_lim
