@@ -221,7 +221,10 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
         # 2.7e-3 V there; hence _check's per-log bound, twice that measured sensitivity
         assert r["max_du_c_vs_py32_v"] <= 1e-4, r["max_du_c_vs_py32_v"]
         if law in ("rfc", "vfpi"):
-            assert r["max_du_c_v"] <= 1e-4
+            # against the double core too, unless binary32 inputs alone move the double core further (lab RFC
+            # with the (35, 4, 41) gains of issue 12 item 8: 2.07e-4 V from the inputs, C 2.06e-4, C vs py32
+            # 3.9e-5): then the C core may not add to it
+            assert r["max_du_c_v"] <= max(1e-4, 1.05 * r["max_du_f32_inputs_v"]), r
 
 
 def test_replay_equivalence_adaptation_and_gyro_bias(tmp_path):
