@@ -16,13 +16,24 @@ import math
 from firmware.adapt import ValveAdapt
 from firmware.estimation import Estimator
 from firmware.excitelaw import Excite
-from firmware.fmath import f32, gain_check
+from firmware.fmath import TWO_OVER_PI, f32, gain_check, gain_check_impl
 from firmware.laws import BENCH_LAWS, LAW_NAMES, RFC, VFPI, Backstepping, Law, m2_model, m3_model
 from firmware.observers import Observers
 from firmware.params import F32_ZETA_DOT, check, choice, defaults
 from firmware.paramspec import ParamError
-from firmware.records import H_S, Inputs, Mode, Telemetry, ValveCommand
-from firmware.reference import REF_TERRAIN, Reference
+from firmware.records import (
+    H_S,
+    OP_ARM,
+    OP_DISARM,
+    OP_HEIGHT_KEEP,
+    OP_HEIGHT_TERRAIN,
+    OP_RESET,
+    Inputs,
+    Mode,
+    Telemetry,
+    ValveCommand,
+)
+from firmware.reference import REF_HOLD, REF_TERRAIN, Reference
 from firmware.supervisor import Supervisor
 
 VALVE_LIN_V = 0.01  # deadband compensation is linear inside |u| < this (no chatter around 0)
@@ -35,7 +46,7 @@ class Core:
     __slots__ = ("p", "law_name", "law", "fallback", "est", "ref", "obs", "sup", "inputs", "command",
                  "telemetry", "u_prev", "du_max", "u_max", "float32", "param_error", "gain_min_eig",
                  "th4", "th5", "th6", "adapt", "m3_zeta", "tick_count", "prev_mode", "last_now_us", "v_null",
-                 "v_db2", "v_comp", "obs_held")
+                 "v_db2", "v_comp", "obs_held", "op_count", "op_prev", "op_refused")
 
     def __init__(self, params: dict[str, float] | None = None, law: str = "nrcdc", float32: bool = False) -> None:
         if law not in LAW_NAMES + BENCH_LAWS:
@@ -50,6 +61,9 @@ class Core:
         self.prev_mode = Mode.INIT
         self.last_now_us = 0
         self.obs_held = False
+        self.op_count = 0  # op_request.count of the last OPERATOR_CMD acted on
+        self.op_prev = -1  # its request code; -1: not synchronised (no frame yet, or the terminal was lost)
+        self.op_refused = False
         p = defaults()
         self.p = p
         self.est = Estimator(p)
@@ -106,23 +120,28 @@ class Core:
         return ok and self.sup.gain_ok
 
     def gain_check(self, paper_form: bool = False) -> float:
-        """Smallest eigenvalue of eq. 29's Lambda over the stroke range (theta2n-corrected unless paper_form)."""
+        """The arming interlock: smallest eigenvalue of the implemented error dynamics' Lambda
+        (fmath.lambda_impl, with the 1/g1 of d alpha2 / d x2) over 21 stroke positions of the calibrated
+        range, each at its own g1. ``paper_form``: eq. 29 as printed (theta1, no 1/g1, largest g1)."""
         p = self.p
         e = self.est
-        g1_max = 0.0
         n = 21
-        for i in range(n):  # worst-case |g1| over the usable stroke
+        k1, k2, k3, th2, th3 = p["k1"], p["k2"], p["k3"], p["theta2"], p["theta3"]
+        sf_max = TWO_OVER_PI * p["sf_gain_s_rad"]  # dSf/dx2 at x2 = 0
+        g1_max = 0.0
+        lam = math.inf
+        for i in range(n):
             e.kinematics(p["stroke_max_m"] * i / (n - 1))
-            g1_max = max(g1_max, abs(e.g1))
+            g1 = abs(e.g1)
+            g1_max = max(g1_max, g1)
+            lam = min(lam, gain_check_impl(k1, k2, k3, th2, th3, p["sf_dmin"], sf_max, g1))
         e.kinematics(p["stroke_at_l20_m"])
-        th_a = p["theta1"] if paper_form else p["theta2"]
-        return gain_check(p["k1"], p["k2"], p["k3"], th_a, p["theta3"], p["sf_dmin"], g1_max)
+        if paper_form:
+            return gain_check(k1, k2, k3, p["theta1"], th3, p["sf_dmin"], g1_max)
+        return lam
 
     def gain_report(self) -> str:
-        if self.gain_min_eig > 0.0:
-            return f"eq. 29 Lambda positive definite (smallest eigenvalue {self.gain_min_eig:.4g})"
-        return (f"eq. 29 Lambda not positive definite: smallest eigenvalue {self.gain_min_eig:.4g} "
-                f"(k1={self.p['k1']}, k2={self.p['k2']}, k3={self.p['k3']})")
+        return gain_report_text(self.gain_min_eig, self.p)
 
     def set_reference(self, kind: str, **args: float) -> None:
         """Reference kind sine (amplitude_rad, freq_rad_s), step, chirp, terrain, hold (see reference.py)."""
@@ -147,6 +166,30 @@ class Core:
                 self.obs.prime(e.beta_dot, e.x3, _m2_idle(e, self),
                                m3_model(e, self.th4, self.th5, self.th6, 0.0, self.m3_zeta))
         return ok
+
+    def operator(self, count: int, request: float, height_mode: float) -> None:
+        """A new OPERATOR_CMD frame from the cab terminal (in the tick, after the monitors ran, so arm and
+        reset see this tick's faults). DISARM acts on every frame; ARM and RESET only on an edge: a request
+        that differs from the previous good frame's, never on the first frame after start or after a
+        loss (a terminal that boots, or comes back, with a key held does not arm). A height mode other
+        than KEEP selects terrain following or the fixed (level) reference."""
+        self.op_count = count
+        req = int(request)
+        hm = int(height_mode)
+        if hm != OP_HEIGHT_KEEP:
+            kind = REF_TERRAIN if hm == OP_HEIGHT_TERRAIN else REF_HOLD
+            if self.ref.kind != kind:
+                self.ref.select(kind)
+                self.sup.terrain = kind == REF_TERRAIN
+        prev = self.op_prev
+        self.op_prev = req
+        if req == OP_DISARM:
+            self.sup.disarm()
+        elif prev >= 0 and req != prev:
+            if req == OP_ARM:
+                self.op_refused = not self.arm()
+            elif req == OP_RESET:
+                self.op_refused = not self.reset()
 
     def arm_reason(self) -> str:
         return self.sup.arm_reason
@@ -201,6 +244,11 @@ class Core:
         sup.check_inputs(inp, now_us)
         est.update(inp)
         sup.check_estimates(est, now_us)
+        opr = inp.op_request
+        if opr.count != self.op_count:
+            self.operator(opr.count, opr.value, inp.op_height_mode.value)
+        elif sup.op_lost:
+            self.op_prev = -1  # the next frame after the loss only synchronises
         mode = sup.mode
         ref = self.ref
         ref.update(now_us, est.beta, est.ground_slope, not (sup.tipl_bad or sup.tipr_bad))
@@ -294,6 +342,7 @@ class Core:
         tm.saturated = sat
         tm.ground_angle_rad = est.ground_angle
         tm.tick_count = self.tick_count
+        tm.op_refused = self.op_refused
         self.last_now_us = now_us
         if self.float32:
             self._round32()
@@ -309,6 +358,16 @@ class Core:
         self.fallback.round32()
         self.u_prev = f32(self.u_prev)
         self.command.u_v = f32(self.command.u_v)
+
+
+def gain_report_text(lam: float, p: dict[str, float]) -> str:
+    """The interlock's verdict in words (both cores)."""
+    if lam > 0.0:
+        return (f"gain interlock: Lambda of the implemented error dynamics positive definite over the stroke "
+                f"(smallest eigenvalue {lam:.4g})")
+    return (f"gain interlock: Lambda of the implemented error dynamics (eq. 29 with the 1/g1 of model_notes #25) "
+            f"not positive definite over the stroke: smallest eigenvalue {lam:.4g} (k1={p['k1']}, k2={p['k2']}, "
+            f"k3={p['k3']}; raise k3 or lower k1, docs/safety.md)")
 
 
 def make_law(name: str, p: dict[str, float]) -> Law:

@@ -74,11 +74,13 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("p_b_offset_pa", "Pa", 0.0, -1e6, 1e6, "subtracted from the chamber B (rod side) pressure reading; "
        "measured by `boom-bench zero --pump-off`"),
     _P("svf_rad_s", "rad/s", 200.0, 10.0, 2000.0, "state-variable filter bandwidth for zeta_dot from the stroke"),
-    # --- gains, eq. 21-27 (must pass eq. 29) -----------------------------------------------------
-    _P("k1", "1/s", 50.0, 0.01, 1e4, "position error gain (eq. 21)"),
+    # --- gains, eq. 21-27 (must pass the interlock: Core.gain_check, fmath.lambda_impl) ---------------
+    _P("k1", "1/s", 35.0, 0.01, 1e4, "position error gain (eq. 21); 35 with k3 = 41 (the lab's set: the old "
+       "(50, 4, 30) fails the interlock)"),
     _P("k2", "1/s", 4.0, 0.01, 1e4, "velocity error gain (eq. 23)"),
-    _P("k3", "1/s", 30.0, 0.01, 1e4, "pressure error gain (eq. 27); eq. 29 needs k3 >= 27.5 here, >= 52.5 with k1=100, k2=4 "
-       "and the lab theta2 (46.5 with the paper's theta)"),
+    _P("k3", "1/s", 41.0, 0.01, 1e4, "pressure error gain (eq. 27); the interlock (eq. 29 with the 1/g1 of "
+       "model_notes #25, over the stroke) needs k3 >= 37.8 at k1 = 35 and >= 52.1 at k1 = 50 on the lab set "
+       "((50, 4, 30) gave -22.1); 41 passes and does not limit-cycle (docs/safety.md 4.4)"),
     _P("sf_dmin", "s/rad", 0.0, 0.0, 1e5, "lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound)"),
     _C("f32_mode", 1.0, 0.0, 1.0, "NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix)"),
     _P("f32_comp", "-", 0.7, 0.0, 1.0, "fraction of the f32 term (theta5 f32, eq. 27) the laws compensate and the "
@@ -120,6 +122,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("timeout_imu_us", "us", 25_000.0, 1e3, 1e6, "IMU freshness"),
     _P("timeout_tip_us", "us", 150_000.0, 1e3, 1e7, "ultrasonic tip freshness"),
     _P("timeout_valve_us", "us", 30_000.0, 1e3, 1e6, "valve status freshness"),
+    _P("timeout_operator_us", "us", 300_000.0, 1e4, 1e7, "cab terminal OPERATOR_CMD freshness (3 x its 100 ms "
+       "cycle); once a terminal was seen, silence beyond it takes ACTIVE/DEGRADED to STANDBY"),
     _P("zeta_max_rad", "rad", 0.20, 0.01, 1.0, "|zeta| limit (stroke range is about +-0.17 rad)"),
     _P("beta_max_rad", "rad", 0.35, 0.01, 1.5, "|beta| limit"),
     _P("tip_min_m", "m", 0.0, 0.0, 5.0, "tip too close to the ground below this (0 disables: the lab floor sits 0.52 m below)"),

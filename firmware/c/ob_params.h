@@ -56,9 +56,9 @@ typedef struct {
     float p_a_offset_pa; /* Pa, -1000000.0 .. 1000000.0: subtracted from the chamber A (piston side) pressure reading; measured */
     float p_b_offset_pa; /* Pa, -1000000.0 .. 1000000.0: subtracted from the chamber B (rod side) pressure reading; measured by */
     float svf_rad_s; /* rad/s, 10.0 .. 2000.0: state-variable filter bandwidth for zeta_dot from the stroke */
-    float k1; /* 1/s, 0.01 .. 10000.0: position error gain (eq. 21) */
+    float k1; /* 1/s, 0.01 .. 10000.0: position error gain (eq. 21); 35 with k3 = 41 (the lab's set: the old  */
     float k2; /* 1/s, 0.01 .. 10000.0: velocity error gain (eq. 23) */
-    float k3; /* 1/s, 0.01 .. 10000.0: pressure error gain (eq. 27); eq. 29 needs k3 >= 27.5 here, >= 52.5 wi */
+    float k3; /* 1/s, 0.01 .. 10000.0: pressure error gain (eq. 27); the interlock (eq. 29 with the 1/g1 of m */
     float sf_dmin; /* s/rad, 0.0 .. 100000.0: lower bound of dSf/dx2 used in eq. 29 (0 is the safe bound) */
     float f32_mode; /* -, 0.0 .. 1.0: NRCDC f32 form: 0 paper (beta_dot), 1 measured zeta_dot (our fix) */
     float f32_comp; /* -, 0.0 .. 1.0: fraction of the f32 term (theta5 f32, eq. 27) the laws compensate and  */
@@ -87,6 +87,7 @@ typedef struct {
     float timeout_imu_us; /* us, 1000.0 .. 1000000.0: IMU freshness */
     float timeout_tip_us; /* us, 1000.0 .. 10000000.0: ultrasonic tip freshness */
     float timeout_valve_us; /* us, 1000.0 .. 1000000.0: valve status freshness */
+    float timeout_operator_us; /* us, 10000.0 .. 10000000.0: cab terminal OPERATOR_CMD freshness (3 x its 100 ms cycle); once a ter */
     float zeta_max_rad; /* rad, 0.01 .. 1.0: |zeta| limit (stroke range is about +-0.17 rad) */
     float beta_max_rad; /* rad, 0.01 .. 1.5: |beta| limit */
     float tip_min_m; /* m, 0.0 .. 5.0: tip too close to the ground below this (0 disables: the lab floor sits */
@@ -116,7 +117,7 @@ typedef struct {
     float press_settle_us; /* us, 0.0 .. 10000000.0: after the pressures return, stay DEGRADED (pressure-free law) this lon */
 } ob_params_t;
 
-#define OB_N_PARAMS 90
+#define OB_N_PARAMS 91
 
 typedef struct {
     const char *name;
@@ -161,9 +162,9 @@ typedef struct {
     {"p_a_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
     {"p_b_offset_pa", "Pa", 0.0f, -1000000.0f, 1000000.0f, false}, \
     {"svf_rad_s", "rad/s", 200.0f, 10.0f, 2000.0f, false}, \
-    {"k1", "1/s", 50.0f, 0.01f, 10000.0f, false}, \
+    {"k1", "1/s", 35.0f, 0.01f, 10000.0f, false}, \
     {"k2", "1/s", 4.0f, 0.01f, 10000.0f, false}, \
-    {"k3", "1/s", 30.0f, 0.01f, 10000.0f, false}, \
+    {"k3", "1/s", 41.0f, 0.01f, 10000.0f, false}, \
     {"sf_dmin", "s/rad", 0.0f, 0.0f, 100000.0f, false}, \
     {"f32_mode", "-", 1.0f, 0.0f, 1.0f, true}, \
     {"f32_comp", "-", 0.7f, 0.0f, 1.0f, false}, \
@@ -192,6 +193,7 @@ typedef struct {
     {"timeout_imu_us", "us", 25000.0f, 1000.0f, 1000000.0f, false}, \
     {"timeout_tip_us", "us", 150000.0f, 1000.0f, 10000000.0f, false}, \
     {"timeout_valve_us", "us", 30000.0f, 1000.0f, 1000000.0f, false}, \
+    {"timeout_operator_us", "us", 300000.0f, 10000.0f, 10000000.0f, false}, \
     {"zeta_max_rad", "rad", 0.2f, 0.01f, 1.0f, false}, \
     {"beta_max_rad", "rad", 0.35f, 0.01f, 1.5f, false}, \
     {"tip_min_m", "m", 0.0f, 0.0f, 5.0f, false}, \
