@@ -19,6 +19,14 @@ import numpy as np
 DT_S = 1e-3
 _CHUNK = 10_000        # samples per lazily computed chunk (10 s)
 _KEEP = 3              # chunks retained (the current one and the two before it) unless prefetched
+_SCALES: dict[tuple, float] = {}  # PaddyField's roll normalisation by parameter set (see PaddyField.__init__)
+# The first _MEMO_CHUNKS chunks of a seeded terrain profile, by parameter set (Excitation._chunk): a process
+# that runs many short simulations of one terrain (the fault matrix, a compare, the test suite) computes them
+# once. Bounded (at most _MEMO_SETS sets of 2 chunks, about 1.1 MB each) and filled only from the start of a
+# profile, so a long `boom-sim serve` does not grow with it.
+_MEMO_CHUNKS = 2
+_MEMO_SETS = 16
+_CHUNKS: dict[tuple, tuple[np.ndarray, ...]] = {}
 
 
 class Excitation:
@@ -52,12 +60,25 @@ class Excitation:
             lst.clear()
         self._base = self._n = (k // _CHUNK) * _CHUNK
 
+    _memo_key: tuple | None = None  # set by seeded profiles: everything their values depend on
+
+    def _chunk(self, start: int) -> tuple[np.ndarray, ...]:
+        """The chunk of samples [start, start + _CHUNK): computed, or the memo's bit-identical copy."""
+        key = self._memo_key
+        if key is None or start >= _MEMO_CHUNKS * _CHUNK:
+            return self._compute((start + np.arange(_CHUNK)) * DT_S)
+        cols = _CHUNKS.get((key, start))
+        if cols is None:
+            cols = self._compute((start + np.arange(_CHUNK)) * DT_S)
+            if len(_CHUNKS) < _MEMO_SETS * _MEMO_CHUNKS:
+                _CHUNKS[(key, start)] = cols
+        return cols
+
     def _extend(self, k: int) -> None:
         if k < self._base:
             self._rewind(k)
         while self._n <= k:
-            t = (self._n + np.arange(_CHUNK)) * DT_S
-            cols = self._compute(t)
+            cols = self._chunk(self._n)
             lists = self._lists()
             for lst, arr in zip(lists, cols):
                 lst.extend(arr.tolist())
@@ -122,8 +143,7 @@ class Excitation:
         k = int(round(duration_s / DT_S))
         peak = 0.0
         for start in range(0, k + 1, _CHUNK):
-            t = (start + np.arange(_CHUNK)) * DT_S
-            phi = self._compute(t)[0][: k + 1 - start]
+            phi = self._chunk(start)[0][: k + 1 - start]
             peak = max(peak, float(np.max(np.abs(phi))))
         return peak
 
@@ -219,36 +239,58 @@ class PaddyField(Excitation):
         rms = math.sqrt(float(np.sum(amp ** 2)) / 2.0)
         self._tip = [(amp * tip_rough_m / rms, tl), (amp * tip_rough_m / rms, tr)]
         self._slope = (math.radians(slope_deg), 2 * math.pi * v / slope_wavelength_m, rng.uniform(0, 2 * math.pi))
-        # scale the ruts so that the peak chassis roll (ruts + slope) over the window is roll_peak_deg
-        t = np.arange(int(norm_window_s / DT_S) + 1) * DT_S
-        ruts = self._sum(self._roll, t, self._w, 0)
-        a, ws, ph = self._slope
-        sl = a * np.sin(ws * t + ph)
-        target = math.radians(roll_peak_deg)
-        lo, hi = 0.0, 1.0
-        while float(np.max(np.abs(hi * ruts + sl))) < target and hi < 1e6:
-            hi *= 2.0
-        for _ in range(50):                                         # bisection: peak grows with scale
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if float(np.max(np.abs(mid * ruts + sl))) < target else (lo, mid)
-        self.scale = 0.5 * (lo + hi)
+        # scale the ruts so that the peak chassis roll (ruts + slope) over the window is roll_peak_deg; a
+        # pure function of the arguments (the seed draws above), so it is computed once per process and set
+        key = (seed, half_span_m, speed_kmh, track_m, roll_peak_deg, norm_window_s, track_coherence, chassis_hz,
+               chassis_zeta, slope_deg, slope_wavelength_m, tip_rough_m, n_comp)
+        self._memo_key = (type(self).__name__, *key)
+        scale = _SCALES.get(key)
+        if scale is None:
+            t = np.arange(int(norm_window_s / DT_S) + 1) * DT_S
+            ruts = self._sum(self._roll, t, self._w, 0)
+            a, ws, ph = self._slope
+            sl = a * np.sin(ws * t + ph)
+            target = math.radians(roll_peak_deg)
+            lo, hi = 0.0, 1.0
+            while float(np.max(np.abs(hi * ruts + sl))) < target and hi < 1e6:
+                hi *= 2.0
+            for _ in range(50):                                     # bisection: peak grows with scale
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if float(np.max(np.abs(mid * ruts + sl))) < target else (lo, mid)
+            scale = 0.5 * (lo + hi)
+            if len(_SCALES) < 256:                                  # bounded: one float per parameter set
+                _SCALES[key] = scale
+        self.scale = scale
 
     @staticmethod
-    def _sum(sets, t: np.ndarray, w: np.ndarray, deriv: int) -> np.ndarray:
+    def _sum(sets, t: np.ndarray, w: np.ndarray, deriv: int, trig: dict | None = None) -> np.ndarray:
+        """sum over the component sets of a sin(w t + ph) (deriv 0), its first or second derivative.
+        ``trig``: a per-chunk cache of sin/cos(w t + ph) by phase set, shared by the calls of one
+        ``_compute`` (roll and heave reuse the same phases): the same numpy calls on the same arrays, so
+        the result is bit-identical to computing each one afresh, at about half the cost."""
         out = np.zeros_like(t)
         for a, ph in sets:
-            arg = np.outer(t, w) + ph
-            if deriv == 0:
-                out += np.sin(arg) @ a
-            elif deriv == 1:
-                out += np.cos(arg) @ (a * w)
+            if trig is None:
+                arg = np.outer(t, w) + ph
+                f = np.cos(arg) if deriv == 1 else np.sin(arg)
             else:
-                out -= np.sin(arg) @ (a * w * w)
+                key = (ph.tobytes(), deriv == 1)
+                f = trig.get(key)
+                if f is None:
+                    arg = np.outer(t, w) + ph
+                    f = trig[key] = np.cos(arg) if deriv == 1 else np.sin(arg)
+            if deriv == 0:
+                out += f @ a
+            elif deriv == 1:
+                out += f @ (a * w)
+            else:
+                out -= f @ (a * w * w)
         return out
 
-    def _roll_parts(self, t: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _roll_parts(self, t: np.ndarray, scale: float, trig: dict | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         w = self._w
-        ruts = [self._sum(self._roll, t, w, d) * scale for d in range(3)]
+        ruts = [self._sum(self._roll, t, w, d, trig) * scale for d in range(3)]
         a, ws, ph = self._slope
         sl = a * np.sin(ws * t + ph)
         sld = a * ws * np.cos(ws * t + ph)
@@ -256,10 +298,14 @@ class PaddyField(Excitation):
         return ruts[0] + sl, ruts[1] + sld, ruts[2] + sldd
 
     def _compute(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
-        phi, phid, phidd = self._roll_parts(t, self.scale)
+        trig: dict = {}
+        phi, phid, phidd = self._roll_parts(t, self.scale, trig)
+        for key in [k for k in trig if k[1]]:                       # the cosines were the roll rate's only
+            del trig[key]
         w = self._w
-        heave = self._sum(self._heave, t, w, 0) * self.scale
-        heavedd = self._sum(self._heave, t, w, 2) * self.scale
+        heave = self._sum(self._heave, t, w, 0, trig) * self.scale
+        heavedd = self._sum(self._heave, t, w, 2, trig) * self.scale
+        trig.clear()                                                # the tips' phases are their own
         a, ws, ph = self._slope
         slope = a * np.sin(ws * t + ph)
         tan_s = np.tan(slope)
@@ -291,6 +337,7 @@ class TerrainField(PaddyField):
                                                       math.tan(math.radians(ditch_angle_deg)))
         self.step = None if slope_step_at_s is None else (slope_step_at_s, math.radians(slope_step_deg),
                                                           slope_step_m / self.speed_m_s)
+        self._memo_key = (*self._memo_key, name, self.ditch, self.step)
 
     def _dip(self, t: np.ndarray, t_enter: float) -> np.ndarray:
         """Depth (negative height) of the ditch under a point that enters it at t_enter."""
