@@ -15,9 +15,11 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 # Two workers (this box has 2 cores); every test is deterministic, so the split does not change results.
+# loadgroup: a module sharing one cache of SIL runs stays on one worker; no reorder: the collection order
+# (tests/conftest.py puts the longest work first) is the queue order.
 test: setup
 	$(VENV)/bin/ruff check .
-	$(VPY) -m pytest -q -n $${JOBS:-2}
+	$(VPY) -m pytest -q -n $${JOBS:-2} --dist loadgroup --no-loadscope-reorder
 
 # The SocketCAN tests (marked vcan) on a real kernel: directly where vcan0 exists, otherwise inside
 # user-mode Linux (tools/uml/run-in-uml.sh boots a kernel with can, can-raw, can-bcm and vcan0).

@@ -6,7 +6,13 @@ import os
 import threading
 import time
 
-import pytest
+# One BLAS thread per process: the suite already runs two xdist workers (and forked pools) on two cores,
+# and OpenBLAS threads on top of that spin against each other (identify: 9 instead of 11 CPU-s per fit).
+# Set before numpy loads here or in any child; the results are the same bits (checked on identify and
+# the field excitation), and no longer depend on the machine's core count.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
 
 
 def _virtual_bus_count() -> int:
@@ -71,7 +77,23 @@ def have_vcan0() -> bool:
     return os.path.exists("/sys/class/net/vcan0")
 
 
+# Scheduling for `make test` (pytest-xdist --dist loadgroup --no-loadscope-reorder): a module whose tests share
+# one expensive computation (a module-level cache of SIL runs) is one xdist group, so one worker computes it
+# once instead of both computing it; and the longest work is queued first, so the two workers finish
+# together instead of one running a 3-minute group alone at the end. Ranks from --durations on this box.
+FIRST = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_sil.py",
+         "test_control_quality.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
+         "test_core_alloc.py", "test_two_process.py")
+GROUPED = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py")
+
+
 def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(FIRST)}
+    for item in items:
+        name = item.path.name
+        if name in GROUPED:
+            item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
+    items.sort(key=lambda it: rank.get(it.path.name, len(FIRST)))  # stable: file order kept within a rank
     if have_vcan0():
         return
     skip = pytest.mark.skip(reason="no SocketCAN vcan0 here: `make test-vcan` runs these inside user-mode Linux "
@@ -79,3 +101,39 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "vcan" in item.keywords:
             item.add_marker(skip)
+
+
+_COMPARE: dict = {}
+
+
+@pytest.fixture(scope="session")
+def compare_runs():
+    """``host_tools.sim.compare.compare`` that runs each (scenario, controller, options) once per worker.
+
+    Every controller of a compare is its own deterministic lockstep run, independent of the others in the
+    list, so a test asking for (lab, nrcdc, 16 pi s, seed 1) gets the summary another test already computed;
+    the document is assembled as compare assembles it. Tests sharing runs are in one xdist group."""
+    import copy
+
+    from host_tools.sim import compare as cmp
+    from sim_target.scenarios import SCENARIOS
+
+    def compare(scenario: str, controllers, **kw) -> dict:
+        kw.setdefault("progress", False)
+        if kw.get("duration_s") is None:
+            kw["duration_s"] = SCENARIOS[scenario].duration_s  # what compare runs for None
+        opts = tuple(sorted((k, v) for k, v in kw.items() if k != "progress"))
+        missing = [c for c in controllers if (scenario, c, opts) not in _COMPARE]
+        if missing:
+            doc = cmp.compare(scenario, tuple(missing), **kw)
+            for c in missing:
+                _COMPARE[(scenario, c, opts)] = (doc, doc["controllers"][c], doc.get("spray", {}).get(c))
+        runs = [_COMPARE[(scenario, c, opts)] for c in controllers]
+        out = {k: v for k, v in runs[-1][0].items() if k not in ("controllers", "spray")}
+        out["controllers"] = {c: r[1] for c, r in zip(controllers, runs)}
+        spray = {c: r[2] for c, r in zip(controllers, runs) if r[2] is not None}
+        if spray:
+            out["spray"] = spray
+        return copy.deepcopy(out)
+
+    return compare

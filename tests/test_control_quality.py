@@ -230,8 +230,9 @@ def test_canopy_echoes_shorten_a_share_of_the_tip_readings():
 # ---- ranking and saturation targets on the shipped sets (short runs; rankings and ratios) -----------------
 
 @pytest.mark.slow
-def test_field_nrcdc_earns_first_place_without_hammering_the_valve():
-    doc = cmp.compare("field", ("nrcdc", "flc", "rfc", "vfpi"), duration_s=30.0, seed=1, progress=False)
+@pytest.mark.xdist_group("compare_shared")  # the field NRCDC and FLC runs serve the xfail below too
+def test_field_nrcdc_earns_first_place_without_hammering_the_valve(compare_runs):
+    doc = compare_runs("field", ("nrcdc", "flc", "rfc", "vfpi"), duration_s=30.0, seed=1)
     r = judge(doc, "field")
     assert r["best"] == "nrcdc", r["Me_deg"]
     assert r["nrcdc_ratio"] <= 0.8, r                      # 0.73 measured; the 0.7 target: see the xfail
@@ -242,8 +243,9 @@ def test_field_nrcdc_earns_first_place_without_hammering_the_valve():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="issue 13 target missed: field NRCDC/FLC 0.73 (30 s) - 0.89 (60 s), "
                    "target 0.7; see the issue-13 notes")
-def test_field_nrcdc_within_0_7_of_the_best_fair_baseline():
-    doc = cmp.compare("field", ("nrcdc", "flc"), duration_s=30.0, seed=1, progress=False)
+@pytest.mark.xdist_group("compare_shared")
+def test_field_nrcdc_within_0_7_of_the_best_fair_baseline(compare_runs):
+    doc = compare_runs("field", ("nrcdc", "flc"), duration_s=30.0, seed=1)
     assert judge(doc, "field")["nrcdc_ratio"] <= 0.7
 
 
@@ -257,8 +259,9 @@ def test_lab_first_ranked_run_is_clean_and_nrcdc_beats_the_loose_baselines():
 
 
 @pytest.mark.slow
-def test_lab_nrcdc_no_worse_than_the_best_fair_baseline():
-    doc = cmp.compare("lab", ("nrcdc", "flc"), duration_s=16 * math.pi, seed=1, progress=False)
+@pytest.mark.xdist_group("compare_shared")  # its NRCDC run is test_sil's lab table 2 run (compare_runs)
+def test_lab_nrcdc_no_worse_than_the_best_fair_baseline(compare_runs):
+    doc = compare_runs("lab", ("nrcdc", "flc"), duration_s=16 * math.pi, seed=1)
     assert judge(doc, "lab")["nrcdc_ratio"] <= 1.0
 
 

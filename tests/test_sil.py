@@ -64,10 +64,11 @@ def test_compare_cli_rejects_bad_input(argv, words, capsys):
 
 
 @pytest.mark.slow
-def test_lab_table2_claims():
+@pytest.mark.xdist_group("compare_shared")  # its lab NRCDC run is test_control_quality's too (compare_runs)
+def test_lab_table2_claims(compare_runs):
     # against the fair baselines NRCDC is not first on the lab bench (issue 13 notes; tests/test_control_quality
     # holds the strict xfail); what stands: it beats the loose baselines by 2x and the paper's own figure
-    doc = cmp.compare("lab", ("nrcdc", "rfc", "vfpi-paper", "flc-paper"), seed=1, progress=False)
+    doc = compare_runs("lab", ("nrcdc", "rfc", "vfpi-paper", "flc-paper"), seed=1)
     c = doc["controllers"]
     n = c["nrcdc"]
     assert n["Me_deg"] <= 0.134  # the paper's own lab figure
