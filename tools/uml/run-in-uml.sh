@@ -16,9 +16,14 @@
 # - Boot and teardown add about 1.5 s. A 1 ms loop inside is late by ~0.2 ms median, ~2.4 ms p99, so
 #   real-time tests in the guest use relaxed freshness timeouts.
 #
+# - UML 6.1 gives guest processes no working vDSO: each clock_gettime() is a trapped system call (10-30 us),
+#   and a Python 1 kHz loop with python-can reads the clock ~14 times per tick, so two such loops saturate
+#   the guest CPU. The command runs with fastclock.c preloaded (CLOCK_MONOTONIC/REALTIME from the TSC,
+#   re-anchored on the kernel's clock every 20 ms; see its header); UML_FASTCLOCK=0 turns it off.
 # Knobs (environment): UML_TIMEOUT=600 (s), UML_MEM=1024M, UML_MEMDIR=/dev/shm (tmpfs for guest RAM),
 # UML_VCAN="vcan0" (interfaces to create), UML_CPU=auto|N|none (pinning), UML_KERNEL=/usr/bin/linux.uml,
-# UML_CACHE=~/.cache/openboom-uml, UML_KEEP=0 (1 keeps the run dir), UML_VERBOSE=0 (1 or -v: timings).
+# UML_CACHE=~/.cache/openboom-uml, UML_KEEP=0 (1 keeps the run dir), UML_VERBOSE=0 (1 or -v: timings),
+# UML_FASTCLOCK=1 (0: every clock read is a guest system call; also off without constant_tsc nonstop_tsc).
 set -uo pipefail
 me=run-in-uml
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -69,17 +74,24 @@ fi
 [ -d "$MEMDIR" ] && [ -w "$MEMDIR" ] || die "UML_MEMDIR=$MEMDIR is not a writable directory"
 
 # ---- shim and helper, built once per source version
-hash=$(cat "$here/xstate_shim.c" "$here/umlhelper.c" | sha256sum | cut -c1-12)
+hash=$(cat "$here/xstate_shim.c" "$here/umlhelper.c" "$here/fastclock.c" | sha256sum | cut -c1-12)
 shim=$CACHE/xstate_shim-$hash.so
 helper=$CACHE/umlhelper-$hash
-if [ ! -f "$shim" ] || [ ! -x "$helper" ]; then
+fastclock=$CACHE/fastclock-$hash.so
+if [ ! -f "$shim" ] || [ ! -x "$helper" ] || [ ! -f "$fastclock" ]; then
   command -v gcc >/dev/null || die "needs gcc once to build the ptrace shim"
   mkdir -p "$CACHE" || die "cannot create $CACHE"
   b=$(mktemp -d "$CACHE/build.XXXXXX") || die "mktemp in $CACHE failed"
   gcc -O2 -Wall -shared -fPIC -o "$b/shim.so" "$here/xstate_shim.c" -ldl >&2 &&
-    gcc -O2 -Wall -o "$b/helper" "$here/umlhelper.c" >&2 || { rm -rf "$b"; die "building the shim failed"; }
-  mv -f "$b/shim.so" "$shim" && mv -f "$b/helper" "$helper"  # rename: parallel runs are safe
+    gcc -O2 -Wall -o "$b/helper" "$here/umlhelper.c" >&2 &&
+    gcc -O2 -Wall -shared -fPIC -o "$b/fastclock.so" "$here/fastclock.c" -lpthread >&2 ||
+    { rm -rf "$b"; die "building the shim failed"; }
+  mv -f "$b/shim.so" "$shim" && mv -f "$b/helper" "$helper" && mv -f "$b/fastclock.so" "$fastclock"  # rename: parallel runs are safe
   rm -rf "$b"
+fi
+preload=
+if [ "${UML_FASTCLOCK:-1}" = 1 ] && grep -qw constant_tsc /proc/cpuinfo && grep -qw nonstop_tsc /proc/cpuinfo; then
+  preload=$fastclock
 fi
 
 # ---- the run directory: command, environment, guest init
@@ -91,7 +103,7 @@ printf '%s' "$PWD" >"$R/cwd"
 {
   printf 'HELPER=%q\n' "$helper"
   printf 'MODS=('; printf '%q ' "${mods[@]}"; printf ')\n'
-  printf 'VCANS=%q\nCMD_TIMEOUT=%q\n' "$VCANS" "$TMO"
+  printf 'VCANS=%q\nCMD_TIMEOUT=%q\nPRELOAD=%q\n' "$VCANS" "$TMO" "$preload"
 } >"$R/conf"
 cat >"$R/init" <<'EOF_INIT'
 #!/bin/bash
@@ -123,6 +135,7 @@ mkdir -p /dev/.uml && mkfifo /dev/.uml/out /dev/.uml/err || fail "mkfifo failed"
 cat /dev/.uml/out >/dev/tty1 & c1=$!
 cat /dev/.uml/err >/dev/tty2 & c2=$!
 stamp cmd_start
+[ -n "$PRELOAD" ] && envv+=("LD_PRELOAD=$PRELOAD")  # the last LD_PRELOAD= of env -i wins
 timeout -k 5 "$CMD_TIMEOUT" env -i -- "${envv[@]}" "${argv[@]}" </dev/null >/dev/.uml/out 2>/dev/.uml/err
 rc=$?
 stamp cmd_end
