@@ -4,7 +4,12 @@ decoded. The two-process closed loop and the flooding node are in test_two_proce
 These run where vcan0 exists: on a Linux box after `make vcan`, and here (a kernel without CAN) inside
 user-mode Linux through `make test-vcan` (tools/uml/run-in-uml.sh), which CI runs on every submission.
 Timing inside UML is about 10x worse in the tail than on the host, so the real-time parts use the relaxed
-freshness timeouts of test_two_process.py (LOOSE).
+freshness timeouts of test_two_process.py (LOOSE), and its overrun allowance: overrun_max_cycles at 100, the
+top of its range (firmware/params.py), where the production value is 2: inside UML the plant and the
+controller share one CPU, so a tick that starts tens of periods late is expected there, and these tests are
+about SocketCAN, not timing (`make bench` measures that). Both loops sleep rather than spin (--spin-us 0), and
+tools/uml/run-in-uml.sh preloads a TSC clock (fastclock.c: a guest clock read is otherwise a trapped system
+call), so the loops keep their period most of the time.
 """
 
 from __future__ import annotations
@@ -139,7 +144,8 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
             time.sleep(0.05)
         logd = tmp_path / "log"
         ex = subprocess.run([PY, "-m", "host_tools.bench.cli", "excite", "--can", VCAN, "--serial", link, "--arm",
-                             "--calibration", str(cal_path), "--duration", "2", "--log-dir", str(logd)],
+                             "--calibration", str(cal_path), "--duration", "2", "--log-dir", str(logd),
+                             "--spin-us", "0"],
                             capture_output=True, text=True, timeout=180)
         assert ex.returncode == 0, ex.stdout[-2000:] + ex.stderr[-2000:]
     finally:

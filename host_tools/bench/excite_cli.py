@@ -188,7 +188,7 @@ def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, param
 
 
 def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, params: dict,
-            baudrate: int = 921600, progress=None, can_name: str = "can.log") -> dict:
+            baudrate: int = 921600, progress=None, can_name: str = "can.log", spin_us: int = 200) -> dict:
     """Run the plan on a real bus at 1 kHz (App.run_realtime); the recorder is the same LogDir."""
     import serial
 
@@ -221,7 +221,8 @@ def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, 
             app.on_tick = on_tick
             old = _install_sigint(sess)
             try:
-                app.run_realtime(duration_s=plan.total_s + 10.0, should_stop=lambda: sess.finished)
+                app.run_realtime(duration_s=plan.total_s + 10.0, should_stop=lambda: sess.finished,
+                                 spin_us=max(0, spin_us))
             finally:
                 _restore_sigint(old)
                 if core.command.enable or not sess.finished:  # belt and braces: neutral + disabled out
@@ -346,7 +347,7 @@ def cmd_excite(args: argparse.Namespace) -> int:
                       file=sys.stderr)
                 return 2
             summary = run_bus(args.can, args.serial, plan, args.log_dir, cal, progress=bar,
-                              can_name=can_name(args.can_format))
+                              can_name=can_name(args.can_format), spin_us=args.spin_us)
             if args.check_s > 0 and summary["completed"]:
                 # after the run (the 1 kHz loop could not wait): the verdict and its advice, no extension
                 from host_tools.bench.information import InformationCheck, seam_path
@@ -392,4 +393,6 @@ def register(subparsers) -> None:
     p.add_argument("--params", metavar="FILE", help="plant parameter file for --sil")
     p.add_argument("--calibration", metavar="FILE", help="controller calibration TOML (required on a bus)")
     p.add_argument("--json", metavar="PATH")
+    p.add_argument("--spin-us", type=int, default=200,
+                   help="on a bus: busy-wait this long before each deadline (0: sleep only, less CPU, more jitter)")
     p.set_defaults(func=cmd_excite)
