@@ -12,6 +12,7 @@ _CACHE: dict = {}
 
 
 RUNS = [(sc, sd) for sc in ("field", "lab") for sd in (1, 2, 3)]
+pytestmark = pytest.mark.timeout(900)  # the first test runs all six; one xdist group (tests/conftest.py)
 
 
 def _one(key):

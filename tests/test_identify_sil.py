@@ -20,6 +20,9 @@ from host_tools.bench.identify_cli import calibration_from, recording_from_seam,
 
 _CACHE: dict = {}
 RUNS = [("lab", 1), ("lab", 2), ("lab", 3), ("field", 1), ("field", 2), ("field", 3)]
+# the first test runs all six (about 2.5 min on an idle 2-core box, twice that on a loaded one); the module
+# is one xdist group (tests/conftest.py), so the other worker never repeats them
+pytestmark = pytest.mark.timeout(900)
 
 
 def _one(args):
