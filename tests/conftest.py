@@ -120,6 +120,7 @@ def compare_runs():
 
     def compare(scenario: str, controllers, **kw) -> dict:
         kw.setdefault("progress", False)
+        assert not kw.get("keep_series"), "compare_runs keeps summaries only"
         if kw.get("duration_s") is None:
             kw["duration_s"] = SCENARIOS[scenario].duration_s  # what compare runs for None
         opts = tuple(sorted((k, v) for k, v in kw.items() if k != "progress"))
@@ -129,11 +130,15 @@ def compare_runs():
             for c in missing:
                 _COMPARE[(scenario, c, opts)] = (doc, doc["controllers"][c], doc.get("spray", {}).get(c))
         runs = [_COMPARE[(scenario, c, opts)] for c in controllers]
-        out = {k: v for k, v in runs[-1][0].items() if k not in ("controllers", "spray")}
-        out["controllers"] = {c: r[1] for c, r in zip(controllers, runs)}
         spray = {c: r[2] for c, r in zip(controllers, runs) if r[2] is not None}
-        if spray:
-            out["spray"] = spray
+        out: dict = {}
+        for k, v in runs[-1][0].items():  # compare's key order
+            if k == "controllers":
+                out[k] = {c: r[1] for c, r in zip(controllers, runs)}
+                if spray:
+                    out["spray"] = spray
+            elif k != "spray":
+                out[k] = v
         return copy.deepcopy(out)
 
     return compare
