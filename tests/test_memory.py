@@ -34,14 +34,10 @@ def test_excitation_and_sensor_history_do_not_grow(scenario):
     exc = make_excitation(scenario, seed=1, half_span_m=ps.truth["half_span_m"])
     plant = Plant(ps.truth, exc, seed=1)
     sensors = SensorSuite(plant, ps.truth, seed=1)
-    # Tracing from step 20 000 (not 1): the growth below then counts only blocks allocated after 20 000, which
-    # is never less than the growth over all blocks (those from before can only be freed), so the check is
-    # as strict, and 20 000 steps run at full speed instead of under tracemalloc.
+    tracemalloc.start(1)
     try:
         snaps = {}
         for k in range(1, 80_001):
-            if k == 20_000:
-                tracemalloc.start(1)
             plant.k = k
             exc.at_index(k + 1)
             sensors.measure_all(k * 1000)
