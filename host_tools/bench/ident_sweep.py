@@ -86,12 +86,26 @@ def nrcdc_me(args) -> float:
     from sim_target.params import load_plant, nominal_calibration
     scenario, params = MACHINES[machine]
     if cal_path == "truth":
-        cal = {**defaults(), **nominal_calibration(load_plant(params or scenario).nominal),
-               **nominal_calibration(load_plant(params or scenario).truth)}
+        ps = load_plant(params or scenario)
+        # the true model with the machine's commissioned gains ([controller]), as a perfect identify gives
+        cal = {**defaults(), **nominal_calibration(ps.nominal), **nominal_calibration(ps.truth), **ps.controller}
     else:
         cal = calibration.load(cal_path)
-    run = L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=cal, plant_file=params))
-    return float(run.summary()["metrics"]["Me_deg"])
+    doc = L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=cal, plant_file=params)).summary()["metrics"]
+    modes = doc["modes"]  # ticks per mode name
+    if modes.get("ACTIVE", 0) < 0.8 * sum(modes.values()) or "SAFE" in modes:
+        # a calibration the interlock refuses leaves the boom passive: its Me says nothing about NRCDC
+        raise RuntimeError(f"NRCDC on {machine} with {cal_path} did not run ACTIVE (modes {modes}, "
+                           f"{doc['arm_refusals']} arm refusals)")
+    return float(doc["Me_deg"])
+
+
+def nrcdc_me_or_reason(args) -> float | str:
+    """``nrcdc_me``, or the reason it has no score (the sweep reports it instead of stopping)."""
+    try:
+        return nrcdc_me(args)
+    except RuntimeError as e:
+        return str(e)
 
 
 def pool_map(fn, items):
@@ -138,15 +152,16 @@ def main(argv=None) -> int:
         if r["calibration"]:
             me_jobs.append((r["machine"], r["calibration"]))
     truths = sorted({m for m, _ in me_jobs})
-    mes = pool_map(nrcdc_me, me_jobs + [(m, "truth") for m in truths]) if me_jobs else []
+    mes = pool_map(nrcdc_me_or_reason, me_jobs + [(m, "truth") for m in truths]) if me_jobs else []
     me_true = dict(zip(truths, mes[len(me_jobs):]))
     me_id = dict(zip([c for _, c in me_jobs], mes[:len(me_jobs)]))
     failed = 0
     for r in rows:
-        if r["calibration"] in me_id:
-            r["me_deg"] = {"identified": me_id[r["calibration"]], "truth": me_true[r["machine"]]}
-            r["me_ratio"] = r["me_deg"]["identified"] / r["me_deg"]["truth"]
-        r["misses"] = judge(r)
+        ident, true = me_id.get(r["calibration"]), me_true.get(r["machine"])
+        if isinstance(ident, float) and isinstance(true, float):
+            r["me_deg"] = {"identified": ident, "truth": true}
+            r["me_ratio"] = ident / true
+        r["misses"] = judge(r) + [x for x in (ident, true) if isinstance(x, str)]
         failed += bool(r["misses"])
         me_txt = (f"NRCDC Me {r['me_deg']['identified']:.4f} deg vs truth {r['me_deg']['truth']:.4f} deg "
                   f"({r['me_ratio']:.3f}x)" if "me_ratio" in r else "NRCDC not scored")
