@@ -70,7 +70,8 @@ def test_nrcdc_on_the_identified_calibration_within_1p2_of_true(tmp):
     r = _runs(tmp)[("field24", 1)]
     ctx = mp.get_context("fork")
     with ctx.Pool(2) as pool:
-        me_id, me_true = pool.map(ident_sweep.nrcdc_me, [("field24", r["calibration"]), ("field24", "truth")])
+        me_id, me_true = pool.map(ident_sweep.nrcdc_me, [("field24", r["calibration"]),
+                                                          ("field24", r["calibration"], "truth")])
         pool.close()
         pool.join()
     assert me_id <= 1.2 * me_true, (me_id, me_true)

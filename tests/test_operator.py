@@ -219,7 +219,7 @@ def test_boom_bench_operator_arms_disarms_and_reads_status(capsys):
 def test_boom_bench_operator_errors_are_one_line(capsys):
     from host_tools.bench.cli import main
     assert main(["operator", "--can", "interface=nosuch", "status"]) == 2
-    assert "boom-bench: error:" in capsys.readouterr().err
+    assert "boom-bench operator: error:" in capsys.readouterr().err
     assert main(["operator", "--can", "interface=virtual,channel=op-empty", "status", "--duration", "0.2"]) == 1
     assert "no CTRL_STATUS" in capsys.readouterr().err
 

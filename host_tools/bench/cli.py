@@ -218,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from hal.cliutil import run_cli
-    return run_cli("boom-bench", lambda: args.func(args))
+    return run_cli(f"boom-bench {args.cmd}", lambda: args.func(args))
 
 
 if __name__ == "__main__":

@@ -79,24 +79,24 @@ def identify_one(args) -> dict:
 
 
 def nrcdc_me(args) -> float:
-    machine, cal_path = args
+    """NRCDC's Me on the machine's terrain: ``(machine, cal_path)`` with the identified calibration, or
+    ``(machine, cal_path, "truth")`` with the same calibration's controller settings (gains, Levant bounds)
+    and the true model parameters: the only difference between the two runs is the identification's error."""
+    machine, cal_path = args[0], args[1]
+    truth = len(args) > 2 and args[2] == "truth"
     from firmware import calibration
-    from firmware.params import defaults
     from sim_target import lockstep as L
     from sim_target.params import load_plant, nominal_calibration
     scenario, params = MACHINES[machine]
-    if cal_path == "truth":
-        ps = load_plant(params or scenario)
-        # the true model with the machine's commissioned gains ([controller]), as a perfect identify gives
-        cal = {**defaults(), **nominal_calibration(ps.nominal), **nominal_calibration(ps.truth), **ps.controller}
-    else:
-        cal = calibration.load(cal_path)
+    cal = calibration.load(cal_path)
+    if truth:
+        cal = {**cal, **nominal_calibration(load_plant(params or scenario).truth)}
     doc = L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=cal, plant_file=params)).summary()["metrics"]
     modes = doc["modes"]  # ticks per mode name
     if modes.get("ACTIVE", 0) < 0.8 * sum(modes.values()) or "SAFE" in modes:
         # a calibration the interlock refuses leaves the boom passive: its Me says nothing about NRCDC
-        raise RuntimeError(f"NRCDC on {machine} with {cal_path} did not run ACTIVE (modes {modes}, "
-                           f"{doc['arm_refusals']} arm refusals)")
+        raise RuntimeError(f"NRCDC on {machine} with {cal_path}{' (true model)' if truth else ''} did not run "
+                           f"ACTIVE (modes {modes}, {doc['arm_refusals']} arm refusals)")
     return float(doc["Me_deg"])
 
 
@@ -150,14 +150,13 @@ def main(argv=None) -> int:
     me_jobs = []
     for r in rows:
         if r["calibration"]:
-            me_jobs.append((r["machine"], r["calibration"]))
-    truths = sorted({m for m, _ in me_jobs})
-    mes = pool_map(nrcdc_me_or_reason, me_jobs + [(m, "truth") for m in truths]) if me_jobs else []
-    me_true = dict(zip(truths, mes[len(me_jobs):]))
-    me_id = dict(zip([c for _, c in me_jobs], mes[:len(me_jobs)]))
+            me_jobs += [(r["machine"], r["calibration"]), (r["machine"], r["calibration"], "truth")]
+    mes = pool_map(nrcdc_me_or_reason, me_jobs) if me_jobs else []
+    score = {job: v for job, v in zip(me_jobs, mes)}
     failed = 0
     for r in rows:
-        ident, true = me_id.get(r["calibration"]), me_true.get(r["machine"])
+        ident = score.get((r["machine"], r["calibration"]))
+        true = score.get((r["machine"], r["calibration"], "truth"))
         if isinstance(ident, float) and isinstance(true, float):
             r["me_deg"] = {"identified": ident, "truth": true}
             r["me_ratio"] = ident / true
@@ -166,11 +165,10 @@ def main(argv=None) -> int:
         me_txt = (f"NRCDC Me {r['me_deg']['identified']:.4f} deg vs truth {r['me_deg']['truth']:.4f} deg "
                   f"({r['me_ratio']:.3f}x)" if "me_ratio" in r else "NRCDC not scored")
         print(f"{r['machine']:10s} {r['seed']:4d}  {me_txt}: " + ("; ".join(r["misses"]) or "passes"))
-    me = {m: {"truth": v} for m, v in me_true.items()}
     if a.json:
         from hal.logdir import write_json_atomic
         os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-        write_json_atomic(a.json, {"rows": rows, "nrcdc_me_deg_truth": me, "failed": failed})
+        write_json_atomic(a.json, {"rows": rows, "failed": failed})
     print(f"ident-sweep: {len(rows) - failed}/{len(rows)} rows meet the done-when")
     return 0 if failed == 0 else 1
 

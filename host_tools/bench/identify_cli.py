@@ -172,7 +172,9 @@ def sil_excite(scenario: str, seed: int, log_dir: str, params_path: str | None =
     offsets: dict[str, float] = {}
     if zero_pressures:
         offsets = sil_zero_pressures(scenario, seed, os.path.join(log_dir, "zero"), params_path)
-        cal = {**defaults(), **nominal_calibration(load_plant(params_path or scenario).nominal), **offsets}
+        ps = load_plant(params_path or scenario)
+        # the user's starting calibration: the data sheet and the machine's commissioned gains ([controller])
+        cal = {**defaults(), **nominal_calibration(ps.nominal), **ps.controller, **offsets}
     check = bench_excite.sil_checks(log_dir, plan, des, cal, check_s, target_ci,
                                     echo=None if progress else (lambda s: None))
     with Progress("sil excite", enabled=None if progress else False) as bar:
@@ -332,7 +334,7 @@ def main(argv=None) -> int:
     register(sub)
     args = ap.parse_args(argv)
     from hal.cliutil import run_cli
-    return run_cli("boom-bench", lambda: args.func(args))
+    return run_cli(f"boom-bench {args.cmd}", lambda: args.func(args))
 
 
 if __name__ == "__main__":
