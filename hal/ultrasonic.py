@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from firmware.records import Inputs, SampleStatus
 from hal import protocol as P
-from hal.candriver import CanDriver, accept
+from hal.candriver import CanDriver
 
 _L = P.US_LEFT
 _I_DIST = _L.index("Distance")
@@ -69,7 +69,8 @@ class _Tip:
         if self.recover > 0:
             self.recover -= 1
             return False  # not used (counted invalid); the sample keeps the failed reading's status
-        return accept(self.sample, d, _LO, _HI, now_us)
+        self.sample.update(float(d), now_us)  # range checked above
+        return True
 
 
 class UltrasonicDriver(CanDriver):

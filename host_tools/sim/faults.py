@@ -184,8 +184,8 @@ def frozen_while_commanded(*samples: str) -> Callable[[Ctx, int], bool]:
     before the injection (the frozen value is that one), and a command at or below 1 V restarts it."""
     def probe(ctx: Ctx, now_us: int) -> bool:
         since = ctx.state.get("cmd_since", min(ctx.snap[f"t_{s_}"] for s_ in samples))
-        u_in_effect = ctx.state.get("u_last", ctx.rig.core.u_prev)  # this tick ran on the previous command
-        ctx.state["u_last"] = ctx.rig.core.u_prev
+        u_in_effect = ctx.state.get("u_sent", ctx.rig.core.u_prev)  # this tick ran on the previous command
+        ctx.state["u_sent"] = ctx.rig.core.u_prev
         if abs(u_in_effect) <= 1.0:
             since = now_us
         ctx.state["cmd_since"] = since
