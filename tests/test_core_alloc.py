@@ -4,6 +4,7 @@ tick; tracemalloc peak per tick is small enough that no bytes/array buffer can h
 
 import gc
 import os
+import threading
 import tracemalloc
 
 import pytest
@@ -88,14 +89,18 @@ def test_retained_memory_does_not_scale(law):
 
 @pytest.mark.parametrize("law", ["nrcdc", "flc", "rfc", "vfpi"])
 def test_no_container_created_in_tick(law):
-    """With gen-0 count at 1 and threshold 1, allocating any GC-tracked object starts a collection."""
+    """With gen-0 count at 1 and threshold 1, allocating any GC-tracked object starts a collection.
+
+    A collection runs in the thread whose allocation triggered it, so only this thread's are counted: under
+    pytest-xdist the worker's channel thread unpickles queued test items at any moment (CI saw one)."""
     c = prepared(law)
     play(c, 1, 500)
     inp = c.inputs
     starts = []
+    me = threading.get_ident()
 
     def cb(phase, info):
-        if phase == "start":
+        if phase == "start" and threading.get_ident() == me:
             starts.append(info["generation"])
     r = REC[0]
     samples = (inp.stroke_m, inp.p_a_pa, inp.p_b_pa, inp.tip_left_m, inp.tip_right_m, inp.imu_roll_rad,
