@@ -6,13 +6,16 @@ With relative errors a4, a5 (th4 = th4n (1 + a4), th5 = th5n (1 + a5)) it contai
 so a normalised gradient step on D2 (composite adaptation: the observer's estimate is the prediction error)
   a += gamma h D2 r / (nu^2 + r4^2 + r5^2),   |a| <= a_max (projection)
 moves the model towards the machine; the observer then only has the residual left, which is smaller and
-slower. A +/-30 % data-sheet error in theta4/theta5 otherwise reaches D2 at the chassis-roll frequencies,
+slower. By default only a4 adapts (adapt_theta5 = 0, r5 dropped): in closed loop u mostly supplies the f32 flow,
+r4 ~ -r5, and the pair is not identifiable from D2 alone (both adapted drove theta5 up, theta4 down and the
+field into a 2.1 Hz saturated limit cycle on --param-error 0.3 seed 8). A +/-30 % data-sheet error in theta4/theta5 otherwise reaches D2 at the chassis-roll frequencies,
 where the observer lags. nu (x3' units) keeps the step small when the regressors are small (no excitation).
 """
 
 from __future__ import annotations
 
 from firmware.fmath import f32
+from firmware.params import choice
 
 H_S = 1e-3
 
@@ -20,7 +23,7 @@ H_S = 1e-3
 class ValveAdapt:
     """a4, a5 and the adapted th4, th5; ``step(d2, r4, r5)`` once per tick while the law is active."""
 
-    __slots__ = ("gamma", "nu2", "a_max", "a4", "a5", "th4n", "th5n", "th4", "th5")
+    __slots__ = ("gamma", "nu2", "a_max", "th5_on", "a4", "a5", "th4n", "th5n", "th4", "th5")
 
     def __init__(self, p: dict[str, float]) -> None:
         self.a4 = self.a5 = 0.0
@@ -31,6 +34,7 @@ class ValveAdapt:
         nu = p["adapt_nu"]
         self.nu2 = nu * nu
         self.a_max = p["adapt_max"]
+        self.th5_on = choice(p, "adapt_theta5") == 1
         self.th4n = p["theta4"]
         self.th5n = p["theta5"] * p["f32_comp"]
         self.reset()
@@ -44,6 +48,8 @@ class ValveAdapt:
         g = self.gamma
         if g <= 0.0:
             return
+        if not self.th5_on:
+            r5 = 0.0  # theta4 only: a5 stays 0 and the normalisation sees r4 alone
         k = g * H_S * d2 / (self.nu2 + r4 * r4 + r5 * r5)
         am = self.a_max
         a4 = self.a4 + k * r4

@@ -37,7 +37,6 @@ class Limits:
         # stroke-derived joint rate: the SAFE trip is |zeta_dot| > zeta_dot_max_rad_s, and every motion
         # monitor's threshold is below it, so a clamp at twice it changes no decision
         self.zd = 2.0 * p["zeta_dot_max_rad_s"]
-        self.bd = self.zd + self.rate  # beta_dot = zeta_dot + vartheta_dot (eq. 3)
         # pressures (offset-corrected): the supervisor's RANGE trip is 2 Ps on the raw reading
         self.p = 2.0 * p["ps_pa"]
         self.x3 = (p["a1_m2"] + p["a2_m2"]) * self.p / p["i_p_kgm2"]  # eq. 12 at |P1|, |P2| <= 2 Ps
@@ -46,6 +45,8 @@ class Limits:
         self.tip = 2.0 * p["half_span_m"]
         # gyro-bias tracker: a residual bias beyond plaus_rate_tol_rad_s trips PL_RATE anyway
         self.bias = p["plaus_rate_tol_rad_s"]
+        # beta_dot = zeta_dot + vartheta_dot (eq. 3), the gyro less the tracked bias
+        self.bd = self.zd + self.rate + self.bias
         # what follows from the saturations (no clamp needed): g1 <= lPQ lPR / l2 at the shortest cylinder
         # (eq. 5, sin <= 1); the chamber volumes at the stroke ends (floored as in update()) bound A/V;
         # eq. 9 with -P <= p1, p2 <= P; eq. 13; and eq. 16's model part m3 at u_max with theta4, theta5
@@ -202,7 +203,9 @@ class Estimator:
         self.vartheta = th
         self.vartheta_dot = thd - self.gyro_bias  # residual bias (drift since `zero`) tracked below
         self.beta = self.zeta + th  # eq. 3
-        self.beta_dot = zd + thd
+        # eq. 3 with the bias-corrected gyro: a residual bias b in beta_dot is a rate the loop holds, and the
+        # field runs showed it as a tracking offset (0.045 deg Me on --param-error 0.3 seed 2 with 0.1 deg/s)
+        self.beta_dot = zd + self.vartheta_dot
         # gyro vs differentiated roll (plausibility), both through the same 2nd-order filter so a real
         # roll rate cancels exactly (a 1st-order gyro filter against the 2nd-order derivative left
         # half the rate as a phase error at the 1 Hz pendulum mode and tripped the check)

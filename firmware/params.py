@@ -103,6 +103,10 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "(firmware/adapt.py); 0 disables"),
     _P("adapt_nu", "1/(m s^3)", 5.0, 1e-3, 1e6, "adaptation normalisation: steps shrink when |r| << nu"),
     _P("adapt_max", "-", 0.5, 0.0, 0.9, "bound on the relative theta4/theta5 correction (projection)"),
+    _C("adapt_theta5", 0.0, 0.0, 1.0, "1: adapt theta5 as well as theta4; 0 (default): theta4 only. In closed loop "
+       "the valve supplies the f32 flow, so the two regressors are nearly collinear and the pair drifts apart: "
+       "both adapted limit-cycled the field at 2.1 Hz (52 % saturated, --param-error 0.3 seed 8), theta4 alone "
+       "did not"),
     _P("d2_max", "1/(m s^3)", 500.0, 1e-3, 1e7, "clamp on |D2 hat|"),
     # --- VFPI baseline -----------------------------------------------------------------------------
     _P("vfpi_kp", "V/rad", 40.0, 0.0, 1e4, "VFPI proportional (paper 140 without units; model_notes #30)"),

@@ -230,21 +230,21 @@ def test_canopy_echoes_shorten_a_share_of_the_tip_readings():
 # ---- ranking and saturation targets on the shipped sets (short runs; rankings and ratios) -----------------
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("compare_shared")  # the field NRCDC and FLC runs serve the xfail below too
+@pytest.mark.xdist_group("compare_shared")  # the field NRCDC and FLC runs serve the 0.7x test below too
 def test_field_nrcdc_earns_first_place_without_hammering_the_valve(compare_runs):
     doc = compare_runs("field", ("nrcdc", "flc", "rfc", "vfpi"), duration_s=30.0, seed=1)
     r = judge(doc, "field")
     assert r["best"] == "nrcdc", r["Me_deg"]
-    assert r["nrcdc_ratio"] <= 0.8, r                      # 0.73 measured; the 0.7 target: see the xfail
+    assert r["nrcdc_ratio"] <= 0.7, r                      # issue 13's target (0.37 measured)
     assert r["first_ok"] and not r["any_limit_cycle"], r
     assert doc["excitation"]["roll_max_deg"] >= 4.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 13 target missed: field NRCDC/FLC 0.73 (30 s) - 0.89 (60 s), "
-                   "target 0.7; see the issue-13 notes")
 @pytest.mark.xdist_group("compare_shared")
 def test_field_nrcdc_within_0_7_of_the_best_fair_baseline(compare_runs):
+    """Issue 13's field target on the data sheet (the D2 observer sized for the field, L2 = 200, and the
+    theta4 adaptation: sim_target/data/field.toml): 0.37x FLC measured on this 30 s run."""
     doc = compare_runs("field", ("nrcdc", "flc"), duration_s=30.0, seed=1)
     assert judge(doc, "field")["nrcdc_ratio"] <= 0.7
 
@@ -269,7 +269,7 @@ def test_lab_nrcdc_no_worse_than_the_best_fair_baseline(compare_runs):
 
 def test_valve_adaptation_converges_to_the_true_gains_and_stays_bounded():
     from firmware.adapt import ValveAdapt
-    p = {**defaults(), "adapt_gain": 2.0, "adapt_nu": 5.0, "adapt_max": 0.5, "f32_comp": 1.0}
+    p = {**defaults(), "adapt_gain": 2.0, "adapt_nu": 5.0, "adapt_max": 0.5, "f32_comp": 1.0, "adapt_theta5": 1.0}
     ad = ValveAdapt(p)
     th4t, th5t = 1.3 * p["theta4"], 0.8 * p["theta5"]
     for k in range(60000):                        # 60 s of a persistently exciting u and joint rate

@@ -107,6 +107,7 @@ typedef struct {
 /* ---- adapt.py -------------------------------------------------------------------------------- */
 typedef struct {
     float gamma, nu2, a_max, a4, a5, th4n, th5n, th4, th5;
+    bool th5_on; /* adapt_theta5 = 1 */
 } ob_adapt_t;
 
 /* ---- excitelaw.py ----------------------------------------------------------------------------- */

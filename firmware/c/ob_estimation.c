@@ -40,11 +40,11 @@ void ob_limits_init(ob_limits_t *l, const ob_params_t *p)
     l->th = 2.0f * p->beta_max_rad + p->zeta_max_rad;
     l->rate = OB_TWO_PI_F * l->th;
     l->zd = 2.0f * p->zeta_dot_max_rad_s;
-    l->bd = l->zd + l->rate;
     l->p = 2.0f * p->ps_pa;
     l->x3 = (p->a1_m2 + p->a2_m2) * l->p / p->i_p_kgm2; /* i_p > 0 by the parameter range */
     l->tip = 2.0f * p->half_span_m;
     l->bias = p->plaus_rate_tol_rad_s;
+    l->bd = l->zd + l->rate + l->bias; /* beta_dot: the gyro less the tracked bias (eq. 3) */
     {
         float s20 = p->stroke_at_l20_m;
         float a1 = p->a1_m2;
@@ -188,7 +188,7 @@ void ob_estimator_update(ob_estimator_t *e, const ob_inputs_t *inp)
     e->vartheta = th;
     e->vartheta_dot = thd - e->gyro_bias; /* residual bias (drift since `zero`) tracked below */
     e->beta = e->zeta + th; /* eq. 3 */
-    e->beta_dot = zd + thd;
+    e->beta_dot = zd + e->vartheta_dot; /* eq. 3 with the bias-corrected gyro (estimation.py) */
     ob_svf2_step(&e->svf_roll, th);
     ob_svf2_step(&e->svf_gyro, thd);
     e->roll_rate_diff = ob_svf2_y(&e->svf_gyro) - e->svf_roll.yd;

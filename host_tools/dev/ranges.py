@@ -103,7 +103,7 @@ def designed(p: dict[str, float]) -> list[tuple[str, str, float, str]]:
         ("est.vartheta_ddot", "rad/s^2", lim.rate * yd40, "phys: 40 rad/s SVF of the gyro, l1 gain"),
         ("est.roll_rate_diff", "rad/s", lim.rate * y40 + lim.th * yd40, "phys: the two 40 rad/s SVFs, l1 gains"),
         ("est.beta", "rad", beta_lim, "clamp: zeta + vartheta (eq. 3; trip beta_max_rad)"),
-        ("est.beta_dot", "rad/s", lim.bd, "clamp: zeta_dot + gyro"),
+        ("est.beta_dot", "rad/s", lim.bd, "clamp: zeta_dot + gyro + tracked bias"),
         ("est.p1", "Pa", lim.p, "clamp: 2 ps (the RANGE trip)"),
         ("est.p2", "Pa", lim.p, "clamp: 2 ps (the RANGE trip)"),
         ("est.x3", "1/(m s^2)", lim.x3, "clamp: eq. 12 at the pressure clamps"),
