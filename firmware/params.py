@@ -19,6 +19,11 @@ OBS_FTDO_IMPLICIT = 0  # eq. 18 corrected, backward Euler, bounded solve (model_
 OBS_ESO = 1  # linear extended-state observer
 OBS_FTDO_EXPLICIT = 2  # eq. 18 corrected, explicit Euler as the paper implies (fails at 1 ms)
 
+# adaptation regressors (param "adapt_mode", firmware/adapt.py)
+ADAPT_COMMON = 0  # one factor on theta4 and theta5 (beta_e / I_P)
+ADAPT_THETA4 = 1  # theta4 only
+ADAPT_BOTH = 2  # theta4 and theta5 independently
+
 # f32 forms (params "f32_mode", "baseline_f32_mode")
 F32_PAPER = 0  # f32 ~ g1 * beta_dot (eq. 13 as printed)
 F32_ZETA_DOT = 1  # f32 ~ g1 * zeta_dot (model_notes finding 5, "f32 fix")
@@ -103,10 +108,9 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "(firmware/adapt.py); 0 disables"),
     _P("adapt_nu", "1/(m s^3)", 5.0, 1e-3, 1e6, "adaptation normalisation: steps shrink when |r| << nu"),
     _P("adapt_max", "-", 0.5, 0.0, 0.9, "bound on the relative theta4/theta5 correction (projection)"),
-    _C("adapt_theta5", 0.0, 0.0, 1.0, "1: adapt theta5 as well as theta4; 0 (default): theta4 only. In closed loop "
-       "the valve supplies the f32 flow, so the two regressors are nearly collinear and the pair drifts apart: "
-       "both adapted limit-cycled the field at 2.1 Hz (52 % saturated, --param-error 0.3 seed 8), theta4 alone "
-       "did not"),
+    _C("adapt_mode", 0.0, 0.0, 2.0, "what the adaptation moves (firmware/adapt.py): 0 one common factor on theta4 "
+       "and theta5 (beta_e / I_P; their ratio k_u stays), 1 theta4 only, 2 both independently (1 and 2 drive the "
+       "f32 feed-forward towards full compensation and limit-cycled the field under data-sheet error)"),
     _P("d2_max", "1/(m s^3)", 500.0, 1e-3, 1e7, "clamp on |D2 hat|"),
     # --- VFPI baseline -----------------------------------------------------------------------------
     _P("vfpi_kp", "V/rad", 40.0, 0.0, 1e4, "VFPI proportional (paper 140 without units; model_notes #30)"),

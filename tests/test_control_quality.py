@@ -269,7 +269,7 @@ def test_lab_nrcdc_no_worse_than_the_best_fair_baseline(compare_runs):
 
 def test_valve_adaptation_converges_to_the_true_gains_and_stays_bounded():
     from firmware.adapt import ValveAdapt
-    p = {**defaults(), "adapt_gain": 2.0, "adapt_nu": 5.0, "adapt_max": 0.5, "f32_comp": 1.0, "adapt_theta5": 1.0}
+    p = {**defaults(), "adapt_gain": 2.0, "adapt_nu": 5.0, "adapt_max": 0.5, "f32_comp": 1.0, "adapt_mode": 2.0}
     ad = ValveAdapt(p)
     th4t, th5t = 1.3 * p["theta4"], 0.8 * p["theta5"]
     for k in range(60000):                        # 60 s of a persistently exciting u and joint rate

@@ -63,7 +63,8 @@ def params_h() -> str:
            "#include <stdbool.h>", "#include <stdint.h>", "", "/* choice codes (firmware/params.py) */",
            f"#define OB_OBS_FTDO_IMPLICIT {P.OBS_FTDO_IMPLICIT}", f"#define OB_OBS_ESO {P.OBS_ESO}",
            f"#define OB_OBS_FTDO_EXPLICIT {P.OBS_FTDO_EXPLICIT}", f"#define OB_F32_PAPER {P.F32_PAPER}",
-           f"#define OB_F32_ZETA_DOT {P.F32_ZETA_DOT}", "", "/* laws (firmware/laws.py LAW_NAMES + BENCH_LAWS) */"]
+           f"#define OB_F32_ZETA_DOT {P.F32_ZETA_DOT}", f"#define OB_ADAPT_COMMON {P.ADAPT_COMMON}",
+           f"#define OB_ADAPT_THETA4 {P.ADAPT_THETA4}", f"#define OB_ADAPT_BOTH {P.ADAPT_BOTH}", "", "/* laws (firmware/laws.py LAW_NAMES + BENCH_LAWS) */"]
     for i, n in enumerate(LAW_NAMES + BENCH_LAWS):
         out.append(f"#define OB_LAW_{n.upper()} {i}")
     out += [f"#define OB_N_LAWS {len(LAW_NAMES + BENCH_LAWS)}", "",

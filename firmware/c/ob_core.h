@@ -107,7 +107,7 @@ typedef struct {
 /* ---- adapt.py -------------------------------------------------------------------------------- */
 typedef struct {
     float gamma, nu2, a_max, a4, a5, th4n, th5n, th4, th5;
-    bool th5_on; /* adapt_theta5 = 1 */
+    int16_t mode; /* adapt_mode: OB_ADAPT_COMMON, OB_ADAPT_THETA4, OB_ADAPT_BOTH */
 } ob_adapt_t;
 
 /* ---- excitelaw.py ----------------------------------------------------------------------------- */

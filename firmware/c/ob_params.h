@@ -13,6 +13,9 @@
 #define OB_OBS_FTDO_EXPLICIT 2
 #define OB_F32_PAPER 0
 #define OB_F32_ZETA_DOT 1
+#define OB_ADAPT_COMMON 0
+#define OB_ADAPT_THETA4 1
+#define OB_ADAPT_BOTH 2
 
 /* laws (firmware/laws.py LAW_NAMES + BENCH_LAWS) */
 #define OB_LAW_NRCDC 0
@@ -74,7 +77,7 @@ typedef struct {
     float adapt_gain; /* 1/s, 0.0 .. 1000.0: NRCDC online adaptation of theta4/theta5 from the D2 estimate (firmwar */
     float adapt_nu; /* 1/(m s^3), 0.001 .. 1000000.0: adaptation normalisation: steps shrink when |r| << nu */
     float adapt_max; /* -, 0.0 .. 0.9: bound on the relative theta4/theta5 correction (projection) */
-    float adapt_theta5; /* -, 0.0 .. 1.0: 1: adapt theta5 as well as theta4; 0 (default): theta4 only. In closed */
+    float adapt_mode; /* -, 0.0 .. 2.0: what the adaptation moves (firmware/adapt.py): 0 one common factor on  */
     float d2_max; /* 1/(m s^3), 0.001 .. 10000000.0: clamp on |D2 hat| */
     float vfpi_kp; /* V/rad, 0.0 .. 10000.0: VFPI proportional (paper 140 without units; model_notes #30) */
     float vfpi_ki; /* V/(rad s), 0.0 .. 10000.0: VFPI integral */
@@ -181,7 +184,7 @@ typedef struct {
     {"adapt_gain", "1/s", 0.0f, 0.0f, 1000.0f, false}, \
     {"adapt_nu", "1/(m s^3)", 5.0f, 0.001f, 1000000.0f, false}, \
     {"adapt_max", "-", 0.5f, 0.0f, 0.9f, false}, \
-    {"adapt_theta5", "-", 0.0f, 0.0f, 1.0f, true}, \
+    {"adapt_mode", "-", 0.0f, 0.0f, 2.0f, true}, \
     {"d2_max", "1/(m s^3)", 500.0f, 0.001f, 10000000.0f, false}, \
     {"vfpi_kp", "V/rad", 40.0f, 0.0f, 10000.0f, false}, \
     {"vfpi_ki", "V/(rad s)", 8.9f, 0.0f, 10000.0f, false}, \
