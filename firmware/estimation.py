@@ -203,8 +203,8 @@ class Estimator:
         self.vartheta = th
         self.vartheta_dot = thd - self.gyro_bias  # residual bias (drift since `zero`) tracked below
         self.beta = self.zeta + th  # eq. 3
-        # eq. 3 with the bias-corrected gyro: a residual bias b in beta_dot is a rate the loop holds, and the
-        # field runs showed it as a tracking offset (0.045 deg Me on --param-error 0.3 seed 2 with 0.1 deg/s)
+        # eq. 3 with the bias-corrected gyro (the raw one left the loop a mean tracking offset: 0.045 deg on
+        # field --param-error 0.3 seed 2 with the SIL's seeded 0.1 deg/s bias, 0.001 deg with none)
         self.beta_dot = zd + self.vartheta_dot
         # gyro vs differentiated roll (plausibility), both through the same 2nd-order filter so a real
         # roll rate cancels exactly (a 1st-order gyro filter against the 2nd-order derivative left

@@ -192,9 +192,13 @@ def test_gyro_bias_is_tracked_online_in_closed_loop():
                                                                      "gyro_drift_rad_s_sqrt_s": 0.0})
     cfg.calibration = {**L.controller_params(load_plant("lab"), cfg), "gyro_bias_tau_s": 0.5}
     with L.Rig(cfg) as rig:
-        for _ in range(4000):
+        d = []
+        for k in range(4000):
             rig.step()
+            if k >= 3000:  # the law's beta_dot has the tracked bias removed, not only vartheta_dot
+                d.append(rig.core.est.beta_dot - rig.side.plant.beta_dot_rad_s)
         assert rig.core.est.gyro_bias == pytest.approx(b, rel=0.15)
+        assert abs(sum(d) / len(d)) < 0.15 * b, sum(d) / len(d)
         assert rig.core.mode.name == "ACTIVE"
 
 
