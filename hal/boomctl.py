@@ -46,7 +46,8 @@ from firmware.ccore import make_core
 from firmware.core import Core
 from firmware.laws import LAW_NAMES
 from firmware.records import OP_ARM, Mode, ValveCommand
-from hal.bus import BusConfigError, open_bus
+from hal import protocol as P
+from hal.bus import BusConfigError, accept_only, open_bus
 from hal.hal import Hal
 from hal.logdir import CAN_FORMATS, LogDir, can_name, write_json_atomic
 from hal.operator import CabTerminal
@@ -241,6 +242,9 @@ def run(args) -> int:
         cab = None
         if args.arm:
             cab_bus = open_bus(args.can)  # the cab terminal is another node: its own handle on the bus
+            # it reads nothing: only another terminal's OPERATOR_CMD reaches its handle (kernel filter on
+            # SocketCAN), so a flood is not drained twice in this process (the HAL counts it)
+            accept_only(cab_bus, (P.OPERATOR_CMD.frame_id,))
             closers.append(cab_bus.shutdown)
             cab = CabTerminal(cab_bus)
         mon = Monitor(core, args.arm, None if args.quiet else sys.stderr, cab=cab)

@@ -123,3 +123,16 @@ def open_bus(config: str = "") -> can.BusABC:
                 f"box with CAN run `sudo make vcan`; without kernel CAN run the SocketCAN tests inside "
                 f"user-mode Linux with `make test-vcan`, or use interface=virtual / interface=remote") from exc
         raise BusConfigError(f"cannot open CAN bus {config!r}: {type(exc).__name__}: {exc}") from exc
+
+
+def accept_only(bus: can.BusABC, frame_ids) -> bool:
+    """Receive only the standard ``frame_ids`` on ``bus``, filtered in the kernel where the backend can
+    (SocketCAN: CAN_RAW_FILTER), as a node's CAN controller filters in hardware. For a handle that reads
+    only some IDs (a device emulator, the cab terminal): a babbling node then costs its process nothing
+    (inside user-mode Linux every process shares one CPU, and a flood drained in Python there takes the
+    controller's). Returns False, filtering nothing, on other backends: they filter in Python, where
+    ``recv(0)`` returns None at the first filtered-out frame even with more queued."""
+    if type(bus).__name__ != "SocketcanBus":
+        return False
+    bus.set_filters([{"can_id": int(i), "can_mask": 0x7FF, "extended": False} for i in frame_ids])
+    return True

@@ -1,7 +1,7 @@
 """The HAL the application polls: CAN drivers + SBG serial driver behind ``poll`` and ``send``.
 
-One tick (architecture.md): ``hal.poll(now_us)`` drains every received CAN frame (``bus.recv(0)``) and the
-serial bytes into ``inputs``; ``core.tick(now_us)``; ``hal.send(command, telemetry, now_us)`` sends
+One tick (architecture.md): ``hal.poll(now_us)`` drains the received CAN frames (``bus.recv(0)``, at most
+``RX_BUDGET`` per tick) and the serial bytes into ``inputs``; ``core.tick(now_us)``; ``hal.send(command, telemetry, now_us)`` sends
 VALVE_CMD every 2 ms, CTRL_STATUS every 100 ms and a DTC frame on fault-flag changes (at most one per
 100 ms), all at the DBC's cycle times. Nothing raises on bad input: send failures, error frames,
 unknown IDs and bus-off are counted in ``hal.stats`` and folded into ``inputs.link``.
@@ -23,7 +23,13 @@ from hal.sbg import SbgDriver
 from hal.ultrasonic import UltrasonicDriver
 from hal.valve import ValveDriver
 
-_MAX_FRAMES_PER_POLL = 512  # bounds the tick's work under a babbling-node flood
+# Receive budget per tick (frames): bounds the tick's work under a babbling-node flood. A saturated
+# 500 kbit/s bus carries about 4 frames per ms (8-byte standard frames, 111-135 bit times), so 32 is over
+# 8 ms of a full bus: never reached in steady state on a CAN bus, only when a backlog queued up (after the
+# process was held, or on a transport with no bit rate). Frames beyond it wait in the socket buffer for
+# the next tick (where the kernel drops the excess once that is full), and each poll that stops at the
+# budget is counted (``rx_budget_hits``); the HAL drops and counts every frame no driver handles.
+RX_BUDGET = 32
 _STATE_CHECK_US = 100_000
 
 # DTC failure mode identifiers (J1939 FMI) by firmware.records.Fault bit index
@@ -48,6 +54,8 @@ class Hal:
         self.drivers = (self.valve, self.ionode, self.ultrasonic, self.operator)
         self.stats = DriverStats()  # bus-level: frames, unknown_ids, bus_errors, bus_off, send_failures
         self.foreign = 0  # frames with one of our own TX IDs sent by another node (masquerade)
+        self.rx_budget_hits = 0  # polls that stopped at RX_BUDGET with frames possibly still waiting
+        self.rx_max_per_poll = 0  # most frames handled in one poll (<= RX_BUDGET)
         self._dispatch: dict[int, Any] = {}
         for d in self.drivers:
             self._dispatch.update(d.handlers())
@@ -107,7 +115,7 @@ class Hal:
         n = 0
         if bus is not None:
             recv = bus.recv
-            while n < _MAX_FRAMES_PER_POLL:
+            while n < RX_BUDGET:
                 try:
                     msg = recv(0)
                 except (can.CanError, OSError, ValueError):
@@ -120,6 +128,10 @@ class Hal:
                     self.tap(msg, now_us, False)
                 dispatch(msg, now_us)
                 n += 1
+            else:
+                self.rx_budget_hits += 1
+            if n > self.rx_max_per_poll:
+                self.rx_max_per_poll = n
             if now_us >= self._next_state_us:
                 self._next_state_us = now_us + _STATE_CHECK_US
                 self._check_state()
@@ -202,7 +214,8 @@ class Hal:
 
     # -- reporting --
     def counters(self) -> dict:
-        out = {"bus": self.stats.as_dict(), "foreign": self.foreign}
+        out = {"bus": self.stats.as_dict(), "foreign": self.foreign,
+               "rx": {"budget": RX_BUDGET, "budget_hits": self.rx_budget_hits, "max_per_poll": self.rx_max_per_poll}}
         out["valve"] = self.valve.stats.as_dict()
         out["ionode"] = self.ionode.stats.as_dict()
         out["ultrasonic"] = self.ultrasonic.stats.as_dict()

@@ -30,6 +30,7 @@ _I_HM = _C.index("HeightMode")
 REQUESTS = {"none": 0, "arm": 1, "disarm": 2, "reset": 3}
 HEIGHT_MODES = {"keep": 0, "terrain": 1, "fixed": 2}
 _DRAIN_MAX = 256
+_DRAIN_EVERY_US = 10_000  # 10 ms of a full 500 kbit/s bus is ~40 frames: far below _DRAIN_MAX
 
 
 class OperatorDriver(CanDriver):
@@ -70,6 +71,7 @@ class CabTerminal:
         self.release_at = -1
         self.now_us = 0
         self.on_frame = on_frame  # optional callable(msg) for every frame this handle receives
+        self._drain_at = 0
 
     def frame(self, request: int) -> can.Message:
         data = _C.encode([0, 0, 0, int(request), self.height_mode])
@@ -88,9 +90,10 @@ class CabTerminal:
 
     def step(self, now_us: int) -> None:
         """The key's release after a press, and the cyclic frame (request NONE) when due. Also drains what
-        the terminal's own bus handle received (it reads nothing; a virtual bus would queue it forever)."""
+        the terminal's own bus handle received, every 10 ms (it reads nothing; a virtual bus would queue it
+        forever; not every tick: each empty read is a system call, costly inside user-mode Linux)."""
         self.now_us = now_us
-        for _ in range(_DRAIN_MAX):
+        for _ in range(_DRAIN_MAX if now_us >= self._drain_at else 0):
             try:
                 msg = self.bus.recv(0)
             except (can.CanError, OSError, ValueError):
@@ -99,6 +102,8 @@ class CabTerminal:
                 break
             if self.on_frame is not None:
                 self.on_frame(msg)
+        if now_us >= self._drain_at:
+            self._drain_at = now_us + _DRAIN_EVERY_US
         if self.release_at >= 0:
             if now_us < self.release_at:
                 return

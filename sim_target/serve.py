@@ -33,7 +33,8 @@ import sys
 import time
 
 from firmware.app import LoopStats
-from hal.bus import BusConfigError, open_bus
+from hal import protocol as P
+from hal.bus import BusConfigError, accept_only, open_bus
 from sim_target.lockstep import PlantSide
 from sim_target.sbg import Pty
 from sim_target.scenarios import SCENARIOS
@@ -221,6 +222,7 @@ def main(args) -> int:
     except BusConfigError as exc:
         print(f"boom-sim serve: {exc}", file=sys.stderr)
         return 2
+    accept_only(bus, (P.VALVE_CMD.frame_id,))  # the one ID the plant side receives (the valve's)
     server = None
     old = {}
     try:

@@ -176,31 +176,36 @@ def test_two_process_closed_loop(procs, tmp_path, transport):
         _stop(server)
 
 
-# A babbling third node on the kernel bus: a standard ID no device of the DBC uses, paced at FLOOD_HZ.
-# At 500 kbit/s an 8-byte standard frame takes 111-135 bit times, so 4000 frames/s is 89-108 % of the
-# bus: a real bus would be saturated. Inside UML all three processes share one host CPU, so the flooder
-# is paced rather than unbounded (an unbounded loop would starve the controller's CPU, not its bus).
+# A babbling third node on the kernel bus: standard IDs no device of the DBC uses, FLOOD_TASKS cyclic jobs
+# every 1 ms, FLOOD_HZ in all. At 500 kbit/s an 8-byte standard frame takes 111-135 bit times, so 4000
+# frames/s is 89-108 % of the bus: a real bus would be saturated. The third process hands the frames to the
+# kernel's cyclic sender (CAN_BCM TX_SETUP), which puts them on vcan0 itself: a babbling node is its own
+# hardware, and inside UML a Python send loop at this rate would take ~40 % of the one CPU that the
+# controller under test shares with it (measured), starving the controller's CPU rather than its bus.
+# The kernel counts what it sent (/proc/net/can-bcm), so the test knows the flood exactly. UML's timers
+# fire a 1 ms job at about 0.9 kHz, so the real rate is a little under FLOOD_HZ.
 FLOOD_ID = 0x7F0
-FLOOD_HZ = 4000
+FLOOD_TASKS = 5
+FLOOD_HZ = 1000 * FLOOD_TASKS
 _FLOODER = """
-import signal, sys, time
+import os, re, signal, sys, time
 import can
 stop = []
 signal.signal(signal.SIGINT, lambda *a: stop.append(1))
 bus = can.Bus(interface="socketcan", channel="vcan0")
-msg = can.Message(arbitration_id=int(sys.argv[1]), data=bytes(8), is_extended_id=False)
-rate, n, t0 = float(sys.argv[2]), 0, time.monotonic()
+base, tasks = int(sys.argv[1]), int(sys.argv[2])
+jobs = [bus.send_periodic(can.Message(arbitration_id=base + i, data=bytes(8), is_extended_id=False), 0.001)
+        for i in range(tasks)]
+t0 = time.monotonic()
 while not stop:
-    due = int((time.monotonic() - t0) * rate)
-    while n < due and not stop:
-        try:
-            bus.send(msg, timeout=0.01)
-            n += 1
-        except can.CanError:
-            break  # the tx queue is full: the kernel is the bottleneck, keep pacing
-    time.sleep(0.002)
+    time.sleep(0.05)
+secs = time.monotonic() - t0
+procs = {f"/proc/net/can-bcm/{os.fstat(j.bcm_socket.fileno()).st_ino}" for j in jobs}
+sent = sum(int(n) for f in procs for n in re.findall(r"# sent (\\d+)", open(f).read()))
+for j in jobs:
+    j.stop()
 bus.shutdown()
-print(n, time.monotonic() - t0, flush=True)
+print(sent, secs, flush=True)
 """
 
 
@@ -212,7 +217,7 @@ def test_two_process_survives_a_flooding_node_on_vcan(procs, tmp_path):
 
     def start_flood(_ctl):
         time.sleep(2.0)  # flood once the controller is armed and tracking
-        flooder["p"] = procs([PY, "-c", _FLOODER, str(FLOOD_ID), str(FLOOD_HZ)])
+        flooder["p"] = procs([PY, "-c", _FLOODER, str(FLOOD_ID), str(FLOOD_TASKS)])
         return flooder["p"]
 
     ctl, plant, log = _closed_loop(procs, "interface=socketcan,channel=vcan0", tmp_path, during=start_flood)
@@ -220,7 +225,10 @@ def test_two_process_survives_a_flooding_node_on_vcan(procs, tmp_path):
     out, err = flooder["p"].communicate(timeout=15)
     sent, secs = (float(x) for x in out.split())
     assert sent > 0.5 * FLOOD_HZ * secs, f"the flooder sent only {sent:.0f} frames in {secs:.1f} s: {err}"
-    # every flood frame the controller drained was counted as unknown, none reached a driver
+    # the controller drained the flood as it came (its socket buffer never overflowed) and dropped every
+    # flood frame as unknown, counted, none reaching a driver; no poll handled more than its budget
     unknown = ctl["hal"]["bus"]["unknown_ids"]
-    assert unknown > 0.5 * sent, f"controller counted {unknown} unknown frames of {sent:.0f} sent"
+    assert unknown >= 0.95 * sent, f"controller counted {unknown} unknown frames of {sent:.0f} sent"
+    rx = ctl["hal"]["rx"]
+    assert 0 < rx["max_per_poll"] <= rx["budget"], rx
     assert ctl["hal"]["ionode"]["ok"] > 1000, ctl["hal"]

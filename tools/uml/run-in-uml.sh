@@ -21,7 +21,8 @@
 #   the guest CPU. The command runs with fastclock.c preloaded (CLOCK_MONOTONIC/REALTIME from the TSC,
 #   re-anchored on the kernel's clock every 20 ms; see its header); UML_FASTCLOCK=0 turns it off.
 # Knobs (environment): UML_TIMEOUT=600 (s), UML_MEM=1024M, UML_MEMDIR=/dev/shm (tmpfs for guest RAM),
-# UML_VCAN="vcan0" (interfaces to create), UML_CPU=auto|N|none (pinning), UML_KERNEL=/usr/bin/linux.uml,
+# UML_VCAN="vcan0" (interfaces to create), UML_CPU=auto|N|none (pinning; auto: the idlest allowed CPU),
+# UML_NICE=-5 (as root; 0 keeps the caller's), UML_KERNEL=/usr/bin/linux.uml,
 # UML_CACHE=~/.cache/openboom-uml, UML_KEEP=0 (1 keeps the run dir), UML_VERBOSE=0 (1 or -v: timings),
 # UML_FASTCLOCK=1 (0: every clock read is a guest system call; also off without constant_tsc nonstop_tsc).
 set -uo pipefail
@@ -64,10 +65,28 @@ pin=()
 cpu=${UML_CPU:-auto}
 if [ "$cpu" != none ]; then
   command -v taskset >/dev/null || die "needs taskset (util-linux), or UML_CPU=none"
-  if [ "$cpu" = auto ]; then cpu=$(awk '/^Cpus_allowed_list:/ {print $2}' /proc/self/status); cpu=${cpu##*[,-]}; fi
+  if [ "$cpu" = auto ]; then
+    # the allowed CPU that was idlest over the last 0.3 s (another job busy on the pinned CPU halves the
+    # guest's speed), the last allowed one when that cannot be read
+    allowed=$(taskset -cp $$ 2>/dev/null | awk -F': ' '{print $2}')
+    snap() { awk '/^cpu[0-9]/ {print substr($1, 4), $5 + $6}' /proc/stat; }
+    a=$(snap); sleep 0.3; b=$(snap)
+    cpu=$(awk -v allowed="$allowed" 'BEGIN { n = split(allowed, r, ","); for (i = 1; i <= n; i++) {
+             if (split(r[i], ab, "-") == 2) { for (c = ab[1]; c <= ab[2]; c++) ok[c] = 1 } else ok[r[i]] = 1 } }
+           NR == FNR { idle0[$1] = $2; next }
+           ($1 in ok) && (best == "" || $2 - idle0[$1] >= most) { best = $1; most = $2 - idle0[$1] }
+           END { print best }' <(echo "$a") <(echo "$b"))
+    if ! [[ $cpu =~ ^[0-9]+$ ]]; then cpu=$(awk '/^Cpus_allowed_list:/ {print $2}' /proc/self/status); cpu=${cpu##*[,-]}; fi
+  fi
   [[ $cpu =~ ^[0-9]+$ ]] || die "UML_CPU must be a CPU number, auto or none"
   pin=(taskset -c "$cpu")
 fi
+# Priority: as root, the guest runs at nice UML_NICE (default -5) so that ordinary jobs sharing its host CPU
+# take less of it: every guest process and its 1 ms loop share that one CPU. Elsewhere the caller's nice.
+prio=()
+nicev=${UML_NICE:--5}
+[[ $nicev =~ ^-?[0-9]+$ ]] || die "UML_NICE must be a whole number, not '$nicev'"
+if [ "$(id -u)" = 0 ] && [ "$nicev" != 0 ]; then prio=(nice -n "$nicev"); fi
 if [ -r /proc/sys/kernel/yama/ptrace_scope ] && [ "$(cat /proc/sys/kernel/yama/ptrace_scope)" -ge 3 ]; then
   die "ptrace is disabled (kernel.yama.ptrace_scope=3); UML needs it"
 fi
@@ -152,7 +171,7 @@ mkfifo "$R/out" "$R/err" || die "mkfifo failed"
 cat "$R/out" & cat_out=$!
 cat "$R/err" >&2 & cat_err=$!
 t0=$EPOCHREALTIME
-LD_PRELOAD=$shim TMPDIR=$MEMDIR "${pin[@]}" timeout -k 10 $((TMO + 60)) \
+LD_PRELOAD=$shim TMPDIR=$MEMDIR "${prio[@]}" "${pin[@]}" timeout -k 10 $((TMO + 60)) \
   "$KERNEL" mem="$MEM" rootfstype=hostfs rootflags=/ rw init="$R/init" \
   umid=u uml_dir="$R" con=null ssl=null con0=null,fd:4 con1=null,fd:5 con2=null,fd:6 \
   4>>"$R/kernel.log" 5>"$R/out" 6>"$R/err" </dev/null >>"$R/kernel.log" 2>&1 &
@@ -179,6 +198,7 @@ fi
 if [ "$verbose" = 1 ] && [ -s "$R/times" ]; then
   awk -v t0="$t0" -v t1="$t1" '{ t[$1] = $2 } END {
     printf "run-in-uml: boot %.2fs, command %.2fs, total %.2fs\n", t["init"] - t0, t["cmd_end"] - t["cmd_start"], t1 - t0 }' "$R/times" >&2
+  echo "run-in-uml: host CPU ${cpu:-any}, nice ${prio[2]:-unchanged}" >&2
 fi
 if [ "$keep" = 1 ]; then echo "$me: run dir kept: $R" >&2; else rm -rf "$R"; fi
 exit "$rc"
