@@ -22,7 +22,7 @@
 #   re-anchored on the kernel's clock every 20 ms; see its header); UML_FASTCLOCK=0 turns it off.
 # Knobs (environment): UML_TIMEOUT=600 (s), UML_MEM=1024M, UML_MEMDIR=/dev/shm (tmpfs for guest RAM),
 # UML_VCAN="vcan0" (interfaces to create), UML_CPU=auto|N|none (pinning; auto: the idlest allowed CPU),
-# UML_NICE=-5 (as root; 0 keeps the caller's), UML_KERNEL=/usr/bin/linux.uml,
+# UML_NICE=-10 (as root; 0 keeps the caller's), UML_KERNEL=/usr/bin/linux.uml,
 # UML_CACHE=~/.cache/openboom-uml, UML_KEEP=0 (1 keeps the run dir), UML_VERBOSE=0 (1 or -v: timings),
 # UML_FASTCLOCK=1 (0: every clock read is a guest system call; also off without constant_tsc nonstop_tsc).
 set -uo pipefail
@@ -81,10 +81,10 @@ if [ "$cpu" != none ]; then
   [[ $cpu =~ ^[0-9]+$ ]] || die "UML_CPU must be a CPU number, auto or none"
   pin=(taskset -c "$cpu")
 fi
-# Priority: as root, the guest runs at nice UML_NICE (default -5) so that ordinary jobs sharing its host CPU
+# Priority: as root, the guest runs at nice UML_NICE (default -10) so that ordinary jobs sharing its host CPU
 # take less of it: every guest process and its 1 ms loop share that one CPU. Elsewhere the caller's nice.
 prio=()
-nicev=${UML_NICE:--5}
+nicev=${UML_NICE:--10}
 [[ $nicev =~ ^-?[0-9]+$ ]] || die "UML_NICE must be a whole number, not '$nicev'"
 if [ "$(id -u)" = 0 ] && [ "$nicev" != 0 ]; then prio=(nice -n "$nicev"); fi
 if [ -r /proc/sys/kernel/yama/ptrace_scope ] && [ "$(cat /proc/sys/kernel/yama/ptrace_scope)" -ge 3 ]; then
