@@ -27,8 +27,12 @@ from hal.valve import ValveDriver
 # 500 kbit/s bus carries about 4 frames per ms (8-byte standard frames, 111-135 bit times), so 32 is over
 # 8 ms of a full bus: never reached in steady state on a CAN bus, only when a backlog queued up (after the
 # process was held, or on a transport with no bit rate). Frames beyond it wait in the socket buffer for
-# the next tick (where the kernel drops the excess once that is full), and each poll that stops at the
-# budget is counted (``rx_budget_hits``); the HAL drops and counts every frame no driver handles.
+# the next tick (where the kernel drops the excess once that is full). A poll that stops at the budget is
+# a receive overrun, as a CAN controller's RX FIFO overflow (SocketCAN reports that as an error frame,
+# CAN_ERR_CRTL_RX_OVERFLOW): counted (``rx_budget_hits``) and folded into ``link.error_frames``, so the
+# supervisor's bus-error rate monitor (error_frames_max in ~100 ms) ends a sustained overload, in which
+# the frames behind the backlog arrive ever later while still looking fresh. The backlog after a stall
+# drains in a poll or two. The HAL drops and counts (``unknown_ids``) every frame no driver handles.
 RX_BUDGET = 32
 _STATE_CHECK_US = 100_000
 
@@ -130,6 +134,7 @@ class Hal:
                 n += 1
             else:
                 self.rx_budget_hits += 1
+                self.link.error_frames += 1
             if n > self.rx_max_per_poll:
                 self.rx_max_per_poll = n
             if now_us >= self._next_state_us:

@@ -48,6 +48,9 @@ class CanEmulator:
         self.send_failures = 0
         self._error_frames = 0
         self._bus_off = False
+        # a higher-priority node holds the bus (a babbling node at ID 0): this device's frames lose every
+        # arbitration and never go out (the matrix's babbling_node_high_prio)
+        self.arbitration_lost = False
 
     # -- injection hooks --
     def inject_error_frames(self, n: int = 1) -> None:
@@ -86,7 +89,7 @@ class CanEmulator:
 
     def send_frame(self, codec: P.Codec, values, sender: E2ESender | None, knob, now_us: int) -> None:
         """Encode, protect and send one frame, applying the knob's wire fault and any E2E fault."""
-        action = wire_action(knob, now_us * 1e-6, self.rng)
+        action = DROP if self.arbitration_lost else wire_action(knob, now_us * 1e-6, self.rng)
         if action == DROP:
             if sender is not None:
                 sender.counter = (sender.counter + 1) % 15  # the device still counted it

@@ -28,6 +28,7 @@ from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import can
 import serial
 
 from firmware.app import App
@@ -153,6 +154,7 @@ class PlantSide:
         # the cab terminal (OPERATOR_CMD); off when the controller process brings its own (boomctl --arm)
         self.operator = OperatorEmulator(bus) if cab else None
         self.emulators = (self.valve, self.ionode, self.ultrasonic, self.sbg) + ((self.operator,) if cab else ())
+        self.nodes: list = []  # further nodes on the bus (a babbling node), stepped after the emulators
         self.now_us = 0
         self.watchdog = SilWatchdog(self.valve, lambda: self.now_us)
         self.blocked = controller in REFERENCES
@@ -179,6 +181,8 @@ class PlantSide:
             self.plant.step(*v.drive())
         for emu in self.emulators:
             emu.step(now_us)
+        for node in self.nodes:
+            node.step(now_us)
 
 
 class SimClock:
@@ -296,6 +300,12 @@ class Rig:
     @property
     def now_us(self) -> int:
         return self.k * 1000
+
+    def open_node_bus(self) -> can.BusABC:
+        """A further node's own handle on the rig's bus (closed with the rig)."""
+        bus = open_bus(f"interface=virtual,channel={self.channel}")
+        self._closers.insert(0, bus.shutdown)
+        return bus
 
     def _serial_barrier(self) -> None:
         """Wait until the kernel has moved every byte the IMU emulator wrote to the pty's slave side.

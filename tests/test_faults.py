@@ -50,7 +50,7 @@ def test_matrix_covers_the_issue():
     kinds = {c.fault for c in cases}
     for k in ("off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent", "E2E repeated",
               "E2E lost", "E2E wrong sequence", "E2E bad CRC", "E2E masquerade", "bus-off", "error frames",
-              "send failure", "CRC burst", "byte loss", "NaN", "out of range", "overrun"):
+              "send failure", "CRC burst", "byte loss", "NaN", "out of range", "overrun", "babbling node"):
         assert k in kinds, k
     assert {"DEGRADED", "SAFE", "ACTIVE"} <= {c.expect for c in cases}
     assert sum(c.reset for c in cases) >= 4
@@ -58,6 +58,11 @@ def test_matrix_covers_the_issue():
     assert {"off", "E2E repeated", "E2E bad CRC", "E2E masquerade", "arm while red", "reset while red"} <= {
         c.fault for c in ops.values()}
     assert all(c.expect == "STANDBY" for c in ops.values() if c.fault in ("off", "E2E repeated", "E2E masquerade"))
+    # issue 12 "Also": a babbling node at full load keeps the loop ACTIVE (dropped and counted); starving
+    # the legit frames (outbid, or beyond the receive budget) ends in SAFE
+    babble = {c.name: c.expect for c in cases if c.fault == "babbling node"}
+    assert babble == {"babbling_node": "ACTIVE", "babbling_node_over_budget": "SAFE",
+                      "babbling_node_high_prio": "SAFE"}, babble
 
 
 def test_a_wrong_expectation_fails():

@@ -44,6 +44,7 @@ import can
 
 from firmware.files import atomic_write_json
 from firmware.records import Fault, Mode
+from sim_target.babbler import FULL_LOAD_PER_MS, BabblingNode
 from sim_target.faults import FaultKnob
 from sim_target.lockstep import Rig, RunConfig, controller_params
 from sim_target.params import load_plant, nominal_calibration
@@ -382,6 +383,50 @@ def _valve_fault_clear(ctx: Ctx) -> None:
     ctx.rig.side.valve.fault_bits &= ~(1 << 4)
 
 
+BABBLE_LOW_ID = 0x7F0  # no device of the DBC uses it; the lowest priority of the 11-bit IDs
+BABBLE_HIGH_ID = 0x000  # the highest priority: wins every arbitration against the DBC's frames
+OVER_BUDGET_PER_MS = 48  # 1.5 x the HAL's receive budget each ms: faster than any CAN bus
+
+
+def _babble(frame_id: int, per_ms: int, outbids: bool = False) -> Callable[[Ctx], None]:
+    """A third node joins the bus at the injection and floods it with ``per_ms`` frames each ms. With
+    ``outbids`` (an ID above every DBC ID at full load) no other node wins an arbitration while it babbles:
+    the emulators' frames never go out and the controller's transmit queue fills (its send fails)."""
+    def inject(ctx: Ctx) -> None:
+        rig = ctx.rig
+        node = BabblingNode(rig.open_node_bus(), frame_id, per_ms, start_us=ctx.t_inj_us, end_us=ctx.t_clear_us)
+        rig.side.nodes.append(node)
+        ctx.state["babbler"] = node
+        ctx.snap["unknown_ids"] = rig.hal.stats.unknown_ids
+        ctx.snap["ionode_ok"] = rig.hal.ionode.stats.ok
+        if outbids:
+            for emu in (rig.side.valve, rig.side.ionode, rig.side.ultrasonic, rig.side.operator):
+                emu.arbitration_lost = True
+            rig.hal.bus.failing = True
+    return inject
+
+
+def _babble_check(ctx: Ctx, counters: dict) -> tuple[str | None, str]:
+    """What the HAL made of the flood: every babbled frame it read dropped as an unknown ID and counted,
+    never more than its budget in one poll; within the budget it read all of them as they came."""
+    node = ctx.state.get("babbler")
+    if node is None or node.sent == 0:
+        return "the babbling node sent nothing", ""
+    rx = counters["rx"]
+    dropped = counters["bus"]["unknown_ids"] - ctx.snap["unknown_ids"]
+    note = (f"babbler sent {node.sent} frames ({node.per_ms}/ms), the HAL dropped and counted {dropped} as "
+            f"unknown IDs; at most {rx['max_per_poll']} frames per poll (budget {rx['budget']}), "
+            f"{rx['budget_hits']} polls at the budget")
+    if rx["max_per_poll"] > rx["budget"]:
+        return f"a poll handled {rx['max_per_poll']} frames, over the budget of {rx['budget']}", note
+    if node.per_ms * 1 <= rx["budget"] - 8:  # room for the legit frames of a tick: all read as they came
+        if dropped != node.sent or rx["budget_hits"]:
+            return f"within the budget, but {dropped} of {node.sent} babbled frames counted", note
+    elif not (rx["budget_hits"] > 0 and rx["max_per_poll"] == rx["budget"] and 0 < dropped < node.sent):
+        return f"over the budget, but no poll stopped at it ({rx})", note
+    return None, note
+
+
 def _disarm_and(inject: Callable[[Ctx], None]) -> Callable[[Ctx], None]:
     def both(ctx: Ctx) -> None:
         ctx.rig.ops.disarm()  # a cab terminal key press: STANDBY in the next tick
@@ -437,6 +482,7 @@ class Case:
     param_error: float = 0.0  # controller parameters: the truth perturbed by +/- this (lockstep.PERTURBED)
     seed: int | None = None  # the run's seed (default: run_case's)
     operator_seq: Callable[[Ctx, int, list], bool] | None = None  # key presses after tick k; False ends the run
+    post: Callable[[Ctx, dict], tuple[str | None, str]] | None = None  # after the run: (error, note) from counters
 
 
 def _cases() -> dict[str, Case]:
@@ -567,6 +613,22 @@ def _cases() -> dict[str, Case]:
           "one error frame: counted, benign"),
         C("can_send_fail", "bus", "send failure", "SAFE", _send_fail, counted("send_failures"),
           "controller's bus.send raises CanError (TX buffer full)", clear=_send_ok, reset=True),
+        # --- a babbling third node (can_and_safety.md 5.2): the HAL drops and counts what no driver takes
+        C("babbling_node", "bus", "babbling node", "ACTIVE", _babble(BABBLE_LOW_ID, FULL_LOAD_PER_MS), None,
+          "a third node floods the bus at full load (4 frames/ms, ID 0x7F0): the DBC's frames win every "
+          "arbitration and still arrive; the loop keeps its period", post=_babble_check),
+        C("babbling_node_over_budget", "bus", "babbling node", "SAFE",
+          _babble(BABBLE_LOW_ID, OVER_BUDGET_PER_MS), counted("error_frames"),
+          "a node faster than any CAN bus (48 frames/ms, a gateway or a virtual link): the HAL reads its "
+          "budget of 32 frames per tick and counts each poll stopped there as a receive overrun (the legit "
+          "frames behind the backlog arrive ever later, still looking fresh)",
+          post=_babble_check),
+        C("babbling_node_high_prio", "bus", "babbling node", "SAFE",
+          _babble(BABBLE_HIGH_ID, FULL_LOAD_PER_MS, outbids=True),
+          any_of(stale("stroke_m"), counted("send_failures")),
+          "a third node floods at full load with ID 0x000: every other node loses arbitration (no sensor "
+          "frame, the controller's transmit queue full); the valve's own command timeout fires",
+          post=_babble_check),
         # --- the loop itself
         # --- the loop itself: App.run_realtime on a simulated clock (the plant runs on through a stall)
         C("loop_stall_3ms", "app", "overrun", "SAFE", _stall(3000), at_injection,
@@ -821,8 +883,14 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
         errors.append("operator key-press sequence not completed")
     if case.operator_seq is not None and not errors:
         notes.append(f"arm refused while red ({ctx.state.get('refused')}), accepted after, ACTIVE to the end")
-    if name == "can_send_fail" and valve_timeouts < 1 and not errors:
+    if name in ("can_send_fail", "babbling_node_high_prio") and valve_timeouts < 1 and not errors:
         errors.append("the valve's own command timeout did not fire")
+    if case.post is not None:
+        err, note = case.post(ctx, counters)
+        if err and not errors:
+            errors.append(err)
+        if note:
+            notes.append(note)
     mode_name = case.expect if (t_reached is not None or (case.expect == "ACTIVE" and not errors)) else worst.name
     if case.detect is not None:
         notes.append(f"detectable: {case.detect.__doc__}")
@@ -830,7 +898,7 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
         notes.append(f"latched {Fault(latched)!r}".replace("<Fault.", "").replace(">", ""))
     if case.reset and reset_refused and reset_accepted:
         notes.append("reset refused while present, accepted after clearing, re-armed ACTIVE")
-    if name == "can_send_fail":
+    if name in ("can_send_fail", "babbling_node_high_prio"):
         notes.append(f"valve-side timeouts {valve_timeouts}")
     if wd_cuts:
         notes.append(f"watchdog cut the valve power {wd_cuts}x")
