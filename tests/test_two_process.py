@@ -184,12 +184,15 @@ def test_two_process_closed_loop(procs, tmp_path, transport):
 # every 1 ms, FLOOD_HZ in all. At 500 kbit/s an 8-byte standard frame takes 111-135 bit times, so 4000
 # frames/s is 89-108 % of the bus: a real bus would be saturated. The third process hands the frames to the
 # kernel's cyclic sender (CAN_BCM TX_SETUP), which puts them on vcan0 itself: a babbling node is its own
-# hardware, and inside UML a Python send loop at this rate would take ~40 % of the one CPU that the
-# controller under test shares with it (measured), starving the controller's CPU rather than its bus.
-# The kernel counts what it sent (/proc/net/can-bcm), so the test knows the flood exactly. UML's timers
-# fire a 1 ms job at about 0.9 kHz, so the real rate is a little under FLOOD_HZ.
+# hardware, and inside UML a Python send loop at this rate took ~40 % of the one CPU that the controller
+# under test shares with it (measured), starving the controller's CPU rather than its bus. The kernel
+# counts what it sent (/proc/net/can-bcm), so the test knows the flood exactly. UML's timers fire a 1 ms
+# job at about 0.9 kHz, so the real rate is a little under FLOOD_HZ (~3500 frames/s).
+# Inside UML each flood frame costs the controller ~60-70 us (python-can's select + recvmsg, both trapped
+# system calls there; a few us on a host), so the flood takes about a quarter of the guest's one CPU on
+# top of two 1 kHz loops: the test needs that CPU, and fails (OVERRUN) when the host gives UML much less.
 FLOOD_ID = 0x7F0
-FLOOD_TASKS = 5
+FLOOD_TASKS = 4
 FLOOD_HZ = 1000 * FLOOD_TASKS
 _FLOODER = """
 import os, re, signal, sys, time
