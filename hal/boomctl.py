@@ -45,7 +45,7 @@ from firmware.calibration import CalibrationError, load
 from firmware.ccore import make_core
 from firmware.core import Core
 from firmware.laws import LAW_NAMES
-from firmware.records import OP_ARM, Mode, ValveCommand
+from firmware.records import OP_ARM, Fault, Mode, ValveCommand
 from hal.bus import BusConfigError, open_bus
 from hal.hal import Hal
 from hal.logdir import CAN_FORMATS, LogDir, can_name, write_json_atomic
@@ -58,6 +58,7 @@ REFERENCES = {  # the SIL scenarios' references (sim_target.scenarios), so a ben
 }
 ARM_FROM_US = 300_000
 SETTLE_US = 2_000_000  # tracking figures start this long after ACTIVE
+MAX_TRANSITIONS = 32  # bounded: a flapping mode must not grow the report
 SAFE_TICKS = 5
 
 
@@ -66,7 +67,7 @@ class Monitor:
 
     __slots__ = ("core", "ops", "want_arm", "armed", "arm_requests", "arm_refusals", "mode_ms", "active_since_us",
                  "n_err", "sum_e2", "max_e", "status", "status_every_us", "next_status_us", "app",
-                 "last_reason", "cab", "pressed_us")
+                 "last_reason", "cab", "pressed_us", "last_mode", "transitions")
 
     def __init__(self, core: Core, want_arm: bool, status=None, status_every_s: float = 1.0,
                  cab: CabTerminal | None = None) -> None:
@@ -88,11 +89,19 @@ class Monitor:
         self.status_every_us = int(status_every_s * 1e6)
         self.next_status_us = self.status_every_us
         self.last_reason = ""
+        self.last_mode = -1
+        self.transitions: list[dict] = []  # the first MAX_TRANSITIONS mode changes: when, to what, why
 
     def __call__(self, now_us: int) -> None:
         core = self.core
         mode = core.sup.mode
         self.mode_ms[mode] += 1
+        if mode != self.last_mode:
+            self.last_mode = mode
+            if len(self.transitions) < MAX_TRANSITIONS:
+                bits = int(core.telemetry.faults)
+                self.transitions.append({"t_s": now_us / 1e6, "mode": Mode(mode).name,
+                                         "faults": [f.name for f in Fault if f.value and bits & f.value]})
         active = mode == Mode.ACTIVE or mode == Mode.DEGRADED
         if active:
             if self.active_since_us < 0:
@@ -141,7 +150,7 @@ class Monitor:
     def as_dict(self) -> dict:
         d = {"modes_ms": {m.name: self.mode_ms[m] for m in Mode if self.mode_ms[m]},
              "armed": self.armed, "arm_requests": self.arm_requests, "arm_refusals": self.arm_refusals,
-             "went_active": self.active_since_us >= 0,
+             "went_active": self.active_since_us >= 0, "transitions": self.transitions,
              "active_since_s": self.active_since_us / 1e6 if self.active_since_us >= 0 else None,
              "tracking": {"samples": self.n_err,
                           "rms_deg": math.degrees(math.sqrt(self.sum_e2 / self.n_err)) if self.n_err else None,

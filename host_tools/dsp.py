@@ -48,13 +48,36 @@ def zero_phase_lowpass(x: np.ndarray, fs_hz: float, fc_hz: float, order: int = 4
     b = x[..., -1:]
     line = a + (b - a) * tt
     r = x - line
-    ext = np.concatenate([r, -r[..., ::-1]], axis=-1)  # odd extension of a zero-ended signal: C1 at joins
+    # odd extension of a zero-ended signal (C1 at both joins), as long as the next FFT-friendly length: a
+    # record's 2n often has a large prime factor (65 061 samples: 2 * 3^2 * 7229), and pocketfft's
+    # Bluestein path for it is 10x slower. The tail mirrors the end about n for its first half and the start
+    # about 0 for its second; where the two meet, at least n/2 samples from the data, the small jump is
+    # far outside any pass band's impulse response. For L = 2n this is the plain odd extension.
+    m = _fast_len(2 * n) - n
+    h = m // 2
+    ext = np.concatenate([r, -r[..., n - 1:n - 1 - h:-1], -r[..., m - h - 1::-1]], axis=-1)
     f = np.fft.rfftfreq(ext.shape[-1], d=1.0 / fs_hz)
     h2 = 1.0 / (1.0 + (f / fc_hz) ** (2 * order))
     if desmooth_s > 0:
         h2 = h2 / np.maximum(np.sinc(f * desmooth_s) ** 2, 0.5)
     y = np.fft.irfft(np.fft.rfft(ext, axis=-1) * h2, n=ext.shape[-1], axis=-1)[..., :n]
     return y + line
+
+
+def _fast_len(n: int) -> int:
+    """The smallest 2^a 3^b 5^c >= n (a length pocketfft transforms without its slow prime path)."""
+    best = 1 << max(0, (n - 1).bit_length())
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            p = p35
+            while p < n:
+                p *= 2
+            best = min(best, p)
+            p35 *= 3
+        p5 *= 5
+    return best
 
 
 def derivative(x: np.ndarray, dt_s: float) -> np.ndarray:

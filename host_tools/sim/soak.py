@@ -233,6 +233,7 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
                  "late_hist_us": loop.get("late_hist_us", {}), **_percentiles(loop.get("late_hist_us", {}))},
         "rss_kb": {n: _rss_report(s, warm) for n, s in rss.items()},
         "modes_ms": ctl_doc.get("modes_ms"),
+        "transitions": ctl_doc.get("transitions"),
         "mode_at_end": ctl_doc.get("mode_at_end"),
         "tracking": ctl_doc.get("tracking"),
         "counters": {"hal": ctl_doc.get("hal"), "valve": plant_doc.get("valve"), "sbg": plant_doc.get("sbg")},
