@@ -20,7 +20,7 @@ from sim_target import lockstep
 C_DIR = ccore.C_DIR
 STRICT = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wfloat-conversion",
           "-Wconversion", "-Wshadow", "-Werror", "-ffp-contract=off")
-WRAP_OFFSET_US = (1 << 32) - 5_000_000  # the run starts 5 s before the uint32 microsecond clock wraps
+WRAP_OFFSET_US = core_equiv.WRAP_OFFSET_US
 
 
 def test_generated_headers_are_fresh():
@@ -184,13 +184,8 @@ def test_install_step_builds_the_library(tmp_path, monkeypatch):
 # ---- replay equivalence on recorded runs, closed loop -------------------------------------------------
 
 def _check(log, wrap=False):
-    r = core_equiv.equivalence(log)
-    assert r["ticks"] > 1000
-    assert r["state_mismatches"] == 0, r["first_mismatches"]
-    assert r["max_du_c_v"] <= r["bound_v"], {k: v for k, v in r.items() if k != "outputs"}
-    if wrap:  # the same run with the clock starting 5 s before the uint32 wrap: the same bits, both cores
-        for core in ("py", "c"):
-            assert core_equiv.run_shifted(log, core, WRAP_OFFSET_US) == r["outputs"][core], core
+    r, bad = core_equiv.check(log, wrap)
+    assert not bad, {k: v for k, v in r.items() if k != "outputs"}
     return r
 
 
@@ -246,22 +241,6 @@ def test_replay_equivalence_adaptation_and_gyro_bias(tmp_path):
         assert abs(core.adapt.a4) > 1e-3 or abs(core.adapt.a5) > 1e-3, (core.adapt.a4, core.adapt.a5)
         assert core.est.gyro_bias > 0.3 * math.radians(0.5)
     _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=True)
-
-
-# a fault of each kind of reaction: critical (SAFE, latched), degrading pressure (VFPI fallback), both
-# tips lost while following terrain, the overrun monitor (run_realtime on a simulated clock), and runaways the
-# motion monitors catch (MOTION from a flipped stroke polarity, SPOOL from a frozen spool)
-FAULT_CASES = ("stroke_stuck", "press_a_off", "tips_both_off", "loop_stall_3x3ms", "stroke_polarity_flip",
-               "valve_spool_frozen")
-
-
-@pytest.mark.parametrize("case", FAULT_CASES)
-def test_replay_equivalence_fault_run(tmp_path, case):
-    """Fault at 3 s; in the clock-shifted replay the wrap falls at 5 s, inside the fault's reaction."""
-    from host_tools.sim import faults
-    r = faults.run_case(case, log_dir=str(tmp_path))
-    assert r["passed"], r["detail"]
-    _check(seamlog.read(str(tmp_path / "seam.bin")), wrap=case in ("stroke_stuck", "press_a_off", "stroke_polarity_flip"))
 
 
 def test_boomctl_runs_the_c_core_and_its_log_replays(tmp_path):

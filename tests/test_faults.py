@@ -4,6 +4,7 @@ Each case is a closed-loop lockstep SIL run (field scenario, NRCDC) through the 
 injected on the real data path after settling; ``run_case`` asserts no escaped exception, a finite and
 bounded valve command, the designed mode within 50 ms of the fault becoming detectable, tips clear of the
 ground and SAFE left only by an explicit reset (refused while the fault is present, for the reset subset).
+Every case's recorded controller inputs then go through the Python and the C core (issue 14).
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import json
 
 import pytest
 
+from firmware import seamlog
+from host_tools.dev import core_equiv
 from host_tools.sim import faults as F
 
 pytestmark = pytest.mark.sil
@@ -29,10 +32,19 @@ def _resource_tracker():
 TESTED = [n for n in F.CASES if not (n.endswith("_pe30_s2") or n.endswith("_pe30_s3"))]
 
 
+# the clock-shifted replay (the run starts 5 s before the uint32 clock wraps: the wrap falls at 5 s, inside
+# the reaction) for a fault of each kind: critical latched, degrading, the motion monitor
+WRAP = ("stroke_stuck", "press_a_off", "stroke_polarity_flip")
+
+
 @pytest.mark.parametrize("name", TESTED)
-def test_fault_case(name):
-    r = F.run_case(name)
+def test_fault_case(name, tmp_path):
+    """The case passes; then its recorded controller inputs go through both cores (issue 14): the same
+    enable, mode and faults on every tick, valve commands within the float32 bound (host_tools.dev.core_equiv)."""
+    r = F.run_case(name, log_dir=str(tmp_path))
     assert r["passed"], r["detail"]
+    eq, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), wrap=name in WRAP)
+    assert not bad, bad
     case = F.CASES[name]
     assert r["mode"] == case.expect
     assert r["min_tip_m"] > 0.0

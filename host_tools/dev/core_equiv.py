@@ -133,9 +133,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if ok else 1
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
 
 def run_shifted(log: seamlog.SeamLog, core: str, offset_us: int) -> list[tuple]:
     """Replay with every time (now_us, sample t_us, the reference's t0_us) moved by ``offset_us`` on the
@@ -161,3 +158,30 @@ def run_shifted(log: seamlog.SeamLog, core: str, offset_us: int) -> list[tuple]:
         cmd = c.tick((now + offset_us) & 0xFFFFFFFF)
         out.append((cmd.u_v, bool(cmd.enable), int(c.telemetry.mode), int(c.telemetry.faults)))
     return out
+
+
+# the clock-wrap replays start this long before the uint32 microsecond clock wraps (issue 14: 5 s)
+WRAP_OFFSET_US = (1 << 32) - 5_000_000
+
+
+def check(log: seamlog.SeamLog, wrap: bool = False) -> tuple[dict, list[str]]:
+    """``equivalence`` judged: (its result, what is wrong). Wrong: fewer than 1 000 ticks, any tick whose
+    enable, mode or fault flags differ, a valve command further than the bound; with ``wrap``, a core
+    that gives other bits when the same run starts 5 s before the clock wraps."""
+    r = equivalence(log)
+    bad = []
+    if r["ticks"] <= 1000:
+        bad.append(f"only {r['ticks']} ticks")
+    if r["state_mismatches"]:
+        bad.append(f"{r['state_mismatches']} ticks with other enable/mode/faults: {r['first_mismatches']}")
+    if not r["max_du_c_v"] <= r["bound_v"]:
+        bad.append(f"valve command differs by {r['max_du_c_v']:.3g} V > bound {r['bound_v']:.3g} V")
+    if wrap:
+        for core in ("py", "c"):
+            if run_shifted(log, core, WRAP_OFFSET_US) != r["outputs"][core]:
+                bad.append(f"the {core} core differs when the clock wraps 5 s in")
+    return r, bad
+
+
+if __name__ == "__main__":
+    sys.exit(main())
