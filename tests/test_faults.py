@@ -54,6 +54,16 @@ def test_fault_case(name, tmp_path):
         assert 0.0 <= r["reaction_ms"] <= F.BUDGET_MS
 
 
+@pytest.mark.parametrize("name", ["stroke_stuck", "press_a_off", "tips_both_off", "loop_stall_3x3ms",
+                                  "stroke_polarity_flip", "valve_spool_frozen", "valve_hard_over_pe30_s1"])
+def test_c_core_closed_loop_same_reaction(name):
+    """A fault of each kind of reaction run closed loop on the C core: it passes with the Python core's mode
+    and reaction time (the whole matrix: `make equiv`)."""
+    py, c = F.run_case(name), F.run_case(name, core="c")
+    assert c["passed"], c["detail"]
+    assert (c["mode"], c["reaction_ms"]) == (py["mode"], py["reaction_ms"])
+
+
 def test_matrix_covers_the_issue():
     cases = F.CASES.values()
     assert len(F.CASES) >= 24
