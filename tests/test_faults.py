@@ -99,6 +99,29 @@ def test_a_wrong_expectation_fails():
     assert not b["passed"] and "left ACTIVE" in b["detail"]
 
 
+def test_the_joint_hold_check_fails_on_a_leaking_cylinder():
+    """After SAFE has closed the valve, the matrix's promise is that the locked joint holds (faults module
+    doc). The check can fail: the same hard-over runaway with the cylinder's chambers leaking into each
+    other (cross-port leakage x 200 from the injection) reaches SAFE as designed, but the closed valve no
+    longer locks the boom, which sinks, and the case fails on the joint-hold check alone."""
+    def leaking_hard_over(ctx):
+        F._valve_drive("hard_over", 10.0)(ctx)
+        pl = ctx.rig.side.plant
+        pl.p = {**pl.p, "leakage_m3_s_pa": 200.0 * pl.p["leakage_m3_s_pa"]}  # a copy: the set is shared
+        pl._deriv = pl._make_deriv()  # the derivative captures its parameters (as Plant.depressurise)
+    orig = F.CASES
+    try:
+        F.CASES = {**orig, "x_leak": F.Case("x_leak", "valve", "stuck", "SAFE", leaking_hard_over,
+                                             F.motion_implausible, "hard over, then a leaking cylinder")}
+        r = F.run_case("x_leak")
+        ok = F.run_case("valve_hard_over")
+    finally:
+        F.CASES = orig
+    assert ok["passed"], ok["detail"]
+    # the joint-hold check runs only when every other check passed (SAFE in time, tips clear until closed)
+    assert not r["passed"] and r["mode"] == "SAFE" and "does not hold the boom" in r["detail"], r["detail"]
+
+
 def test_cli_json_contract(tmp_path, capsys):
     path = tmp_path / "faults.json"
     rc = F.main(argparse.Namespace(json=str(path), only="loop_stall_3ms,e2e_lost_once", jobs=2))
