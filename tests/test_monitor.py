@@ -35,6 +35,7 @@ def test_monitor_once_on_a_live_rig(tmp_path, capsys):
             while not stop.is_set():
                 rig.step()
         th = threading.Thread(target=spin, daemon=True)
+        k0 = rig.k
         th.start()
         try:
             rc = main(["monitor", "--can", f"interface=virtual,channel={ch}", "--once", "--duration", "1.0",
@@ -52,6 +53,7 @@ def test_monitor_once_on_a_live_rig(tmp_path, capsys):
                 dist[m.arbitration_id].add(P.US_LEFT.decode_dict(bytes(m.data))["Distance"])
         listener.shutdown()
         steps = rig.k
+        us_sent = (steps - k0) // 20 + 1  # 50 Hz each: at most this many while the monitor listened
     assert seen == sent["n"], "the monitor put frames on the bus"  # listener opened before the rig's frames
     text = capsys.readouterr().out
     assert "mode ACTIVE" in text and "faults 0x0" in text
@@ -66,7 +68,10 @@ def test_monitor_once_on_a_live_rig(tmp_path, capsys):
     # the tip distances shown are ones the ultrasonics really sent (the listener decoded the same frames)
     assert snap["tips"]["left"]["distance_m"] in dist[P.US_LEFT.frame_id]
     assert snap["tips"]["right"]["distance_m"] in dist[P.US_RIGHT.frame_id]
-    assert snap["tips"]["left"]["n"] > 10 and snap["tips"]["right"]["n"] > 10
+    # the rig steps at whatever pace this box gives its thread in the 1 s of wall time (a loaded box: 0.1x
+    # real time, 5 frames a tip): every tip frame the monitor counted was sent, and it counted some
+    for side in ("left", "right"):
+        assert 5 <= snap["tips"][side]["n"] <= us_sent, (side, snap["tips"][side]["n"], us_sent)
     assert 0.0 <= snap["tips"]["left"]["f10"] <= 1.0 and snap["tips"]["left"]["rms_m"] >= 0.0
     # the rig keeps running while the monitor listens, so the stroke is somewhere on the 0.05 sin t
     # trajectory: |zeta| <= 0.05 rad + platform and pendulum roll (< 0.04 rad), times g1 <= 0.56 m/rad
