@@ -145,10 +145,12 @@ def _field_run(substeps, duration_s):
 
 
 @pytest.mark.slow
-def test_convergence_60s_field_run():
-    """Chosen step vs 10x smaller: difference < 1 % of the RMS boom angle (measured: ~1e-7 %)."""
-    a = _field_run(DEFAULT_SUBSTEPS, 60.0)
-    b = _field_run(10 * DEFAULT_SUBSTEPS, 60.0)
+def test_convergence_30s_field_run():
+    """Chosen step vs 10x smaller: difference < 1 % of the RMS boom angle (measured: ~1e-7 %). 30 s (was
+    60 s; the 10x run is the suite's cost): it spans the ruts' slowest component (40 m at 4 km/h, 36 s) to
+    within its last fraction and dozens of chassis-mode cycles; an error that grows with time grows here."""
+    a = _field_run(DEFAULT_SUBSTEPS, 30.0)
+    b = _field_run(10 * DEFAULT_SUBSTEPS, 30.0)
     rms = math.sqrt(sum(x * x for x in b) / len(b))
     diff = math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b)) / len(b))
     assert rms > math.radians(0.2)

@@ -20,7 +20,8 @@ def test_soak_short_functional(tmp_path):
     assert sum(lp["late_hist_us"].values()) == lp["ticks"] and "p99_le_us" in lp
     assert doc["modes_ms"].get("ACTIVE", 0) > 5000 and "SAFE" not in doc["modes_ms"], (doc["modes_ms"],
                                                                                        doc["transitions"], lp)
-    assert [t["mode"] for t in doc["transitions"]][:3] == ["INIT", "STANDBY", "ACTIVE"], doc["transitions"]
+    seq = [t["mode"] for t in doc["transitions"] if t["mode"] != "INIT"]  # INIT may end inside the first tick
+    assert seq[:2] == ["STANDBY", "ACTIVE"] and "SAFE" not in seq, doc["transitions"]
     assert doc["mode_at_end"] == "STANDBY"  # SIGTERM took the controller to its safe state
     for name in ("boomctl", "serve"):
         r = doc["rss_kb"][name]
