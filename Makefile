@@ -23,11 +23,13 @@ test: setup
 
 # The SocketCAN tests (marked vcan) on a real kernel: directly where vcan0 exists, otherwise inside
 # user-mode Linux (tools/uml/run-in-uml.sh boots a kernel with can, can-raw, can-bcm and vcan0).
+# VCAN_MARK selects a subset (a pytest -m expression), e.g. VCAN_MARK='vcan and not flood'.
+VCAN_MARK ?= vcan
 test-vcan: setup
 	@if [ -e /sys/class/net/vcan0 ]; then \
-	  $(VPY) -m pytest -q -m vcan -p no:cacheprovider; \
+	  $(VPY) -m pytest -q -m "$(VCAN_MARK)" -p no:cacheprovider; \
 	elif [ -x /usr/bin/linux.uml ]; then \
-	  tools/uml/run-in-uml.sh -v $(VPY) -m pytest -q -m vcan -p no:cacheprovider; \
+	  tools/uml/run-in-uml.sh -v $(VPY) -m pytest -q -m "$(VCAN_MARK)" -p no:cacheprovider; \
 	else \
 	  echo "make test-vcan: no vcan0 here and no user-mode Linux to make one:"; \
 	  echo "  apt-get install user-mode-linux   (or, on a kernel with CAN: sudo make vcan)"; exit 2; fi

@@ -219,6 +219,7 @@ print(sent, secs, flush=True)
 @pytest.mark.sil
 @pytest.mark.slow
 @pytest.mark.vcan
+@pytest.mark.flood
 def test_two_process_survives_a_flooding_node_on_vcan(procs, tmp_path):
     flooder = {}
 
