@@ -27,7 +27,9 @@ from firmware.reference import Reference
 
 LAW_NAMES = ("nrcdc", "flc", "rfc", "vfpi")
 # variant name -> (law, parameter overrides). RFC has no model terms, so its f32 form only reaches the m2/m3
-# it hands the (unused) observers: rfc-paper and rfc run the same feedback; the name keeps the paper's list.
+# it hands the (unused) observers; what sets rfc-paper apart is that it runs at the model-based laws' shared
+# gains, as the paper does, where the fair rfc gets the gains it was commissioned with on the machine
+# (sim_target.params: [controller.rfc]; on the lab bench the shared ones make it go SAFE).
 LAW_VARIANTS: dict[str, tuple[str, dict[str, float]]] = {
     "flc-paper": ("flc", {"baseline_f32_mode": 0.0}),
     "rfc-paper": ("rfc", {"baseline_f32_mode": 0.0}),

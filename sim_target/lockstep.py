@@ -98,6 +98,8 @@ def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
         base, f = (ps.truth, cfg.truth_error) if cfg.truth_error > 0.0 else (ps.nominal, cfg.param_error)
         cal = nominal_calibration(base)
         cal.update(ps.controller)  # the machine's commissioned controller parameters (gains), not perturbed
+        # and the law's own, for the fair form only: a "-paper" variant keeps the paper's shared gains
+        cal.update(ps.controller_law.get(cfg.controller, {}))
         if f > 0.0:
             rng = random.Random(7919 * cfg.seed + 17)
             for k in PERTURBED:

@@ -2,7 +2,9 @@
 
 ``load_plant("lab" | "field" | "field24" | path)`` reads ``sim_target/data/<name>.toml``: ``[nominal]`` (the
 data sheet, every key required), ``[truth]`` (overrides: what the machine really is) and an optional
-``[controller]`` (controller parameters commissioned for this machine, e.g. gains; firmware.params names).
+``[controller]`` (controller parameters commissioned for this machine, e.g. gains; firmware.params names),
+with optional ``[controller.<law>]`` tables for what one law was commissioned with on top of it (RFC, which has
+no model terms, cannot run at the model-based laws' gains on the lab bench).
 All are validated (``PLANT_PARAMS``, ``CONTROLLER_PARAMS``), so any bad value names key, value and range.
 """
 
@@ -118,6 +120,8 @@ class PlantSet:
     nominal: Params
     truth: Params
     controller: Mapping[str, float] = field(default_factory=dict)  # commissioned controller parameters
+    # per law (``[controller.rfc]``...): what that law was commissioned with on this machine, over ``controller``
+    controller_law: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
 
 def _check_geometry(p: Mapping[str, float], where: str) -> None:
@@ -154,10 +158,17 @@ def load_plant(name_or_path: str | Path) -> PlantSet:
     truth = validate(PLANT_PARAMS, {**nominal, **over}, f"{src} [truth]", require_all=True)
     _check_geometry(nominal, f"{src} [nominal]")
     _check_geometry(truth, f"{src} [truth]")
+    from firmware.laws import LAW_NAMES
     from firmware.params import CONTROLLER_PARAMS
-    ctl = doc.get("controller", {})
+    ctl = dict(doc.get("controller", {}))
+    per_law = {k: ctl.pop(k) for k in [k for k, v in ctl.items() if isinstance(v, dict)]}
+    for law, over in per_law.items():
+        if law not in LAW_NAMES:
+            raise ParamError(f"{src}: [controller.{law}] is not a law (allowed: {', '.join(LAW_NAMES)})")
+        validate(CONTROLLER_PARAMS, over, f"{src} [controller.{law}]")
     validate(CONTROLLER_PARAMS, ctl, f"{src} [controller]")   # names a bad key/value; gaps stay unset
-    return PlantSet(path.stem, Params(nominal), Params(truth), {k: float(v) for k, v in ctl.items()})
+    return PlantSet(path.stem, Params(nominal), Params(truth), {k: float(v) for k, v in ctl.items()},
+                    {law: {k: float(v) for k, v in over.items()} for law, over in per_law.items()})
 
 
 def areas_m2(p: Mapping[str, float]) -> tuple[float, float]:

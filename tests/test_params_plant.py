@@ -95,3 +95,25 @@ def test_replace_validates():
     assert p.replace(lap_frac=0.0).lap_frac == 0.0
     with pytest.raises(ParamError, match="spool_freq_hz"):
         p.replace(spool_freq_hz=math.inf)
+
+
+def test_a_law_commissioned_apart_gets_its_own_gains_and_its_paper_form_the_shared_ones():
+    from firmware.params import defaults
+    from sim_target import lockstep as L
+    ps = load_plant("lab")
+    assert ps.controller_law["rfc"] == {"k1": 15.0, "k3": 160.0}
+    gains = {c: {k: {**defaults(), **L.controller_params(ps, L.RunConfig("lab", c))}[k] for k in ("k1", "k2", "k3")}
+             for c in ("rfc", "rfc-paper", "nrcdc", "flc")}
+    assert gains["rfc"] == {"k1": 15.0, "k2": 4.0, "k3": 160.0}
+    assert gains["rfc-paper"] == gains["nrcdc"] == gains["flc"] == {"k1": 35.0, "k2": 4.0, "k3": 41.0}
+
+
+def test_a_law_table_for_no_law_or_with_a_bad_value_is_named(tmp_path):
+    src = (DATA_DIR / "lab.toml").read_text()
+    p = tmp_path / "m.toml"
+    p.write_text(src + "\n[controller.pid]\nk1 = 3.0\n")
+    with pytest.raises(ParamError, match=r"\[controller.pid\] is not a law \(allowed: nrcdc, flc, rfc, vfpi\)"):
+        load_plant(p)
+    p.write_text(src.replace("k3 = 160.0", "k3 = -1.0"))
+    with pytest.raises(ParamError, match=r"\[controller.rfc\].*k3"):
+        load_plant(p)

@@ -22,9 +22,9 @@ from sim_target.scenarios import SCENARIOS
 CONTROLLERS = ("nrcdc", "flc", "rfc", "vfpi", "rigid", "passive")
 PAPER_VARIANTS = lockstep.VARIANTS  # flc-paper, rfc-paper, vfpi-paper
 ALL_CONTROLLERS = CONTROLLERS + PAPER_VARIANTS
-KIND = {"nrcdc": "NRCDC (observers, f32 fix)", "flc": "fair: f32 fix", "rfc": "fair: shared estimation",
+KIND = {"nrcdc": "NRCDC (observers, f32 fix)", "flc": "fair: f32 fix", "rfc": "fair: its [controller.rfc] gains",
         "vfpi": "fair: pendulum feed-forward", "flc-paper": "paper: f32 with beta_dot",
-        "rfc-paper": "paper (same law as rfc)", "vfpi-paper": "paper: kf x1d' only",
+        "rfc-paper": "paper: the shared gains", "vfpi-paper": "paper: kf x1d' only",
         "rigid": "reference: no suspension", "passive": "reference: valve blocked"}
 
 
