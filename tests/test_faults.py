@@ -4,6 +4,7 @@ Each case is a closed-loop lockstep SIL run (field scenario, NRCDC) through the 
 injected on the real data path after settling; ``run_case`` asserts no escaped exception, a finite and
 bounded valve command, the designed mode within 50 ms of the fault becoming detectable, tips clear of the
 ground and SAFE left only by an explicit reset (refused while the fault is present, for the reset subset).
+Every case's recorded controller inputs then go through the Python and the C core (issue 14).
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import json
 
 import pytest
 
+from firmware import seamlog
+from host_tools.dev import core_equiv
 from host_tools.sim import faults as F
 
 pytestmark = pytest.mark.sil
@@ -29,10 +32,19 @@ def _resource_tracker():
 TESTED = [n for n in F.CASES if not (n.endswith("_pe30_s2") or n.endswith("_pe30_s3"))]
 
 
+# the clock-shifted replay (the run starts 5 s before the uint32 clock wraps: the wrap falls at 5 s, inside
+# the reaction) for a fault of each kind: critical latched, degrading, the motion monitor
+WRAP = ("stroke_stuck", "press_a_off", "stroke_polarity_flip")
+
+
 @pytest.mark.parametrize("name", TESTED)
-def test_fault_case(name):
-    r = F.run_case(name)
+def test_fault_case(name, tmp_path):
+    """The case passes; then its recorded controller inputs go through both cores (issue 14): the same
+    enable, mode and faults on every tick, valve commands within the float32 bound (host_tools.dev.core_equiv)."""
+    r = F.run_case(name, log_dir=str(tmp_path))
     assert r["passed"], r["detail"]
+    eq, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), wrap=name in WRAP)
+    assert not bad, bad
     case = F.CASES[name]
     assert r["mode"] == case.expect
     assert r["min_tip_m"] > 0.0
@@ -40,6 +52,16 @@ def test_fault_case(name):
         assert r["reaction_ms"] is None
     else:
         assert 0.0 <= r["reaction_ms"] <= F.BUDGET_MS
+
+
+@pytest.mark.parametrize("name", ["stroke_stuck", "press_a_off", "tips_both_off", "loop_stall_3x3ms",
+                                  "stroke_polarity_flip", "valve_spool_frozen", "valve_hard_over_pe30_s1"])
+def test_c_core_closed_loop_same_reaction(name):
+    """A fault of each kind of reaction run closed loop on the C core: it passes with the Python core's mode
+    and reaction time (the whole matrix: `make equiv`)."""
+    py, c = F.run_case(name), F.run_case(name, core="c")
+    assert c["passed"], c["detail"]
+    assert (c["mode"], c["reaction_ms"]) == (py["mode"], py["reaction_ms"])
 
 
 def test_matrix_covers_the_issue():
@@ -50,7 +72,7 @@ def test_matrix_covers_the_issue():
     kinds = {c.fault for c in cases}
     for k in ("off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent", "E2E repeated",
               "E2E lost", "E2E wrong sequence", "E2E bad CRC", "E2E masquerade", "bus-off", "error frames",
-              "send failure", "CRC burst", "byte loss", "NaN", "out of range", "overrun"):
+              "send failure", "CRC burst", "byte loss", "NaN", "out of range", "overrun", "babbling node"):
         assert k in kinds, k
     assert {"DEGRADED", "SAFE", "ACTIVE"} <= {c.expect for c in cases}
     assert sum(c.reset for c in cases) >= 4
@@ -58,6 +80,11 @@ def test_matrix_covers_the_issue():
     assert {"off", "E2E repeated", "E2E bad CRC", "E2E masquerade", "arm while red", "reset while red"} <= {
         c.fault for c in ops.values()}
     assert all(c.expect == "STANDBY" for c in ops.values() if c.fault in ("off", "E2E repeated", "E2E masquerade"))
+    # issue 12 "Also": a babbling node at full load keeps the loop ACTIVE (dropped and counted); starving
+    # the legit frames (outbid, or beyond the receive budget) ends in SAFE
+    babble = {c.name: c.expect for c in cases if c.fault == "babbling node"}
+    assert babble == {"babbling_node": "ACTIVE", "babbling_node_over_budget": "SAFE",
+                      "babbling_node_high_prio": "SAFE"}, babble
 
 
 def test_a_wrong_expectation_fails():
@@ -75,6 +102,29 @@ def test_a_wrong_expectation_fails():
         F.CASES = orig
     assert not a["passed"] and "never reached" in a["detail"]
     assert not b["passed"] and "left ACTIVE" in b["detail"]
+
+
+def test_the_joint_hold_check_fails_on_a_leaking_cylinder():
+    """After SAFE has closed the valve, the matrix's promise is that the locked joint holds (faults module
+    doc). The check can fail: the same hard-over runaway with the cylinder's chambers leaking into each
+    other (cross-port leakage x 200 from the injection) reaches SAFE as designed, but the closed valve no
+    longer locks the boom, which sinks, and the case fails on the joint-hold check alone."""
+    def leaking_hard_over(ctx):
+        F._valve_drive("hard_over", 10.0)(ctx)
+        pl = ctx.rig.side.plant
+        pl.p = {**pl.p, "leakage_m3_s_pa": 200.0 * pl.p["leakage_m3_s_pa"]}  # a copy: the set is shared
+        pl._deriv = pl._make_deriv()  # the derivative captures its parameters (as Plant.depressurise)
+    orig = F.CASES
+    try:
+        F.CASES = {**orig, "x_leak": F.Case("x_leak", "valve", "stuck", "SAFE", leaking_hard_over,
+                                             F.motion_implausible, "hard over, then a leaking cylinder")}
+        r = F.run_case("x_leak")
+        ok = F.run_case("valve_hard_over")
+    finally:
+        F.CASES = orig
+    assert ok["passed"], ok["detail"]
+    # the joint-hold check runs only when every other check passed (SAFE in time, tips clear until closed)
+    assert not r["passed"] and r["mode"] == "SAFE" and "does not hold the boom" in r["detail"], r["detail"]
 
 
 def test_cli_json_contract(tmp_path, capsys):
