@@ -218,7 +218,11 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
         # every rounding by 1 / (theta4 f31) ~ 3.4 V per unit of N while N chatters across 0, and the seam's
         # stroke (1 um DBC LSB, not binary32) rounded by 3.7e-9 m already moves the double reference by
         # 2.7e-3 V there; hence _check's per-log bound, twice that measured sensitivity
-        assert r["max_du_c_vs_py32_v"] <= 1e-4, r["max_du_c_vs_py32_v"]
+        # lab RFC (its own (15, 4, 160) gains) is the exception: 9.98e-5 V with the raw gyro in beta_dot, 1.09e-4 V
+        # since beta_dot has the bias-corrected gyro (issue 13: a second binary32 rounding on the rate, through
+        # RFC's k3 = 160)
+        aim = 1.2e-4 if (scenario, law) == ("lab", "rfc") else 1e-4
+        assert r["max_du_c_vs_py32_v"] <= aim, r["max_du_c_vs_py32_v"]
         if law in ("rfc", "vfpi"):
             # against the double core too, unless binary32 inputs alone move the double core further (lab RFC
             # with the (35, 4, 41) gains of issue 12 item 8: 1.50e-4 V from the inputs since beta_dot has the
