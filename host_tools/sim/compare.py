@@ -22,7 +22,7 @@ from sim_target.scenarios import SCENARIOS
 CONTROLLERS = ("nrcdc", "flc", "rfc", "vfpi", "rigid", "passive")
 PAPER_VARIANTS = lockstep.VARIANTS  # flc-paper, rfc-paper, vfpi-paper
 ALL_CONTROLLERS = CONTROLLERS + PAPER_VARIANTS
-KIND = {"nrcdc": "NRCDC (observers, f32 fix)", "flc": "fair: f32 fix", "rfc": "fair: its [controller.rfc] gains",
+KIND = {"nrcdc": "NRCDC (observers, f32 fix)", "flc": "fair: f32 fix, own gains if commissioned", "rfc": "fair: own gains if commissioned",
         "vfpi": "fair: pendulum feed-forward", "flc-paper": "paper: f32 with beta_dot",
         "rfc-paper": "paper: the shared gains", "vfpi-paper": "paper: kf x1d' only",
         "rigid": "reference: no suspension", "passive": "reference: valve blocked"}
