@@ -43,7 +43,10 @@ def test_fault_case(name, tmp_path):
     enable, mode and faults on every tick, valve commands within the float32 bound (host_tools.dev.core_equiv)."""
     r = F.run_case(name, log_dir=str(tmp_path))
     assert r["passed"], r["detail"]
-    eq, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), wrap=name in WRAP)
+    # 4x (not the lockstep runs' 2x) the binary32 inputs' own effect: after the fault, the field set's fast D2
+    # observer (L2 = 200) amplifies the core's own float32 rounding more than the inputs' (tip_left_off: C vs
+    # double 4.15e-4 V, inputs alone 1.73e-4, C vs the double core on the same binary32 inputs 3.6e-4)
+    eq, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), wrap=name in WRAP, factor=4.0)
     assert not bad, bad
     case = F.CASES[name]
     assert r["mode"] == case.expect

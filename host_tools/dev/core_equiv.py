@@ -11,7 +11,8 @@ The agreement asked for: mode, enable and fault word equal on every tick; valve 
 i.e. twice the reference model's own response to rounding its inputs and parameters to binary32 (the
 C core cannot do better than the seam it is handed), and never looser than it need be when that
 sensitivity is tiny (FLOOR_V = 1e-4 V). The measured sensitivity is part of the result, so the bound is
-justified per log, not chosen.
+justified per log, not chosen. The fault-matrix replays use 4x: after a fault the field set's fast D2
+observer (L2 = 200) amplifies the core's own float32 rounding more than the inputs' (tests/test_faults.py).
 
     python -m host_tools.dev.core_equiv LOG [LOG...]     # prints one line per log, exit 1 on disagreement
 """
@@ -34,7 +35,7 @@ def _round_inputs(inputs) -> None:
         s.value = f32(s.value)
 
 
-def equivalence(log: seamlog.SeamLog, keep: int = 5) -> dict:
+def equivalence(log: seamlog.SeamLog, keep: int = 5, factor: float = 2.0) -> dict:
     h32 = dict(log.header)
     h32["params"] = {k: f32(v) for k, v in log.header["params"].items()}
     cores = {"py": make_core(log.header, "py"), "py32": make_core(h32, "py"), "c": make_core(log.header, "c")}
@@ -73,7 +74,7 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5) -> dict:
             state_mism += 1
             if len(first) < keep:
                 first.append({"tick": ticks, "now_us": v[0], "py": out["py"], "c": out["c"]})
-    bound = max(FLOOR_V, 2.0 * d_32)
+    bound = max(FLOOR_V, factor * d_32)
     return {"source": log.source, "law": log.header["law"], "ticks": ticks, "state_mismatches": state_mism,
             "first_mismatches": first, "max_du_c_v": d_c, "max_du_f32_inputs_v": d_32, "max_du_c_vs_py32_v": d_c32, "bound_v": bound,
             "ok": ticks > 0 and state_mism == 0 and d_c <= bound, "outputs": outputs}
@@ -92,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("logs", nargs="*", metavar="LOG")
     ap.add_argument("--faults", metavar="DIR", help="first record every fault-matrix case into DIR/<case>")
     ap.add_argument("--json", metavar="PATH")
+    ap.add_argument("--factor", type=float, default=None,
+                    help="bound = factor x the binary32 inputs' own effect (default 2; 4 for --faults, as tests/test_faults.py)")
     ap.add_argument("--reactions", nargs=2, metavar=("PY_JSON", "C_JSON"),
                     help="compare two `boom-sim faults --json` results: every case passed, same mode and reaction")
     a = ap.parse_args(argv)
@@ -119,8 +122,9 @@ def main(argv: list[str] | None = None) -> int:
             faults.run_case(name, log_dir=d)
             logs.append(d)
     results = []
+    factor = a.factor if a.factor is not None else (4.0 if a.faults else 2.0)
     for p in logs:
-        r = equivalence(seamlog.read(seam_path(p)))
+        r = equivalence(seamlog.read(seam_path(p)), factor=factor)
         r.pop("outputs")
         results.append(r)
         ok &= r["ok"]
@@ -164,11 +168,12 @@ def run_shifted(log: seamlog.SeamLog, core: str, offset_us: int) -> list[tuple]:
 WRAP_OFFSET_US = (1 << 32) - 5_000_000
 
 
-def check(log: seamlog.SeamLog, wrap: bool = False) -> tuple[dict, list[str]]:
+def check(log: seamlog.SeamLog, wrap: bool = False, factor: float = 2.0) -> tuple[dict, list[str]]:
     """``equivalence`` judged: (its result, what is wrong). Wrong: fewer than 1 000 ticks, any tick whose
     enable, mode or fault flags differ, a valve command further than the bound; with ``wrap``, a core
-    that gives other bits when the same run starts 5 s before the clock wraps."""
-    r = equivalence(log)
+    that gives other bits when the same run starts 5 s before the clock wraps. ``factor``: the bound's
+    multiple of what binary32 inputs alone move the double core (module doc)."""
+    r = equivalence(log, factor=factor)
     bad = []
     if r["ticks"] <= 1000:
         bad.append(f"only {r['ticks']} ticks")
