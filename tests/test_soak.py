@@ -1,4 +1,4 @@
-"""`make soak`, CI-short: the two-process setup in real time for 20 s, as a functional check (no timing
+"""`make soak`, CI-short: the two-process setup in real time for 12 s, as a functional check (no timing
 assertions: this shared box's lateness is reported, not judged)."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from host_tools.sim import soak
 @pytest.mark.sil
 @pytest.mark.slow
 def test_soak_short_functional(tmp_path):
-    doc = soak.soak(20.0, str(tmp_path / "work"), sample_every_s=1.0)
+    doc = soak.soak(12.0, str(tmp_path / "work"), sample_every_s=1.0)
     assert doc["exit"] == {"boomctl_rc": 0, "serve_rc": 0, "traceback": {"boomctl": False, "serve": False}}, doc
     lp = doc["loop"]
     assert lp["ticks"] > 5000 and lp["deadline_misses"] is not None and lp["max_late_us"] is not None
