@@ -160,6 +160,11 @@ class Fault(IntFlag):
     OPERATOR = 1 << 26  # the cab terminal was seen and is now silent (timeout) or its last frame was refused
 
 
+def fault_names(bits: int) -> list[str]:
+    """The names of the Fault flags set in ``bits`` (a telemetry or CTRL_STATUS fault word), low bit first."""
+    return [f.name for f in Fault if f.value and bits & f.value and f.name]
+
+
 class ValveCommand:
     """What the core hands the valve. ``u_v``: spool command, V in [-10, 10], *after* the valve null and
     deadband compensation (``Telemetry.u_law_v`` is the same command before it); ``enable``: stage enable."""

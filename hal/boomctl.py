@@ -45,7 +45,7 @@ from firmware.calibration import CalibrationError, load
 from firmware.ccore import make_core
 from firmware.core import Core
 from firmware.laws import LAW_NAMES
-from firmware.records import OP_ARM, Fault, Mode, ValveCommand
+from firmware.records import OP_ARM, Mode, ValveCommand, fault_names
 from hal import protocol as P
 from hal.bus import BusConfigError, accept_only, open_bus
 from hal.hal import Hal
@@ -102,7 +102,7 @@ class Monitor:
             if len(self.transitions) < MAX_TRANSITIONS:
                 bits = int(core.telemetry.faults)
                 self.transitions.append({"t_s": now_us / 1e6, "mode": Mode(mode).name,
-                                         "faults": [f.name for f in Fault if f.value and bits & f.value]})
+                                         "faults": fault_names(bits)})
         active = mode == Mode.ACTIVE or mode == Mode.DEGRADED
         if active:
             if self.active_since_us < 0:

@@ -26,17 +26,13 @@ import sys
 import time
 from collections import deque
 
-from firmware.records import Fault, Mode
+from firmware.records import Mode, fault_names
 from hal import protocol as P
 
 DEG = 180.0 / math.pi
 F10_M = 0.10
 _CLEAR = "\x1b[H\x1b[2J"
 ECHO_OK = 0
-
-
-def fault_names(bits: int) -> list[str]:
-    return [f.name for f in Fault if f.value and bits & f.value and f.name]
 
 
 class TipStats:

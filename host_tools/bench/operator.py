@@ -21,7 +21,7 @@ import sys
 import time
 
 from firmware.files import atomic_write_json
-from firmware.records import Fault, Mode
+from firmware.records import Mode, fault_names
 from hal import protocol as P
 from hal.bus import open_bus
 from hal.e2e import E2EChecker, E2EStatus
@@ -54,7 +54,7 @@ class StatusReader:
         m = int(v["Mode"])
         faults = int(v["Faults"])
         self.last = {"mode": Mode(m).name if m in Mode._value2member_map_ else f"?{m}",
-                     "faults": [f.name for f in Fault if f.value and faults & f.value and f.name],
+                     "faults": fault_names(faults),
                      "faults_hex": f"0x{faults:x}", "op_refused": bool(v["OpRefused"]),
                      "bus_off": bool(v["BusOff"])}
 
