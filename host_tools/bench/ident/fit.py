@@ -311,8 +311,13 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
     # --- x2 (boom row): same zero-phase filter on every term, derivatives, decimation --------------
     key = ("mech", fc, dly, eps, opts.sf_slope, opts.cond_max, bool(prep.gyro_noise_unit), opts.coulomb_prefilter_k)
     if key not in cache and not hyd_only:
-        th = lp(advance(rec.imu_roll_rad), fs, fpre, desmooth_s=per.get("imu_roll_rad", 0.0))
-        thd = lp(advance(rec.imu_rate_rad_s), fs, fpre, desmooth_s=t_gyro)
+        # the IMU channels and the noise covariance below depend on the delay, not on eps or the Coulomb
+        # pre-filter: computed once per delay (the same calls on the same arrays, so the same bits)
+        ikey = ("imu", fc, dly)
+        if ikey not in cache:
+            cache[ikey] = (lp(advance(rec.imu_roll_rad), fs, fpre, desmooth_s=per.get("imu_roll_rad", 0.0)),
+                           lp(advance(rec.imu_rate_rad_s), fs, fpre, desmooth_s=t_gyro))
+        th, thd = cache[ikey]
         beta = zeta + th
         thdd = d(thd, dt)
         coul = sf(zdw, opts.sf_slope) if not eps else zdw / (np.abs(zdw) + eps)
@@ -321,15 +326,23 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
         # theta3 are the values at g1(0); the deviation over the stroke is a nuisance column each
         g10 = float(stroke_to_joint(np.array([g["stroke_at_l20_m"]]), g)[1][0])
         rg = g1 / g10
-        sig = lp(np.vstack([zeta, thd, g1 * force, np.sin(beta), zd, coul, cz * thdd + sz * thd ** 2,
-                            (rg * rg - 1.0) * zd, (rg - 1.0) * coul]), fs, fc)
-        (zeta_f, thd_f, g1f_f, sinb_f, zd_f, sf_f, pend_f, sv_f, sc_f) = sig
-        bdd = d(d(zeta_f, dt), dt) + d(thd_f, dt)
+        # the filter works row by row (the same bits stacked or alone), so the rows that do not depend on
+        # eps or the Coulomb pre-filter are filtered once per delay
+        skey = ("mech_rows", fc, dly)
+        if skey not in cache:
+            sig = lp(np.vstack([zeta, thd, g1 * force, np.sin(beta), zd, cz * thdd + sz * thd ** 2,
+                                (rg * rg - 1.0) * zd]), fs, fc)
+            cache[skey] = (*sig, d(d(sig[0], dt), dt) + d(sig[1], dt))
+        (zeta_f, thd_f, g1f_f, sinb_f, zd_f, pend_f, sv_f, bdd) = cache[skey]
+        sf_f, sc_f = lp(np.vstack([coul, (rg - 1.0) * coul]), fs, fc)
         mech_cols = {"inv_i_p": g1f_f[idx], "theta1": -sinb_f[idx], "theta2": -zd_f[idx],
                      "c_aero_vartheta": -thd_f[idx], "theta3": -sf_f[idx], "kappa": -pend_f[idx], "d1_0": -one,
                      "seal_viscous_g1": -sv_f[idx], "seal_coulomb_g1": -sc_f[idx]}
         noise = None
-        if prep.gyro_noise_unit and prep.gyro_noise_std > 0:
+        nkey = ("eiv", fc, dly)
+        if prep.gyro_noise_unit and prep.gyro_noise_std > 0 and nkey in cache:
+            noise = cache[nkey]
+        elif prep.gyro_noise_unit and prep.gyro_noise_std > 0:
             # errors in variables: the gyro noise is in y (beta'' = zeta'' + vartheta'') and, with the
             # opposite sign, in the kappa and aero regressors, which biases kappa by about -(noise/signal
             # power) of vartheta'' (lab: kappa -4x). Its covariance comes from unit-noise realisations run
@@ -348,37 +361,43 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
                 sxx += xn.T @ xn
                 sxy += xn.T @ yn
             var = prep.gyro_noise_std ** 2 / len(prep.gyro_noise_unit)
-            noise = (sxx * var, sxy * var)
+            noise = cache[nkey] = (sxx * var, sxy * var)
         cache[key] = lstsq("x2 (boom/joint)", bdd[idx], mech_cols, opts.cond_max, fs_reg, noise)
     mech = cache.get(key)
 
     # --- x3 (force): depends on the dead-volume correction only ----------------------------------
-    v1 = g["v01_m3"] + dv + g["a1_m2"] * xl
-    v2 = g["v02_m3"] + dv - g["a2_m2"] * xl
-    if np.any(v1 <= 0) or np.any(v2 <= 0):
-        raise IdentificationError("chamber volume went non-positive: stroke_at_l20_m / v01_m3 / v02_m3 do not "
-                                  "match the recorded stroke")
-    up = u_eff >= 0
-    ps, pr = g["ps_pa"], g["pr_pa"]
+    # (so the delay and eps profiles at one dv share one fit; not kept for the spool profile's many inputs)
+    hkey = ("hyd", fc, dv, id(prep.u_eff_v), opts.cond_max)
+    hyd = None if hyd_only else cache.get(hkey)
+    if hyd is None:
+        v1 = g["v01_m3"] + dv + g["a1_m2"] * xl
+        v2 = g["v02_m3"] + dv - g["a2_m2"] * xl
+        if np.any(v1 <= 0) or np.any(v2 <= 0):
+            raise IdentificationError("chamber volume went non-positive: stroke_at_l20_m / v01_m3 / v02_m3 "
+                                      "do not match the recorded stroke")
+        up = u_eff >= 0
+        ps, pr = g["ps_pa"], g["pr_pa"]
 
-    def ssqrt(x):  # signed root: the orifice flow reverses when a chamber exceeds Ps (overrunning load)
-        return np.sign(x) * np.sqrt(np.abs(x))
-    r1 = np.where(up, ssqrt(ps - pa), ssqrt(pa - pr))
-    r2 = np.where(up, ssqrt(pb - pr), ssqrt(ps - pb))
-    a1v1, a2v2 = g["a1_m2"] / v1, g["a2_m2"] / v2
-    f31r = a1v1 * r1 + a2v2 * r2
-    f31u = f31r * u_eff
-    f31lap = f31r * np.sign(u_eff) * g["u_max_v"]   # valve lap/null-leak term (opening offset per land)
-    f32 = (g["a1_m2"] * a1v1 + g["a2_m2"] * a2v2) * g1 * zd
-    f33 = (a1v1 + a2v2) * (pa - pb)
-    key = ("fdot", fc)
-    if key not in cache:
-        cache[key] = d(lp(force, fs, fc), dt)
-    fdot = cache[key]
-    f31u_f, f32_f, f33_f, lap_f = lp(np.vstack([f31u, f32, f33, f31lap]), fs, fc)
-    hyd_cols = {"beta_e_k_u": f31u_f[idx], "beta_e": -f32_f[idx], "beta_e_c_t": -f33_f[idx],
-                "beta_e_k_u_lap": lap_f[idx], "d2_0": -one}
-    hyd = lstsq("x3 (hydraulic)", fdot[idx], hyd_cols, opts.cond_max, fs_reg)
+        def ssqrt(x):  # signed root: the orifice flow reverses when a chamber exceeds Ps (overrunning load)
+            return np.sign(x) * np.sqrt(np.abs(x))
+        r1 = np.where(up, ssqrt(ps - pa), ssqrt(pa - pr))
+        r2 = np.where(up, ssqrt(pb - pr), ssqrt(ps - pb))
+        a1v1, a2v2 = g["a1_m2"] / v1, g["a2_m2"] / v2
+        f31r = a1v1 * r1 + a2v2 * r2
+        f31u = f31r * u_eff
+        f31lap = f31r * np.sign(u_eff) * g["u_max_v"]   # valve lap/null-leak term (opening offset per land)
+        f32 = (g["a1_m2"] * a1v1 + g["a2_m2"] * a2v2) * g1 * zd
+        f33 = (a1v1 + a2v2) * (pa - pb)
+        key = ("fdot", fc)
+        if key not in cache:
+            cache[key] = d(lp(force, fs, fc), dt)
+        fdot = cache[key]
+        f31u_f, f32_f, f33_f, lap_f = lp(np.vstack([f31u, f32, f33, f31lap]), fs, fc)
+        hyd_cols = {"beta_e_k_u": f31u_f[idx], "beta_e": -f32_f[idx], "beta_e_c_t": -f33_f[idx],
+                    "beta_e_k_u_lap": lap_f[idx], "d2_0": -one}
+        hyd = lstsq("x3 (hydraulic)", fdot[idx], hyd_cols, opts.cond_max, fs_reg)
+        if not hyd_only:
+            cache[hkey] = hyd
     if hyd_only:
         return hyd
 
