@@ -9,10 +9,30 @@ from host_tools.bench import excite, identify, sil_ident
 from host_tools.bench.identify_cli import main as bench_main
 
 _CACHE: dict = {}
+_REC: dict = {}  # (scenario, seed, noise) -> (recording, truth): simulate_direct is deterministic
 
 
 RUNS = [(sc, sd) for sc in ("field", "lab") for sd in (1, 2, 3)]
 pytestmark = pytest.mark.timeout(900)  # the first test runs all six; one xdist group (tests/conftest.py)
+
+
+def _frozen(rec):
+    """The recording with its arrays read-only: tests share it, so none may change it for another."""
+    for v in vars(rec).values():
+        for a in (v if isinstance(v, tuple) else (v,)):
+            if isinstance(a, np.ndarray):
+                a.setflags(write=False)
+    return rec
+
+
+def _recording(scenario, seed, noise=True):
+    """``simulate_direct(scenario, seed, noise=noise)`` once per module (the default plan): every test that
+    reads the same run gets the same one, read-only."""
+    key = (scenario, seed, noise)
+    if key not in _REC:
+        rec, truth = sil_ident.simulate_direct(scenario, seed, noise=noise)
+        _REC[key] = (_frozen(rec), truth)
+    return _REC[key]
 
 
 def _one(key):
@@ -21,7 +41,7 @@ def _one(key):
     # the pressure offsets as a pump-off zero measures them (tests/test_zero.py: within 1 kPa)
     cal = {**sil_ident.nominal_params(scenario), "p_a_offset_pa": truth["p_a_offset_pa"],
            "p_b_offset_pa": truth["p_b_offset_pa"]}
-    return key, (identify.identify(rec, cal), truth)
+    return key, (identify.identify(rec, cal), truth), rec
 
 
 def _run(scenario, seed):
@@ -30,7 +50,9 @@ def _run(scenario, seed):
         import multiprocessing as mp
         todo = [k for k in RUNS if k not in _CACHE]
         with mp.get_context("fork").Pool(2) as pool:
-            _CACHE.update(pool.map(_one, todo))
+            for k, res, rec in pool.map(_one, todo):
+                _CACHE[k] = res
+                _REC.setdefault((*k, True), (_frozen(rec), res[1]))
             pool.close()
             pool.join()
     return _CACHE[(scenario, seed)]
@@ -59,7 +81,7 @@ def test_noise_free_recovers_the_plant_exactly():
     """With every sensor ideal the identifier is exact up to its model structure (the 1-DOF theta of the
     2-DOF plant, the smoothed Coulomb shapes, the lab valve's underlap): I_P within 0.2 %, theta4/5 within
     2 % and the lab's dead volume found within the profile's floor (2 % of the chamber volume)."""
-    rec, truth = sil_ident.simulate_direct("lab", 1, noise=False)
+    rec, truth = _recording("lab", 1, noise=False)
     res = identify.identify(rec, sil_ident.nominal_params("lab"))
     assert res.estimates["i_p_kgm2"].value == pytest.approx(truth["i_p_kgm2"], rel=0.002)
     for k in ("theta4", "theta5"):
@@ -69,7 +91,7 @@ def test_noise_free_recovers_the_plant_exactly():
 
 
 def test_dead_volume_given_is_used_and_named():
-    rec, truth = sil_ident.simulate_direct("lab", 1, noise=False)
+    rec, truth = _recording("lab", 1, noise=False)
     res = identify.identify(rec, sil_ident.nominal_params("lab"), identify.Options(dead_volume_add_m3=0.0))
     assert res.options["dead_volume_add_m3"] == 0.0 and res.options["dead_volume_note"] == "given"
     # the data-sheet volume is 4 % small for this rig: theta5 comes out low by about that
@@ -77,13 +99,13 @@ def test_dead_volume_given_is_used_and_named():
 
 
 def test_spool_model_recovers_the_field_valve():
-    rec, _ = sil_ident.simulate_direct("field", 1)
+    rec, _ = _recording("field", 1)
     m = identify.fit_spool_model(rec.t_s, rec.u_v / 10.0, rec.spool_samples)
     assert m.freq_hz == pytest.approx(12.0, rel=0.03) and m.damping == pytest.approx(0.8, abs=0.05)
 
 
 def test_white_noise_std_reads_the_gyro_noise():
-    rec, _ = sil_ident.simulate_direct("field", 2)
+    rec, _ = _recording("field", 2)
     sigma = identify.white_noise_std(rec.imu_rate_samples[1])
     assert sigma == pytest.approx(np.radians(0.03), rel=0.1)
 
@@ -166,7 +188,7 @@ def test_valve_without_spool_feedback_is_profiled():
     """No spool reports: the 12 Hz field valve's lag is profiled on the x3 residual (taking the command as
     the flow put theta4 77 % low)."""
     import dataclasses
-    rec, truth = sil_ident.simulate_direct("field", 1)
+    rec, truth = _recording("field", 1)
     rec = dataclasses.replace(rec, spool=None, spool_samples=None,
                               interp_period_s={k: v for k, v in rec.interp_period_s.items() if k != "spool"})
     cal = {**sil_ident.nominal_params("field"), "p_a_offset_pa": truth["p_a_offset_pa"],
