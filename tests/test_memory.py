@@ -34,10 +34,17 @@ def test_excitation_and_sensor_history_do_not_grow(scenario):
     exc = make_excitation(scenario, seed=1, half_span_m=ps.truth["half_span_m"])
     plant = Plant(ps.truth, exc, seed=1)
     sensors = SensorSuite(plant, ps.truth, seed=1)
-    tracemalloc.start(1)
+    # Tracing starts at step 19 000 (it costs 10x the steps): before the oldest piece of state alive at the
+    # first snapshot was allocated (the chunk from 20 000 on, computed at step 19 999; the sensor histories'
+    # 4 s), so both snapshots see the whole live set, as with tracing from step 1. What is older is in
+    # neither snapshot, except what was freed in between: invisible now, so the growth can only read higher.
+    start = 19_000
+    assert start < 40_000 - (_KEEP - 1) * _CHUNK - 1 and start < 40_000 - 5_000
     try:
         snaps = {}
         for k in range(1, 80_001):
+            if k == start:
+                tracemalloc.start(1)
             plant.k = k
             exc.at_index(k + 1)
             sensors.measure_all(k * 1000)
