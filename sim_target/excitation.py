@@ -23,9 +23,11 @@ _SCALES: dict[tuple, float] = {}  # PaddyField's roll normalisation by parameter
 # The first _MEMO_CHUNKS chunks of a seeded terrain profile, by parameter set (Excitation._chunk): a process
 # that runs many short simulations of one terrain (the fault matrix, a compare, the test suite) computes them
 # once. Bounded (at most _MEMO_SETS sets of 2 chunks, about 1.1 MB each) and filled only from the start of a
-# profile, so a long `boom-sim serve` does not grow with it.
+# profile, so a long `boom-sim serve` does not grow with it. A bounded run may put its whole profile there
+# (``memoize``: before forking workers, so they share it), up to _MEMO_MAX chunks in all (0.56 MB each).
 _MEMO_CHUNKS = 2
 _MEMO_SETS = 16
+_MEMO_MAX = 64
 _CHUNKS: dict[tuple, tuple[np.ndarray, ...]] = {}
 
 
@@ -65,14 +67,21 @@ class Excitation:
     def _chunk(self, start: int) -> tuple[np.ndarray, ...]:
         """The chunk of samples [start, start + _CHUNK): computed, or the memo's bit-identical copy."""
         key = self._memo_key
-        if key is None or start >= _MEMO_CHUNKS * _CHUNK:
+        if key is None:
             return self._compute((start + np.arange(_CHUNK)) * DT_S)
         cols = _CHUNKS.get((key, start))
         if cols is None:
             cols = self._compute((start + np.arange(_CHUNK)) * DT_S)
-            if len(_CHUNKS) < _MEMO_SETS * _MEMO_CHUNKS:
+            if start < _MEMO_CHUNKS * _CHUNK and len(_CHUNKS) < min(_MEMO_SETS * _MEMO_CHUNKS, _MEMO_MAX):
                 _CHUNKS[(key, start)] = cols
         return cols
+
+    def memoize(self, k: int) -> None:
+        """Put the chunks up to index k into the process memo (a bounded run's set-up; the same values)."""
+        key = self._memo_key
+        for start in range(0, k + 1, _CHUNK) if key is not None else ():
+            if (key, start) not in _CHUNKS and len(_CHUNKS) < _MEMO_MAX:
+                _CHUNKS[(key, start)] = self._compute((start + np.arange(_CHUNK)) * DT_S)
 
     def _extend(self, k: int) -> None:
         if k < self._base:

@@ -434,6 +434,24 @@ class RunResult:
         return out
 
 
+def run_steps(cfg: RunConfig) -> int:
+    """The number of 1 ms steps ``run(cfg)`` takes."""
+    sc = SCENARIOS[cfg.scenario]
+    return int(round((sc.duration_s if cfg.duration_s is None else cfg.duration_s) * 1000))
+
+
+def memoize_excitation(cfg: RunConfig) -> None:
+    """Compute the excitation profile ``run(cfg)`` reads into this process's memo (``Excitation.memoize``):
+    runs in workers forked after this, and later runs in this process, read it instead of computing it."""
+    if cfg.scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    sc = SCENARIOS[cfg.scenario]
+    ps = load_plant(cfg.plant_file or sc.plant)
+    exc = make_excitation("none" if cfg.still else (cfg.excitation or sc.plant), seed=cfg.seed,
+                          half_span_m=ps.truth["half_span_m"])
+    exc.memoize(run_steps(cfg) + 1)
+
+
 def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunResult:
     """Run one controller on one scenario; metrics over the scenario's window."""
     sc = SCENARIOS[cfg.scenario] if cfg.scenario in SCENARIOS else None
@@ -445,6 +463,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
     every = max(1, cfg.series_every_ms)
     report_every = max(1, n_steps // 50)
     with Rig(cfg) as rig:
+        rig.side.excitation.memoize(n_steps + 1)   # the next run of this profile in this process reads it
         plant, tel, core = rig.side.plant, rig.core.telemetry, rig.core
         t0_k, t1_k = int(res.t0 * 1000), int(res.t1 * 1000)
         u_lim = 0.999 * core.u_max

@@ -106,6 +106,7 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
         # fork, not spawn: spawn starts a resource-tracker process that outlives the pool. Workers open
         # their own buses and pty after the fork, so nothing is shared.
         ctx = mp.get_context("fork")
+        lockstep.memoize_excitation(cfgs[0])   # one profile for every controller: computed once, shared
         mgr = ctx.Manager() if progress else None
         try:
             queue = mgr.Queue() if mgr is not None else None
