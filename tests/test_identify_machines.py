@@ -68,6 +68,9 @@ def test_the_run_was_sized_and_checked(tmp):
 @pytest.mark.slow
 def test_nrcdc_on_the_identified_calibration_within_1p2_of_true(tmp):
     r = _runs(tmp)[("field24", 1)]
+    from sim_target import lockstep as L
+    scenario, params = ident_sweep.MACHINES["field24"]
+    L.memoize_excitation(L.RunConfig(scenario, "nrcdc", seed=1, plant_file=params))  # both runs' terrain, once
     ctx = mp.get_context("fork")
     with ctx.Pool(2) as pool:
         me_id, me_true = pool.map(ident_sweep.nrcdc_me, [("field24", r["calibration"]),

@@ -107,5 +107,7 @@ def test_nrcdc_on_identified_calibration_within_1p1_of_true(scenario, tmp):
     res, _, base = _run(scenario, 1, tmp)
     cal, _ = calibration_from(base, res)
     true_cal = {**base, **nominal_calibration(load_plant(scenario).truth)}
+    from sim_target import lockstep as L
+    L.memoize_excitation(L.RunConfig(scenario, "nrcdc", seed=1))   # both runs' terrain, computed once
     me_id, me_true = _pool(_me, [(scenario, cal), (scenario, true_cal)])
     assert me_id <= 1.1 * me_true, (me_id, me_true)
