@@ -19,6 +19,7 @@ By hand::
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import os
@@ -417,6 +418,7 @@ class RunResult:
         self.excitation_name = ""
         self.tips: tuple[array, array] = (array("d"), array("d"))
         self.monitor: dict = {}
+        self.also: dict[float, RunResult] = {}  # run(also_s=...): the same run ended earlier
 
     def summary(self) -> dict:
         if len(self.err_true) == 0:
@@ -452,43 +454,60 @@ def memoize_excitation(cfg: RunConfig) -> None:
     exc.memoize(run_steps(cfg) + 1)
 
 
-def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunResult:
-    """Run one controller on one scenario; metrics over the scenario's window."""
+def run(cfg: RunConfig, progress: Callable[[float], None] | None = None, also_s: tuple[float, ...] = ()
+        ) -> RunResult:
+    """Run one controller on one scenario; metrics over the scenario's window.
+
+    ``also_s``: shorter durations whose results come along in ``result.also[d]``: the same run seen as if it
+    had ended at d (its own metric window, mode counts, monitor peaks and spray table up to d), equal to
+    ``run`` with ``duration_s=d`` (nothing before step d depends on the duration), at no extra stepping."""
     sc = SCENARIOS[cfg.scenario] if cfg.scenario in SCENARIOS else None
     if sc is None:
         raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
     duration = sc.duration_s if cfg.duration_s is None else cfg.duration_s
     n_steps = int(round(duration * 1000))
     res = RunResult(cfg, sc, duration)
+    views = [(res, n_steps)]
+    for d in also_s:
+        sub = dataclasses.replace(cfg, duration_s=d)
+        if not 0 < run_steps(sub) <= n_steps or cfg.keep_series:
+            raise ValueError(f"also_s: {d} s must be in (0, {duration}] s, without keep_series")
+        views.append((RunResult(sub, sc, d), run_steps(sub)))
+    res.also = {r.duration_s: r for r, _ in views[1:]}
     every = max(1, cfg.series_every_ms)
     report_every = max(1, n_steps // 50)
     with Rig(cfg) as rig:
         rig.side.excitation.memoize(n_steps + 1)   # the next run of this profile in this process reads it
         plant, tel, core = rig.side.plant, rig.core.telemetry, rig.core
-        t0_k, t1_k = int(res.t0 * 1000), int(res.t1 * 1000)
         u_lim = 0.999 * core.u_max
-        res.u_max = core.u_max
-        modes: dict[int, int] = {}
-        tl, tr = res.tips
+        # per view: result, last step, window, mode counts, tips
+        obs = [(r, n, int(r.t0 * 1000), int(r.t1 * 1000), {}, r.tips) for r, n in views]
+        for r, _, _, _, _, _ in obs:
+            r.u_max = core.u_max
         for k in range(1, n_steps + 1):
             rig.step()
             target = rig.target_rad()
             beta = plant.beta_rad
             e_true = beta - target
             e_meas = tel.beta_rad - tel.x1d_rad
-            modes[core.sup.mode] = modes.get(core.sup.mode, 0) + 1
             phi = plant.phi_rad
-            if abs(phi) > res.roll_max_rad:
-                res.roll_max_rad = abs(phi)
-            if t0_k <= k <= t1_k:
-                res.err_true.append(e_true)
-                res.err_meas.append(e_meas)
-                res.n += 1
-                res.sat += abs(core.command.u_v) >= u_lim
-                res.u_win.append(core.command.u_v)
-                if sc.spray and k % 10 == 0:
-                    tl.append(plant.tip_left_height_m)
-                    tr.append(plant.tip_right_height_m)
+            for r, n, t0_k, t1_k, modes, (tl, tr) in obs:
+                if k > n:
+                    continue
+                modes[core.sup.mode] = modes.get(core.sup.mode, 0) + 1
+                if abs(phi) > r.roll_max_rad:
+                    r.roll_max_rad = abs(phi)
+                if t0_k <= k <= t1_k:
+                    r.err_true.append(e_true)
+                    r.err_meas.append(e_meas)
+                    r.n += 1
+                    r.sat += abs(core.command.u_v) >= u_lim
+                    r.u_win.append(core.command.u_v)
+                    if sc.spray and k % 10 == 0:
+                        tl.append(plant.tip_left_height_m)
+                        tr.append(plant.tip_right_height_m)
+                if k == n:
+                    _finish(r, rig, modes)
             if cfg.keep_series and k % every == 0:
                 s = res.series
                 s["t_s"].append(k * 1e-3)
@@ -502,14 +521,19 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
                 s["tip_right_m"].append(plant.tip_right_height_m)
             if progress is not None and k % report_every == 0:
                 progress(k / n_steps)
-        res.modes = {Mode(m).name: n for m, n in sorted(modes.items())}
-        res.excitation_name = rig.side.excitation.name
-        res.arm_refusals = rig.arm_refusals
-        sup = core.sup
-        res.monitor = {"peak_spool_residual": sup.peak_spool_err, "peak_direction_ms": sup.peak_dir_us / 1000.0,
-                       "peak_track_err_rad": sup.peak_track_err, "latched": int(sup.latched)}
-        if sc.spray:
-            from sim_target import spray
-            speed = getattr(rig.side.excitation, "speed_m_s", 4.0 / 3.6)
-            res.spray = {"cv_pct": spray.cv_table(tl, tr, 0.01, speed, rig.side.ps.truth["half_span_m"])}
     return res
+
+
+def _finish(res: RunResult, rig: Rig, modes: dict[int, int]) -> None:
+    """What a run reports at its last step (modes, monitor peaks, spray table)."""
+    res.modes = {Mode(m).name: n for m, n in sorted(modes.items())}
+    res.excitation_name = rig.side.excitation.name
+    res.arm_refusals = rig.arm_refusals
+    sup = rig.core.sup
+    res.monitor = {"peak_spool_residual": sup.peak_spool_err, "peak_direction_ms": sup.peak_dir_us / 1000.0,
+                   "peak_track_err_rad": sup.peak_track_err, "latched": int(sup.latched)}
+    if res.scenario.spray:
+        from sim_target import spray
+        tl, tr = res.tips
+        speed = getattr(rig.side.excitation, "speed_m_s", 4.0 / 3.6)
+        res.spray = {"cv_pct": spray.cv_table(tl, tr, 0.01, speed, rig.side.ps.truth["half_span_m"])}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -104,6 +105,10 @@ def pytest_collection_modifyitems(config, items):
 
 
 _COMPARE: dict = {}
+# Durations the tests ask compare_runs for, per scenario: a run of one of them gives the shorter ones too
+# (lockstep.run's also_s: nothing before step d depends on the duration, so each is the run a d-second
+# compare makes, bit for bit); never a longer run than asked for
+SPANS = {"field": (60.0, 30.0), "lab": (16 * math.pi, 10 * math.pi)}
 
 
 @pytest.fixture(scope="session")
@@ -112,7 +117,8 @@ def compare_runs():
 
     Every controller of a compare is its own deterministic lockstep run, independent of the others in the
     list, so a test asking for (lab, nrcdc, 16 pi s, seed 1) gets the summary another test already computed;
-    the document is assembled as compare assembles it. Tests sharing runs are in one xdist group."""
+    the document is assembled as compare assembles it. Tests sharing runs are in one xdist group. A
+    run of a duration in ``SPANS`` keeps its scenario's shorter ones as well."""
     import copy
 
     from host_tools.sim import compare as cmp
@@ -123,12 +129,21 @@ def compare_runs():
         assert not kw.get("keep_series"), "compare_runs keeps summaries only"
         if kw.get("duration_s") is None:
             kw["duration_s"] = SCENARIOS[scenario].duration_s  # what compare runs for None
-        opts = tuple(sorted((k, v) for k, v in kw.items() if k != "progress"))
+        asked = dict(kw)
+
+        def key(duration_s: float) -> tuple:
+            return tuple(sorted((k, duration_s if k == "duration_s" else v) for k, v in asked.items()
+                                if k != "progress"))
+        opts = key(kw["duration_s"])
         missing = [c for c in controllers if (scenario, c, opts) not in _COMPARE]
         if missing:
+            if kw["duration_s"] in SPANS.get(scenario, ()):
+                kw["also_s"] = tuple(d for d in SPANS[scenario] if d < kw["duration_s"])
             doc = cmp.compare(scenario, tuple(missing), **kw)
-            for c in missing:
-                _COMPARE[(scenario, c, opts)] = (doc, doc["controllers"][c], doc.get("spray", {}).get(c))
+            docs = {kw["duration_s"]: doc, **doc.pop("also", {})}
+            for d, dd in docs.items():
+                for c in missing:
+                    _COMPARE[(scenario, c, key(d))] = (dd, dd["controllers"][c], dd.get("spray", {}).get(c))
         runs = [_COMPARE[(scenario, c, opts)] for c in controllers]
         spray = {c: r[2] for c, r in zip(controllers, runs) if r[2] is not None}
         out: dict = {}

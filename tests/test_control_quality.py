@@ -254,8 +254,9 @@ def test_field_nrcdc_within_0_7_of_the_best_fair_baseline(compare_runs):
 
 
 @pytest.mark.slow
-def test_lab_first_ranked_run_is_clean_and_nrcdc_beats_the_loose_baselines():
-    doc = cmp.compare("lab", ("nrcdc", "rfc", "vfpi"), duration_s=10 * math.pi, seed=1, progress=False)
+@pytest.mark.xdist_group("compare_shared")  # its NRCDC and RFC runs are test_sil's lab runs' first 10 pi s
+def test_lab_first_ranked_run_is_clean_and_nrcdc_beats_the_loose_baselines(compare_runs):
+    doc = compare_runs("lab", ("nrcdc", "rfc", "vfpi"), duration_s=10 * math.pi, seed=1)
     r = judge(doc, "lab")
     c = doc["controllers"]
     assert r["first_ok"], r

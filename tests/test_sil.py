@@ -21,6 +21,18 @@ def test_lockstep_same_seed_same_bytes():
     assert json.dumps(a, sort_keys=True) != json.dumps(c, sort_keys=True)  # the seed does matter
 
 
+def test_a_run_seen_ended_early_is_the_shorter_run():
+    """``run(also_s=(d,))``: the run as if it had ended at d is, bit for bit, a d-second run (compare_runs
+    shares runs that way); its window, modes, monitor and spray table are its own, not the longer run's."""
+    for sc in ("field", "lab"):
+        long = L.run(L.RunConfig(sc, "nrcdc", seed=2, duration_s=2.0), also_s=(1.2,))
+        short = L.run(L.RunConfig(sc, "nrcdc", seed=2, duration_s=1.2)).summary()
+        assert json.dumps(long.also[1.2].summary(), sort_keys=True) == json.dumps(short, sort_keys=True), sc
+        assert json.dumps(long.summary(), sort_keys=True) != json.dumps(short, sort_keys=True), sc
+    with pytest.raises(ValueError, match="also_s"):
+        L.run(L.RunConfig("lab", "nrcdc", duration_s=1.0), also_s=(2.0,))
+
+
 def test_lockstep_arms_and_tracks_through_the_drivers():
     res = L.run(L.RunConfig("lab", "nrcdc", duration_s=4.0))
     s = res.summary()
@@ -78,8 +90,9 @@ def test_lab_table2_claims(compare_runs):
 
 
 @pytest.mark.slow
-def test_field_table3_table4_claims():
-    doc = cmp.compare("field", ("nrcdc", "flc", "vfpi", "rigid"), seed=1, progress=False)
+@pytest.mark.xdist_group("compare_shared")  # its runs' first 30 s are test_control_quality's field runs
+def test_field_table3_table4_claims(compare_runs):
+    doc = compare_runs("field", ("nrcdc", "flc", "vfpi", "rigid"), seed=1)
     c = doc["controllers"]
     assert doc["excitation"]["roll_max_deg"] >= 5.0
     n = c["nrcdc"]["Me_deg"]

@@ -28,13 +28,13 @@ KIND = {"nrcdc": "NRCDC (observers, f32 fix)", "flc": "fair: f32 fix, own gains 
         "rigid": "reference: no suspension", "passive": "reference: valve blocked"}
 
 
-def _worker(args: tuple) -> tuple[str, dict]:
-    cfg, queue = args
+def _worker(args: tuple) -> tuple[str, dict, dict]:
+    cfg, queue, also_s = args
     def progress(frac: float) -> None:
         if queue is not None:
             queue.put((cfg.controller, frac))
-    res = lockstep.run(cfg, progress=progress)
-    return cfg.controller, res.summary()
+    res = lockstep.run(cfg, progress=progress, also_s=also_s)
+    return cfg.controller, res.summary(), {d: r.summary() for d, r in res.also.items()}
 
 
 class _Bar:
@@ -70,8 +70,10 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
             seed: int = 1, param_error: float = 0.0, jobs: int | None = None,
             progress: bool | None = None, keep_series: bool = False, truth_error: float = 0.0,
             plant: str | None = None, excitation: str | None = None, plant_options: dict | None = None,
-            core: str = "py") -> dict:
-    """Run every controller on ``scenario``; return the design.md JSON document (plus series if asked)."""
+            core: str = "py", also_s: tuple[float, ...] = ()) -> dict:
+    """Run every controller on ``scenario``; return the design.md JSON document (plus series if asked).
+    ``also_s``: shorter durations, each one's document in ``doc["also"][d]`` (from the same runs:
+    ``lockstep.run``'s ``also_s``)."""
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
     bad = [c for c in controllers if c not in ALL_CONTROLLERS]
@@ -97,10 +99,12 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
     bar = _Bar(list(controllers), f"{scenario:5s}", progress)
     jobs = jobs or min(len(cfgs), os.cpu_count() or 1)
     results: dict[str, dict] = {}
+    also: dict[str, dict] = {}
     if jobs <= 1:
         for cfg in cfgs:
-            res = lockstep.run(cfg, progress=lambda f, c=cfg.controller: bar.update(c, f))
+            res = lockstep.run(cfg, progress=lambda f, c=cfg.controller: bar.update(c, f), also_s=also_s)
             results[cfg.controller] = res.summary()
+            also[cfg.controller] = {d: r.summary() for d, r in res.also.items()}
             bar.update(cfg.controller, 1.0, force=True)
     else:
         # fork, not spawn: spawn starts a resource-tracker process that outlives the pool. Workers open
@@ -111,14 +115,14 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
         try:
             queue = mgr.Queue() if mgr is not None else None
             with ctx.Pool(jobs) as pool:
-                pending = pool.imap_unordered(_worker, [(c, queue) for c in cfgs])
+                pending = pool.imap_unordered(_worker, [(c, queue, also_s) for c in cfgs])
                 remaining = len(cfgs)
                 while remaining:
                     while queue is not None and not queue.empty():
                         name, frac = queue.get_nowait()
                         bar.update(name, frac)
                     try:
-                        name, summary = pending.next(timeout=0.2)
+                        name, summary, also[name] = pending.next(timeout=0.2)
                     except mp.TimeoutError:
                         continue
                     results[name] = summary
@@ -132,6 +136,12 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
                    truth_error=truth_error)
     doc["plant"] = plant or sc.plant
     doc["core"] = core
+    if also_s:
+        doc["also"] = {}
+        for d in also_s:
+            sub = assemble(scenario, seed, d, param_error, [(c, also[c][d]) for c in controllers],
+                           truth_error=truth_error)
+            doc["also"][d] = {**sub, "plant": doc["plant"], "core": core}
     return doc
 
 
