@@ -77,7 +77,7 @@ def test_retained_memory_does_not_scale(law):
     growth = []
     for n in (1000, 10000):
         gc.collect()
-        tracemalloc.start(5)
+        tracemalloc.start(1)   # the filter and the statistics read the newest frame only; 5 frames cost 3x
         s0 = tracemalloc.take_snapshot()
         play(c, 600, n)
         s1 = tracemalloc.take_snapshot()
