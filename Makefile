@@ -61,12 +61,19 @@ robust: setup
 arm: setup
 	$(VPY) -m host_tools.dev.pil --record out/pil --json out/pil.json
 
-# the whole fault matrix with the C core, and every fault run's recorded inputs through both cores
+# issue 14's proof at full length: the whole fault matrix closed loop with each core (same reactions), both
+# scenarios' full compare with each core (Me, mu, sigma within 1 %), every fault run's inputs through both
+# cores. About 4 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms.
 equiv: setup
 	$(VENV)/bin/boom-sim faults --core c --json out/faults_c.json
 	$(VENV)/bin/boom-sim faults --core py --json out/faults_py.json
+	for s in lab field; do for c in py c; do \
+	  $(VENV)/bin/boom-sim compare --scenario $$s --controllers nrcdc,flc,rfc,vfpi --core $$c \
+	    --json out/compare_$${s}_$$c.json > /dev/null || exit 1; done; done
 	$(VPY) -m host_tools.dev.core_equiv --reactions out/faults_py.json out/faults_c.json \
-	    --faults out/equiv --json out/equiv.json
+	    --metrics out/compare_lab_py.json out/compare_lab_c.json --json out/equiv.json
+	$(VPY) -m host_tools.dev.core_equiv --metrics out/compare_field_py.json out/compare_field_c.json \
+	    --faults out/equiv --json out/equiv_faults.json
 
 # docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
 ranges: setup

@@ -227,7 +227,7 @@ class _SupView(_IndexedView):
     ACCESSOR = "ob_b_sup"
     FIELDS = {"crit": (0, bool), "press_bad": (1, bool), "press_lost": (2, bool), "peak_spool_err": (3, float),
               "peak_dir_us": (4, int), "peak_track_err": (5, float), "exceptions": (6, int), "degr": (7, bool),
-              "trip_us": (8, int)}
+              "trip_us": (8, int), "peak_stuck_swing": (9, float)}
 
     @property
     def mode(self) -> int:

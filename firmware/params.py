@@ -152,6 +152,13 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("mon_spool_res_tau_s", "s", 0.05, 0.001, 1.0, "low-pass of (reported spool - model): removes the lab "
        "law's chatter, which the valve sees at the 2 ms VALVE_CMD cycle"),
     _P("mon_spool_tol", "-", 0.35, 0.01, 2.0, "|filtered spool residual| (fraction of full opening) before SPOOL"),
+    _P("mon_stuck_move", "-", 0.02, 0.001, 0.5, "the reported spool has moved once it leaves where it was by "
+       "this (fraction of full opening; 200 LSB of VALVE_STATUS SpoolActual)"),
+    _P("mon_stuck_swing", "-", 0.1, 0.01, 1.0, "how far the spool model must have gone beyond the unmoved "
+       "reported spool on both sides before SPOOL: a spool frozen near null, whose residual stays under "
+       "mon_spool_tol"),
+    _P("mon_stuck_us", "us", 100_000.0, 1e4, 1e7, "the reported spool must have stayed put this long (10 "
+       "VALVE_STATUS frames, so one frame's hold never counts) before the spread is judged"),
     _P("mon_dir_tau_s", "s", 0.1, 0.001, 1.0, "the sustained opening: the sent command fraction through this lag"),
     _P("mon_dir_min", "-", 0.3, 0.01, 1.0, "sustained opening (fraction) above which the joint must move the commanded way"),
     _P("mon_dir_rate_tol_rad_s", "rad/s", 0.05, 0.001, 1.0, "joint rate against the sustained opening before MOTION"),

@@ -159,6 +159,7 @@ class Supervisor:
         "dir_since", "fast_since", "track_since", "peak_spool_err", "peak_dir_us", "peak_track_err", "u_max",
         "spool_res", "spool_res_a", "dir_open", "dir_a", "dir_settle", "active_us", "track_on",
         "press_lost", "press_ok_since", "press_settle", "to_op", "fr_op", "op_lost",
+        "sk_ref", "sk_lo", "sk_hi", "sk_since", "sk_move", "sk_swing", "sk_time", "peak_stuck_swing",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -255,6 +256,12 @@ class Supervisor:
         self.peak_spool_err = 0.0  # diagnostics: the largest residuals seen (docs/safety.md margins)
         self.peak_dir_us = 0
         self.peak_track_err = 0.0
+        self.sk_ref = self.sk_lo = self.sk_hi = 0.0  # the stuck check's anchor: spool there, model range since
+        self.sk_since = -1
+        self.sk_move = p["mon_stuck_move"]
+        self.sk_swing = p["mon_stuck_swing"]
+        self.sk_time = int(p["mon_stuck_us"])
+        self.peak_stuck_swing = 0.0  # diagnostics: the largest two-way swing judged (docs/safety.md margins)
         self.u_max = p["u_max_v"]
 
     def note_overrun(self, missed_cycles: int = 1) -> None:
@@ -452,6 +459,8 @@ class Supervisor:
 
         - SPOOL: the spool model ``m`` (u_sent / u_max through ``mon_spool_tau_s``); the residual
           (reported spool - m) low-passed (``mon_spool_res_tau_s``); |residual| > ``mon_spool_tol``.
+        - SPOOL, stuck: the reported spool within ``mon_stuck_move`` of where it was for ``mon_stuck_us``
+          while the model ``m`` went more than ``mon_stuck_swing`` beyond it on both sides since.
         - MOTION, direction: the sustained opening ``o`` (u_sent / u_max through ``mon_dir_tau_s``);
           |o| > ``mon_dir_min`` and ``zd`` of the other sign beyond ``mon_dir_rate_tol_rad_s``; from
           ``mon_dir_settle_us`` after arming on.
@@ -494,6 +503,35 @@ class Supervisor:
                 self.spool_since = -1
         else:
             self.spool_since = -1
+        # the reported spool stays put while the model moves: a spool frozen near null, where the command
+        # swings less than the residual's tolerance (valve_spool_frozen_pe30_s2: over 1 s by the residual alone)
+        if self.spool_fresh:
+            sp = self.spool_meas
+            ds = sp - self.sk_ref
+            if self.sk_since < 0 or ds > self.sk_move or ds < -self.sk_move:
+                self.sk_ref = sp
+                self.sk_lo = self.sk_hi = m
+                self.sk_since = now_us
+            else:
+                if m < self.sk_lo:
+                    self.sk_lo = m
+                if m > self.sk_hi:
+                    self.sk_hi = m
+                d = (now_us - self.sk_since) & U32
+                if d > AGE_CAP_US:
+                    self.sk_since = (now_us - AGE_CAP_US) & U32
+                    d = AGE_CAP_US
+                if d >= self.sk_time:
+                    # both ways: a lagging model converging on a fast (or saturated) spool is one-sided
+                    sw = self.sk_hi - self.sk_ref
+                    if self.sk_ref - self.sk_lo < sw:
+                        sw = self.sk_ref - self.sk_lo
+                    if sw > self.peak_stuck_swing:
+                        self.peak_stuck_swing = sw
+                    if sw > self.sk_swing:
+                        f |= F_SPOOL
+        else:
+            self.sk_since = -1
         # joint rate against the sustained opening
         dm = self.dir_min
         dt = self.dir_tol

@@ -488,7 +488,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
         res.arm_refusals = rig.arm_refusals
         sup = core.sup
         res.monitor = {"peak_spool_residual": sup.peak_spool_err, "peak_direction_ms": sup.peak_dir_us / 1000.0,
-                       "peak_track_err_rad": sup.peak_track_err, "latched": int(sup.latched)}
+                       "peak_stuck_swing": sup.peak_stuck_swing, "peak_track_err_rad": sup.peak_track_err, "latched": int(sup.latched)}
         if sc.spray:
             from sim_target import spray
             speed = getattr(rig.side.excitation, "speed_m_s", 4.0 / 3.6)

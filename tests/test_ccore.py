@@ -190,6 +190,10 @@ def _check(log, wrap=False):
 
 
 DUR_S = {"lab": 4.0, "field": 2.5}
+# field NRCDC's D2 observer (L2 = 200, sim_target/data/field.toml) switches regime on float32-sized differences:
+# over the 2.5 s run (1.25 s measured) the two closed loops part by ~4 %; from 5 s on the statistics hold within
+# 1 % (measured: 5 s 0.63 %, 10 s 0.56 %, the full 60 s compare 0.69 %, sigma the largest each time)
+DUR_FIELD_NRCDC_S = 5.0
 WRAP = {("lab", "nrcdc"), ("field", "vfpi")}
 
 
@@ -200,15 +204,12 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
     counts; then the Python run's recorded inputs replayed through both cores (core_equiv)."""
     runs = {}
     for core in ("py", "c"):
-        cfg = lockstep.RunConfig(scenario, law, duration_s=DUR_S[scenario], core=core,
+        dur = DUR_FIELD_NRCDC_S if (scenario, law) == ("field", "nrcdc") else DUR_S[scenario]
+        cfg = lockstep.RunConfig(scenario, law, duration_s=dur, core=core,
                                  log_dir=str(tmp_path / core) if core == "py" else None)
         runs[core] = lockstep.run(cfg).summary()["metrics"]
-    # field NRCDC's D2 observer (L2 = 200, sim_target/data/field.toml) switches regime on float32-sized
-    # differences, so the closed loops part by up to ~4 % over this 1.25 s window; the replay below is the
-    # exact check (same inputs, both cores within the bound)
-    rel = 0.05 if (scenario, law) == ("field", "nrcdc") else 0.01
     for key in ("Me_deg", "mu_deg", "sigma_deg"):
-        assert runs["c"][key] == pytest.approx(runs["py"][key], rel=rel), (key, runs)
+        assert runs["c"][key] == pytest.approx(runs["py"][key], rel=0.01), (key, runs)
     assert runs["c"]["modes"] == runs["py"]["modes"]
     r = _check(seamlog.read(str(tmp_path / "py" / "seam.bin")), wrap=(scenario, law) in WRAP)
     if scenario == "field" or law in ("rfc", "vfpi"):

@@ -58,7 +58,8 @@ def test_fault_case(name, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["stroke_stuck", "press_a_off", "tips_both_off", "loop_stall_3x3ms",
-                                  "stroke_polarity_flip", "valve_spool_frozen", "valve_hard_over_pe30_s1"])
+                                  "stroke_polarity_flip", "valve_spool_frozen", "valve_hard_over_pe30_s1",
+                                  "valve_spool_frozen_pe30_s2"])
 def test_c_core_closed_loop_same_reaction(name):
     """A fault of each kind of reaction run closed loop on the C core: it passes with the Python core's mode
     and reaction time (the whole matrix: `make equiv`)."""

@@ -140,6 +140,8 @@ double ob_b_sup(const ob_core_t *c, int16_t what)
         return s->degr ? 1.0 : 0.0;
     case 8:
         return (double)s->trip_us;
+    case 9:
+        return (double)s->peak_stuck_swing;
     default:
         return 0.0;
     }

@@ -195,6 +195,10 @@ typedef struct {
     float spool_res, spool_res_a, dir_open, dir_a;
     uint32_t dir_settle, active_us;
     bool track_on; /* the tracking bound applies (not to the bench's excitation law) */
+    /* the stuck check: the reported spool at the anchor, the model's range since, the anchor's time */
+    float sk_ref, sk_lo, sk_hi, sk_move, sk_swing, peak_stuck_swing;
+    bool sk_on;
+    uint32_t sk_since, sk_time;
     /* pressures back: DEGRADED for press_settle while the re-primed observers converge */
     bool press_lost, press_ok_on;
     uint32_t press_ok_since, press_settle;

@@ -109,6 +109,9 @@ typedef struct {
     float mon_spool_tau_s; /* s, 0.001 .. 1.0: monitor's spool model: the sent command fraction through a 1st-order l */
     float mon_spool_res_tau_s; /* s, 0.001 .. 1.0: low-pass of (reported spool - model): removes the lab law's chatter, w */
     float mon_spool_tol; /* -, 0.01 .. 2.0: |filtered spool residual| (fraction of full opening) before SPOOL */
+    float mon_stuck_move; /* -, 0.001 .. 0.5: the reported spool has moved once it leaves where it was by this (frac */
+    float mon_stuck_swing; /* -, 0.01 .. 1.0: how far the spool model must have gone beyond the unmoved reported spo */
+    float mon_stuck_us; /* us, 10000.0 .. 10000000.0: the reported spool must have stayed put this long (10 VALVE_STATUS fra */
     float mon_dir_tau_s; /* s, 0.001 .. 1.0: the sustained opening: the sent command fraction through this lag */
     float mon_dir_min; /* -, 0.01 .. 1.0: sustained opening (fraction) above which the joint must move the comma */
     float mon_dir_rate_tol_rad_s; /* rad/s, 0.001 .. 1.0: joint rate against the sustained opening before MOTION */
@@ -121,7 +124,7 @@ typedef struct {
     float press_settle_us; /* us, 0.0 .. 10000000.0: after the pressures return, stay DEGRADED (pressure-free law) this lon */
 } ob_params_t;
 
-#define OB_N_PARAMS 92
+#define OB_N_PARAMS 95
 
 typedef struct {
     const char *name;
@@ -216,6 +219,9 @@ typedef struct {
     {"mon_spool_tau_s", "s", 0.025f, 0.001f, 1.0f, false}, \
     {"mon_spool_res_tau_s", "s", 0.05f, 0.001f, 1.0f, false}, \
     {"mon_spool_tol", "-", 0.35f, 0.01f, 2.0f, false}, \
+    {"mon_stuck_move", "-", 0.02f, 0.001f, 0.5f, false}, \
+    {"mon_stuck_swing", "-", 0.1f, 0.01f, 1.0f, false}, \
+    {"mon_stuck_us", "us", 100000.0f, 10000.0f, 10000000.0f, false}, \
     {"mon_dir_tau_s", "s", 0.1f, 0.001f, 1.0f, false}, \
     {"mon_dir_min", "-", 0.3f, 0.01f, 1.0f, false}, \
     {"mon_dir_rate_tol_rad_s", "rad/s", 0.05f, 0.001f, 1.0f, false}, \

@@ -208,6 +208,13 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->peak_spool_err = 0.0f;
     s->peak_dir_us = 0;
     s->peak_track_err = 0.0f;
+    s->sk_ref = s->sk_lo = s->sk_hi = 0.0f;
+    s->sk_on = false;
+    s->sk_since = 0;
+    s->sk_move = p->mon_stuck_move;
+    s->sk_swing = p->mon_stuck_swing;
+    s->sk_time = (uint32_t)p->mon_stuck_us;
+    s->peak_stuck_swing = 0.0f;
     s->u_max = p->u_max_v;
 }
 
@@ -500,6 +507,40 @@ uint32_t ob_supervisor_check_motion(ob_supervisor_t *s, float zd, float err, uin
         }
     } else {
         s->spool_on = false;
+    }
+    /* the reported spool stays put while the model moves (a spool frozen near null) */
+    if (s->spool_fresh) {
+        float sp = s->spool_meas;
+        float ds = sp - s->sk_ref;
+        if (!s->sk_on || ds > s->sk_move || ds < -s->sk_move) {
+            s->sk_ref = sp;
+            s->sk_lo = m;
+            s->sk_hi = m;
+            s->sk_since = now_us;
+            s->sk_on = true;
+        } else {
+            if (m < s->sk_lo) {
+                s->sk_lo = m;
+            }
+            if (m > s->sk_hi) {
+                s->sk_hi = m;
+            }
+            if (age_us(now_us, &s->sk_since) >= s->sk_time) {
+                /* both ways: a lagging model converging on a fast (or saturated) spool is one-sided */
+                float sw = s->sk_hi - s->sk_ref;
+                if (s->sk_ref - s->sk_lo < sw) {
+                    sw = s->sk_ref - s->sk_lo;
+                }
+                if (sw > s->peak_stuck_swing) {
+                    s->peak_stuck_swing = sw;
+                }
+                if (sw > s->sk_swing) {
+                    f |= OB_F_SPOOL;
+                }
+            }
+        }
+    } else {
+        s->sk_on = false;
     }
     /* joint rate against the sustained opening */
     dm = s->dir_min;

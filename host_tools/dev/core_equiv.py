@@ -87,6 +87,34 @@ def _line(r: dict) -> str:
             f"C vs py32 {r['max_du_c_vs_py32_v']:.3g} V, bound {r['bound_v']:.3g} V: {'ok' if r['ok'] else 'FAIL'}")
 
 
+METRICS_REL = 0.01
+
+
+def same_metrics(py_json: str, c_json: str, rel: float = METRICS_REL) -> bool:
+    """Closed loop: every controller of the ``--core py`` compare within ``rel`` on Me, mu and sigma in the
+    ``--core c`` one, with the same mode counts; prints one line per controller."""
+    import json
+    docs = []
+    for path in (py_json, c_json):
+        with open(path) as fh:
+            docs.append(json.load(fh))
+    ok = docs[0]["scenario"] == docs[1]["scenario"] and docs[0]["duration_s"] == docs[1]["duration_s"]
+    if not ok:
+        print(f"metrics: {py_json} and {c_json} are not the same scenario and duration")
+    for law, rp in docs[0]["controllers"].items():
+        rc = docs[1]["controllers"].get(law)
+        if rc is None:
+            print(f"metrics {law:10s} missing from {c_json}")
+            ok = False
+            continue
+        worst = max(abs(rc[k] / rp[k] - 1.0) for k in ("Me_deg", "mu_deg", "sigma_deg"))
+        same = worst <= rel and rc.get("modes") == rp.get("modes")
+        ok &= same
+        print(f"metrics {docs[0]['scenario']:5s} {law:10s} Me py {rp['Me_deg']:.5f} c "
+              f"{rc['Me_deg']:.5f} deg, worst of Me/mu/sigma {worst:.2%}: {'same' if same else 'DIFFERENT'}")
+    return ok
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     ap = argparse.ArgumentParser(description="replay seam logs through the Python and the C core")
@@ -97,9 +125,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="bound = factor x the binary32 inputs' own effect (default 2; 4 for --faults, as tests/test_faults.py)")
     ap.add_argument("--reactions", nargs=2, metavar=("PY_JSON", "C_JSON"),
                     help="compare two `boom-sim faults --json` results: every case passed, same mode and reaction")
+    ap.add_argument("--metrics", nargs=2, metavar=("PY_JSON", "C_JSON"),
+                    help="compare two `boom-sim compare --json` results: Me, mu, sigma of every controller "
+                         f"within {METRICS_REL:.0%} (issue 14's closed-loop proof)")
     a = ap.parse_args(argv)
     logs = list(a.logs)
     ok = True
+    if a.metrics:
+        ok &= same_metrics(*a.metrics)
     if a.reactions:
         import json
         docs = []

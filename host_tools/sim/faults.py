@@ -73,6 +73,9 @@ RATE_LIMITS = {"serial_crc_errors": 5, "error_frames": 10, "e2e_errors": 5, "sen
 # spool; the reported spool minus it, low-passed at 50 ms, must stay within 0.35; with a sustained opening
 # (100 ms lag) above 0.3 the joint must not move the other way faster than 0.05 rad/s; each for 15 ms
 SPOOL_TAU_S, SPOOL_RES_TAU_S, SPOOL_TOL = 0.025, 0.05, 0.35
+# or the reported spool stays within 0.02 of where it was for 100 ms while the expected spool goes more than
+# 0.1 beyond it on both sides (a spool frozen near null)
+STUCK_MOVE, STUCK_SWING, STUCK_US = 0.02, 0.1, 100_000
 # (from 2 s after arming); nor faster than 0.5 rad/s per unit of the expected spool plus 0.2 rad/s
 DIR_TAU_S, DIR_MIN, DIR_TOL_RAD_S, MOTION_WINDOW_US = 0.1, 0.3, 0.05, 15_000
 FAST_RAD_S, FAST_TOL_RAD_S = 0.5, 0.2
@@ -232,6 +235,13 @@ def motion_implausible(ctx: Ctx, now_us: int) -> bool:
     o = _lag(ctx, "o", u, DIR_TAU_S)
     res = _lag(ctx, "res", core.inputs.valve_spool.value - m, SPOOL_RES_TAU_S)
     hit = _persist(ctx, "spool_since", abs(res) > SPOOL_TOL, now_us)
+    sp = core.inputs.valve_spool.value
+    a = ctx.state.get("sk")  # [reported spool, lowest and highest expected spool since, since us]
+    if a is None or abs(sp - a[0]) > STUCK_MOVE:
+        ctx.state["sk"] = [sp, m, m, now_us]
+    else:
+        a[1], a[2] = min(a[1], m), max(a[2], m)
+        hit = (now_us - a[3] >= STUCK_US and min(a[2] - a[0], a[0] - a[1]) > STUCK_SWING) or hit
     zd = core.est.zeta_dot
     wrong = (o > DIR_MIN and zd < -DIR_TOL_RAD_S) or (o < -DIR_MIN and zd > DIR_TOL_RAD_S)
     hit = _persist(ctx, "dir_since", wrong, now_us) or hit
@@ -240,7 +250,8 @@ def motion_implausible(ctx: Ctx, now_us: int) -> bool:
 
 motion_implausible.every_tick = True  # type: ignore[attr-defined]
 motion_implausible.__doc__ = ("spool residual (50 ms low-pass) > 0.35, joint rate against a sustained opening "
-                              "> 0.3 beyond 0.05 rad/s, or above 0.5 |spool| + 0.2 rad/s, for 15 ms")
+                              "> 0.3 beyond 0.05 rad/s, or above 0.5 |spool| + 0.2 rad/s, for 15 ms; or the "
+                              "spool put for 100 ms while the expected one goes 0.1 beyond it both ways")
 
 
 def at_injection(ctx: Ctx, now_us: int) -> bool:
