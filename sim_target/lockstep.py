@@ -531,7 +531,8 @@ def _finish(res: RunResult, rig: Rig, modes: dict[int, int]) -> None:
     res.arm_refusals = rig.arm_refusals
     sup = rig.core.sup
     res.monitor = {"peak_spool_residual": sup.peak_spool_err, "peak_direction_ms": sup.peak_dir_us / 1000.0,
-                   "peak_track_err_rad": sup.peak_track_err, "latched": int(sup.latched)}
+                   "peak_stuck_swing": sup.peak_stuck_swing, "peak_track_err_rad": sup.peak_track_err,
+                   "latched": int(sup.latched)}
     if res.scenario.spray:
         from sim_target import spray
         tl, tr = res.tips
