@@ -327,17 +327,17 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
         g10 = float(stroke_to_joint(np.array([g["stroke_at_l20_m"]]), g)[1][0])
         rg = g1 / g10
         # the filter works row by row (the same bits stacked or alone), so the rows that do not depend on
-        # eps or the Coulomb pre-filter are filtered once per delay
+        # eps or the Coulomb pre-filter are filtered once per delay (kept at the regression samples)
         skey = ("mech_rows", fc, dly)
         if skey not in cache:
             sig = lp(np.vstack([zeta, thd, g1 * force, np.sin(beta), zd, cz * thdd + sz * thd ** 2,
                                 (rg * rg - 1.0) * zd]), fs, fc)
-            cache[skey] = (*sig, d(d(sig[0], dt), dt) + d(sig[1], dt))
-        (zeta_f, thd_f, g1f_f, sinb_f, zd_f, pend_f, sv_f, bdd) = cache[skey]
+            cache[skey] = (*(x[idx] for x in sig[1:]), (d(d(sig[0], dt), dt) + d(sig[1], dt))[idx])
+        (thd_f, g1f_f, sinb_f, zd_f, pend_f, sv_f, bdd) = cache[skey]
         sf_f, sc_f = lp(np.vstack([coul, (rg - 1.0) * coul]), fs, fc)
-        mech_cols = {"inv_i_p": g1f_f[idx], "theta1": -sinb_f[idx], "theta2": -zd_f[idx],
-                     "c_aero_vartheta": -thd_f[idx], "theta3": -sf_f[idx], "kappa": -pend_f[idx], "d1_0": -one,
-                     "seal_viscous_g1": -sv_f[idx], "seal_coulomb_g1": -sc_f[idx]}
+        mech_cols = {"inv_i_p": g1f_f, "theta1": -sinb_f, "theta2": -zd_f,
+                     "c_aero_vartheta": -thd_f, "theta3": -sf_f[idx], "kappa": -pend_f, "d1_0": -one,
+                     "seal_viscous_g1": -sv_f, "seal_coulomb_g1": -sc_f[idx]}
         noise = None
         nkey = ("eiv", fc, dly)
         if prep.gyro_noise_unit and prep.gyro_noise_std > 0 and nkey in cache:
@@ -362,7 +362,7 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
                 sxy += xn.T @ yn
             var = prep.gyro_noise_std ** 2 / len(prep.gyro_noise_unit)
             noise = cache[nkey] = (sxx * var, sxy * var)
-        cache[key] = lstsq("x2 (boom/joint)", bdd[idx], mech_cols, opts.cond_max, fs_reg, noise)
+        cache[key] = lstsq("x2 (boom/joint)", bdd, mech_cols, opts.cond_max, fs_reg, noise)
     mech = cache.get(key)
 
     # --- x3 (force): depends on the dead-volume correction only ----------------------------------
@@ -392,8 +392,14 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
         if key not in cache:
             cache[key] = d(lp(force, fs, fc), dt)
         fdot = cache[key]
-        f31u_f, f32_f, f33_f, lap_f = lp(np.vstack([f31u, f32, f33, f31lap]), fs, fc)
-        hyd_cols = {"beta_e_k_u": f31u_f[idx], "beta_e": -f32_f[idx], "beta_e_c_t": -f33_f[idx],
+        # f32 and f33 do not depend on the valve signal: filtered once per dv (the spool profile's many
+        # inputs share them; the filter works row by row, so the same bits)
+        vkey = ("f32_f33", fc, dv)
+        if vkey not in cache:
+            cache[vkey] = tuple(x[idx] for x in lp(np.vstack([f32, f33]), fs, fc))
+        f32_f, f33_f = cache[vkey]
+        f31u_f, lap_f = lp(np.vstack([f31u, f31lap]), fs, fc)
+        hyd_cols = {"beta_e_k_u": f31u_f[idx], "beta_e": -f32_f, "beta_e_c_t": -f33_f,
                     "beta_e_k_u_lap": lap_f[idx], "d2_0": -one}
         hyd = lstsq("x3 (hydraulic)", fdot[idx], hyd_cols, opts.cond_max, fs_reg)
         if not hyd_only:
