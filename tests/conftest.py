@@ -82,10 +82,10 @@ def have_vcan0() -> bool:
 # one expensive computation (a module-level cache of SIL runs) is one xdist group, so one worker computes it
 # once instead of both computing it; and the longest work is queued first, so the two workers finish
 # together instead of one running a 3-minute group alone at the end. Ranks from --durations on this box.
-FIRST = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_sil.py",
+FIRST = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py", "test_sil.py",
          "test_control_quality.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
          "test_core_alloc.py", "test_two_process.py")
-GROUPED = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py")
+GROUPED = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -37,12 +37,18 @@ TESTED = [n for n in F.CASES if not (n.endswith("_pe30_s2") or n.endswith("_pe30
 WRAP = ("stroke_stuck", "press_a_off", "stroke_polarity_flip")
 
 
+# the Python core's closed-loop reactions by case, kept for test_c_core_closed_loop_same_reaction (this module is
+# one xdist group, tests/conftest.py; a run logs nothing into its result, so the logged run is the same run)
+_PY_REACTION: dict[str, tuple] = {}
+
+
 @pytest.mark.parametrize("name", TESTED)
 def test_fault_case(name, tmp_path):
     """The case passes; then its recorded controller inputs go through both cores (issue 14): the same
     enable, mode and faults on every tick, valve commands within the float32 bound (host_tools.dev.core_equiv)."""
     r = F.run_case(name, log_dir=str(tmp_path))
     assert r["passed"], r["detail"]
+    _PY_REACTION[name] = (r["mode"], r["reaction_ms"])
     # 4x (not the lockstep runs' 2x) the binary32 inputs' own effect: after the fault, the field set's fast D2
     # observer (L2 = 200) amplifies the core's own float32 rounding more than the inputs' (tip_left_off: C vs
     # double 4.15e-4 V, inputs alone 1.73e-4, C vs the double core on the same binary32 inputs 3.6e-4)
@@ -63,9 +69,13 @@ def test_fault_case(name, tmp_path):
 def test_c_core_closed_loop_same_reaction(name):
     """A fault of each kind of reaction run closed loop on the C core: it passes with the Python core's mode
     and reaction time (the whole matrix: `make equiv`)."""
-    py, c = F.run_case(name), F.run_case(name, core="c")
+    py = _PY_REACTION.get(name)
+    if py is None:  # run alone, or not in the matrix test (the pe30 seeds 2-3)
+        r = F.run_case(name)
+        py = (r["mode"], r["reaction_ms"])
+    c = F.run_case(name, core="c")
     assert c["passed"], c["detail"]
-    assert (c["mode"], c["reaction_ms"]) == (py["mode"], py["reaction_ms"])
+    assert (c["mode"], c["reaction_ms"]) == py
 
 
 def test_matrix_covers_the_issue():
