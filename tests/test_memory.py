@@ -62,21 +62,22 @@ def test_excitation_and_sensor_history_do_not_grow(scenario):
 @pytest.mark.slow
 def test_plant_side_retained_memory_is_flat():
     """The whole serve half (plant, sensors, emulators on a virtual bus, IMU to /dev/null), 20 000 vs
-    200 000 steps: the interpreter's allocated blocks must not grow (the unbounded excitation grew by
-    ~7 blocks per step, 1.2 million here)."""
+    110 000 steps (11 excitation chunks, past the 3-chunk window): the interpreter's allocated blocks must
+    not grow by more than 1 per 9 steps (the unbounded excitation grew by ~7 blocks per step, 630 000 here;
+    the bound per step is the one the 200 000-step run had, 20 000 over 180 000)."""
     bus = open_bus(f"interface=virtual,channel=memtest-{os.getpid()}")
     fd = os.open(os.devnull, os.O_WRONLY)
     try:
         side = PlantSide(bus, fd, SCENARIOS["lab"], 1, "nrcdc")
         blocks = {}
-        for k in range(1, 200_001):
+        for k in range(1, 110_001):
             side.step(k * 1000)
-            if k in (20_000, 200_000):
+            if k in (20_000, 110_000):
                 gc.collect()
                 blocks[k] = sys.getallocatedblocks()
         assert side.plant.exc.retained <= _KEEP * _CHUNK
-        growth = blocks[200_000] - blocks[20_000]
-        assert growth < 20_000, f"allocated blocks grew by {growth} over 180 000 steps ({blocks})"
+        growth = blocks[110_000] - blocks[20_000]
+        assert growth < 10_000, f"allocated blocks grew by {growth} over 90 000 steps ({blocks})"
     finally:
         os.close(fd)
         bus.shutdown()
