@@ -71,9 +71,8 @@ equiv: setup
 	  $(VENV)/bin/boom-sim compare --scenario $$s --controllers nrcdc,flc,rfc,vfpi --core $$c \
 	    --json out/compare_$${s}_$$c.json > /dev/null || exit 1; done; done
 	$(VPY) -m host_tools.dev.core_equiv --reactions out/faults_py.json out/faults_c.json \
-	    --metrics out/compare_lab_py.json out/compare_lab_c.json --json out/equiv.json
-	$(VPY) -m host_tools.dev.core_equiv --metrics out/compare_field_py.json out/compare_field_c.json \
-	    --faults out/equiv --json out/equiv_faults.json
+	    --metrics out/compare_lab_py.json out/compare_lab_c.json \
+	    --metrics out/compare_field_py.json out/compare_field_c.json --faults out/equiv --json out/equiv.json
 
 # docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
 ranges: setup

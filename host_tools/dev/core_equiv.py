@@ -125,14 +125,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="bound = factor x the binary32 inputs' own effect (default 2; 4 for --faults, as tests/test_faults.py)")
     ap.add_argument("--reactions", nargs=2, metavar=("PY_JSON", "C_JSON"),
                     help="compare two `boom-sim faults --json` results: every case passed, same mode and reaction")
-    ap.add_argument("--metrics", nargs=2, metavar=("PY_JSON", "C_JSON"),
+    ap.add_argument("--metrics", nargs=2, metavar=("PY_JSON", "C_JSON"), action="append", default=[],
                     help="compare two `boom-sim compare --json` results: Me, mu, sigma of every controller "
-                         f"within {METRICS_REL:.0%} (issue 14's closed-loop proof)")
+                         f"within {METRICS_REL:.0%} (issue 14's closed-loop proof); may be given again")
     a = ap.parse_args(argv)
     logs = list(a.logs)
     ok = True
-    if a.metrics:
-        ok &= same_metrics(*a.metrics)
+    for pair in a.metrics:
+        ok &= same_metrics(*pair)
     if a.reactions:
         import json
         docs = []
