@@ -135,6 +135,12 @@ class SilWatchdog:
             self.cuts += 1
 
 
+def side_excitation(scenario: Scenario, seed: int, half_span_m: float, still: bool = False,
+                    excitation: str | None = None):
+    """The chassis roll a plant side runs on: none when still, else the named one or the scenario's."""
+    return make_excitation("none" if still else (excitation or scenario.plant), seed=seed, half_span_m=half_span_m)
+
+
 class PlantSide:
     """Plant, sensor models and device emulators on one CAN bus and one serial fd (the `serve` half)."""
 
@@ -144,8 +150,7 @@ class PlantSide:
                  sensor_options: dict | None = None, cab: bool = True) -> None:
         self.ps = load_plant(plant_file or scenario.plant)
         p = self.ps.truth
-        self.excitation = make_excitation("none" if still else (excitation or scenario.plant), seed=seed,
-                                          half_span_m=p["half_span_m"])
+        self.excitation = side_excitation(scenario, seed, p["half_span_m"], still, excitation)
         self.plant = Plant(p, self.excitation, seed=seed, rigid=(controller == "rigid"))
         if pump_off:
             self.plant.depressurise()
@@ -449,9 +454,7 @@ def memoize_excitation(cfg: RunConfig) -> None:
         raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
     sc = SCENARIOS[cfg.scenario]
     ps = load_plant(cfg.plant_file or sc.plant)
-    exc = make_excitation("none" if cfg.still else (cfg.excitation or sc.plant), seed=cfg.seed,
-                          half_span_m=ps.truth["half_span_m"])
-    exc.memoize(run_steps(cfg) + 1)
+    side_excitation(sc, cfg.seed, ps.truth["half_span_m"], cfg.still, cfg.excitation).memoize(run_steps(cfg) + 1)
 
 
 def run(cfg: RunConfig, progress: Callable[[float], None] | None = None, also_s: tuple[float, ...] = ()
@@ -465,7 +468,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None, also_s:
     if sc is None:
         raise ValueError(f"unknown scenario {cfg.scenario!r}; choose one of {', '.join(SCENARIOS)}")
     duration = sc.duration_s if cfg.duration_s is None else cfg.duration_s
-    n_steps = int(round(duration * 1000))
+    n_steps = run_steps(cfg)
     res = RunResult(cfg, sc, duration)
     views = [(res, n_steps)]
     for d in also_s:
