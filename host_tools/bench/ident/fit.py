@@ -367,6 +367,7 @@ def fit_once(rec: Recording, prep: Prepared, calib: Mapping[str, float], opts: O
 
     # --- x3 (force): depends on the dead-volume correction only ----------------------------------
     # (so the delay and eps profiles at one dv share one fit; not kept for the spool profile's many inputs)
+    # id() is safe as a key: the ("u", fc, id) entry above holds that array, so its id is not reused
     hkey = ("hyd", fc, dv, id(prep.u_eff_v), opts.cond_max)
     hyd = None if hyd_only else cache.get(hkey)
     if hyd is None:
