@@ -48,6 +48,7 @@ from firmware.laws import LAW_NAMES
 from firmware.records import OP_ARM, Mode, ValveCommand, fault_names
 from hal import protocol as P
 from hal.bus import BusConfigError, accept_only, open_bus
+from hal.cliutil import check_rt_priority, set_rt_priority
 from hal.hal import Hal
 from hal.logdir import CAN_FORMATS, LogDir, can_name, write_json_atomic
 from hal.operator import CabTerminal
@@ -199,6 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stats-json", metavar="PATH", help="also write the end-of-run summary here")
     r.add_argument("--spin-us", type=int, default=200,
                    help="busy-wait this long before each deadline (0: sleep only, less CPU, more jitter)")
+    r.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run the loop under SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE). On a "
+                        "shared CPU the default scheduler makes the 1 ms loop wait behind any runnable task")
     r.add_argument("--quiet", action="store_true", help="no status line on stderr")
     r.add_argument("--watchdog", metavar="DEV", help="service this Linux watchdog device (e.g. /dev/watchdog) at "
                    "the end of every clean, on-time tick while the supervisor allows it (not in INIT/SAFE, "
@@ -217,6 +221,7 @@ def run(args) -> int:
     if args.duration is not None and not args.duration > 0:
         print(f"boomctl: --duration {args.duration} must be positive", file=sys.stderr)
         return 2
+    check_rt_priority(args.rt_priority)
     import serial  # pyserial: imported here so `boomctl --help` works without it
 
     try:
@@ -288,6 +293,7 @@ def run(args) -> int:
             old[sig] = signal.signal(sig, on_signal)
         print(f"controller: law {args.law}, reference {kind}, CAN {args.can!r}, IMU {args.serial}; "
               f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
+        sched = set_rt_priority(args.rt_priority)  # the loop only: start-up above ran at the caller's priority
         gc.collect()
         gc.freeze()  # start-up objects out of future collections; the tick allocates nothing retained
         loop_error = None
@@ -303,7 +309,8 @@ def run(args) -> int:
         gc.unfreeze()
         doc = {"law": args.law, "reference": kind, "stopped_by_signal": stop[0],
                "mode_at_end": core.mode.name, "faults_at_end": int(core.telemetry.faults),
-               "loop": stats.as_dict(), **mon.as_dict(), "hal": hal.counters(), "loop_error": loop_error}
+               "loop": stats.as_dict(), **mon.as_dict(), "hal": hal.counters(), "loop_error": loop_error,
+               "sched": sched}
         print(json.dumps(doc, sort_keys=True), flush=True)
         if args.stats_json:
             write_json_atomic(args.stats_json, doc)

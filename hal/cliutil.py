@@ -33,3 +33,28 @@ def run_cli(prog: str, fn: Callable[[], int | None]) -> int:
             raise
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+
+
+def check_rt_priority(priority: int) -> None:
+    """--rt-priority's range, checked before anything is opened (ValueError naming the value)."""
+    if not 0 <= priority <= 99:
+        raise ValueError(f"--rt-priority {priority}: SCHED_FIFO priorities are 1-99 (0: the default scheduler)")
+
+
+def set_rt_priority(priority: int) -> str:
+    """Run this process under SCHED_FIFO at ``priority`` (1-99); 0 leaves the scheduler as it is.
+
+    For a 1 ms loop on a shared CPU: under the default scheduler the loop waits its turn behind every
+    other runnable task. Returns what was set (for the run summary); a user error (out of range, not
+    permitted, no SCHED_FIFO on this OS) raises ValueError or OSError with the fix in the message."""
+    check_rt_priority(priority)
+    if priority == 0:
+        return "default"
+    if not hasattr(os, "sched_setscheduler"):
+        raise OSError(f"--rt-priority {priority}: this OS has no SCHED_FIFO (Linux only)")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError as exc:
+        raise OSError(f"--rt-priority {priority}: not permitted to use SCHED_FIFO: run as root, or grant "
+                      f"CAP_SYS_NICE or an rtprio limit (/etc/security/limits.conf)") from exc
+    return f"fifo:{priority}"

@@ -35,6 +35,7 @@ import time
 from firmware.app import LoopStats
 from hal import protocol as P
 from hal.bus import BusConfigError, accept_only, open_bus
+from hal.cliutil import check_rt_priority, set_rt_priority
 from sim_target.lockstep import PlantSide
 from sim_target.sbg import Pty
 from sim_target.scenarios import SCENARIOS
@@ -217,6 +218,8 @@ class Server:
 
 
 def main(args) -> int:
+    rt = getattr(args, "rt_priority", 0)
+    check_rt_priority(rt)
     try:
         bus = open_bus(args.can)
     except BusConfigError as exc:
@@ -241,7 +244,9 @@ def main(args) -> int:
         print(f"plant: scenario {args.scenario}, set {getattr(args, 'plant', None) or server.scenario.plant}, "
               f"excitation {server.side.excitation.name}, seed {args.seed}, CAN {args.can!r}; "
               f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
+        sched = set_rt_priority(rt)  # the paced loop only (the set-up above ran at the caller's priority)
         doc = server.run(args.duration)
+        doc["sched"] = sched
         print(json.dumps(doc, sort_keys=True), flush=True)
         return 0
     finally:

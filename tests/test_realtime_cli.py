@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 import time
 
 import pytest
@@ -54,6 +56,27 @@ def test_serve_rejects_a_bad_bus_config(capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("prio", ["100", "-1"])
+def test_rt_priority_out_of_range_is_refused_before_anything_opens(prio, capsys):
+    assert boomctl.main(["run", "--can", "interface=virtual,channel=rt-t", "--serial", "/nonexistent/tty",
+                         "--rt-priority", prio]) == 2
+    assert sim_cli.main(["serve", "--can", "interface=virtual,channel=rt-t", "--rt-priority", prio]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(f"--rt-priority {prio}: SCHED_FIFO priorities are 1-99" in e for e in err), err
+
+
+def test_rt_priority_sets_sched_fifo_or_says_how_to_get_it():
+    """In a child process (the pytest worker keeps its scheduler): root gets SCHED_FIFO, others a fix."""
+    code = ("import os\nfrom hal.cliutil import set_rt_priority\n"
+            "try:\n    print(set_rt_priority(3), os.sched_getscheduler(0) == os.SCHED_FIFO, "
+            "os.sched_getparam(0).sched_priority)\nexcept OSError as e:\n    print('refused', e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout.strip()
+    if os.geteuid() == 0:
+        assert out == "fifo:3 True 3", out
+    else:
+        assert out.startswith("refused --rt-priority 3: not permitted") and "CAP_SYS_NICE" in out, out
+
+
 def test_bench_writes_the_design_keys(tmp_path, capsys):
     path = tmp_path / "bench.json"
     assert bench.main(["--json", str(path), "--laws", "nrcdc", "--sil-seconds", "1"]) == 0

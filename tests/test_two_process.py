@@ -25,6 +25,7 @@ import time
 import pytest
 
 from firmware.calibration import save
+from hal import protocol as P
 from host_tools.sim.soak import free_port, stop_process
 from sim_target.params import load_plant, nominal_calibration
 
@@ -41,6 +42,14 @@ LOOSE = {  # freshness and monitor windows for a loaded box and a websocket rela
     # each hold leaves a backlog that takes a few polls; timing, like the freshness windows above
     "error_frames_max": 50.0,
 }
+# On vcan0 the controller and the plant run SCHED_FIFO (`--rt-priority`), as the controller does on its
+# target, where permitted (root: CI, inside user-mode Linux). There one guest CPU carries every node of
+# the bench, and the plant stands for physics and the devices' own hardware, which nothing on a real bus
+# holds up; under the default scheduler either 1 ms loop waited behind the other's work and any third
+# process (the flood case went SAFE on OVERRUN in ~half the runs; with both FIFO 8/8, measured). On a
+# real bus the flood's per-frame work stays the controller's own, inside its tick, so the test still
+# fails when draining it does not fit the period. Over the websocket relay (make test) the default.
+VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
 
 
 def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, wait_s: float = 15.0) -> None:
@@ -100,7 +109,7 @@ def procs():
                 f.close()
 
 
-def _closed_loop(start, can_config: str, tmp_path, during=None) -> tuple[dict, dict, str]:
+def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> tuple[dict, dict, str]:
     cal = nominal_calibration(load_plant("lab").nominal)
     cal.update(LOOSE)
     cal_path = tmp_path / "cal.toml"
@@ -108,11 +117,12 @@ def _closed_loop(start, can_config: str, tmp_path, during=None) -> tuple[dict, d
     link = str(tmp_path / "imu")
     stats_path = tmp_path / "ctl.json"
     plant = start([PY, "-m", "host_tools.sim.cli", "serve", "--can", can_config, "--scenario", "lab",
-                   "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"])
+                   "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0",
+                   "--rt-priority", str(rt)])
     _wait_link(link, plant)
     ctl = start([PY, "-m", "hal.boomctl", "run", "--can", can_config, "--serial", link, "--law", "nrcdc",
                  "--calibration", str(cal_path), "--scenario", "lab", "--arm", "--stats-json", str(stats_path),
-                 "--spin-us", "0", "--log", str(tmp_path / "log")])
+                 "--spin-us", "0", "--rt-priority", str(rt), "--log", str(tmp_path / "log")])
     extra = during(ctl) if during is not None else None  # e.g. a third node flooding the bus
     try:
         ctl.wait(RUN_S)
@@ -131,6 +141,9 @@ def _closed_loop(start, can_config: str, tmp_path, during=None) -> tuple[dict, d
     assert not os.path.lexists(link), "serve left its pty symlink behind"
     doc = json.loads(stats_path.read_text())
     assert doc == _last_json(c_out)
+    p_doc = _last_json(p_out)
+    want = f"fifo:{rt}" if rt else "default"
+    assert doc["sched"] == p_doc["sched"] == want, (doc["sched"], p_doc["sched"])
     meta = json.loads((tmp_path / "log" / "meta.json").read_text())
     assert meta["complete"] and meta["ticks"] > 1000 and meta["frames"] > 1000, meta
     # the real-time run is reproducible offline: a fresh core over the seam log gives every command again
@@ -138,7 +151,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None) -> tuple[dict, d
                          str(tmp_path / "replay.json")], capture_output=True, text=True, timeout=300)
     assert rp.returncode == 0, rp.stdout[-2000:] + rp.stderr[-2000:]
     assert json.loads((tmp_path / "replay.json").read_text())["exact"]
-    return doc, _last_json(p_out), c_err + p_err
+    return doc, p_doc, c_err + p_err
 
 
 def _check(ctl: dict, plant: dict, log: str) -> None:
@@ -166,42 +179,49 @@ def _check(ctl: dict, plant: dict, log: str) -> None:
 @pytest.mark.parametrize("transport", ["python-can-remote", pytest.param("vcan0", marks=pytest.mark.vcan)])
 def test_two_process_closed_loop(procs, tmp_path, transport):
     server = None
+    rt = 0
     if transport == "vcan0":
-        config = "interface=socketcan,channel=vcan0"
+        config, rt = "interface=socketcan,channel=vcan0", VCAN_RT
     else:
         port = _free_port()
         server = procs([PY, "-m", "can_remote", "--interface", "virtual", "--channel", f"sil-{port}",
                         "-H", "127.0.0.1", "-p", str(port)])
         _wait_port(port, server)
         config = f"interface=remote,channel=ws://127.0.0.1:{port}/"
-    ctl, plant, log = _closed_loop(procs, config, tmp_path)
+    ctl, plant, log = _closed_loop(procs, config, tmp_path, rt=rt)
     _check(ctl, plant, log)
     if server is not None:
         _stop(server)
 
 
-# A babbling third node on the kernel bus: standard IDs no device of the DBC uses, FLOOD_TASKS cyclic jobs
-# every 1 ms, FLOOD_HZ in all. At 500 kbit/s an 8-byte standard frame takes 111-135 bit times, so 4000
-# frames/s is 89-108 % of the bus: a real bus would be saturated. The third process hands the frames to the
-# kernel's cyclic sender (CAN_BCM TX_SETUP), which puts them on vcan0 itself: a babbling node is its own
-# hardware, and inside UML a Python send loop at this rate took ~40 % of the one CPU that the controller
-# under test shares with it (measured), starving the controller's CPU rather than its bus. The kernel
-# counts what it sent (/proc/net/can-bcm), so the test knows the flood exactly. UML's timers fire a 1 ms
-# job at about 0.9 kHz, so the real rate is a little under FLOOD_HZ (~3500 frames/s).
-# Inside UML each flood frame costs the controller ~60-70 us (python-can's select + recvmsg, both trapped
-# system calls there; a few us on a host), so the flood takes about a quarter of the guest's one CPU on
-# top of two 1 kHz loops: the test needs that CPU, and fails (OVERRUN) when the host gives UML much less.
+# A babbling third node on the kernel bus: standard IDs no device of the DBC uses, at the most frames a real
+# bus could carry for it. vcan has no bit rate; a 500 kbit/s bus does: the babbler's IDs lose every
+# arbitration, so it gets only the time the DBC's rate plan leaves (worst case 45.9 % load), here filled
+# with 8-byte frames at their shortest (111 bits, no stuffing): FLOOD_HZ ~2400 frames/s, 100 % of the
+# bus with the DBC's traffic. (The earlier 4000 frames/s was over 1.5x what the bus could deliver.)
+# The third process hands the frames to the kernel's cyclic sender (CAN_BCM TX_SETUP), which puts them on
+# vcan0 itself: a babbling node is its own hardware, and inside UML a Python send loop at this rate took
+# ~40 % of the one CPU the controller under test shares with it (measured). FLOOD_TASKS jobs, each every
+# FLOOD_TASKS / FLOOD_HZ s: each job's timer is a (costly) UML timer interrupt, and 2 jobs at 0.82 ms
+# cost the guest about a tenth of what 4 at 1 ms did (guest CPU 70-77 % busy vs 82-90 %, measured).
+# The flooder starts (imports, opens its bus) before the plant and controller and floods on SIGUSR1: a
+# Python process's start-up is most of a second of the guest's one CPU, not part of a babbling node.
+# The kernel counts what it sent (/proc/net/can-bcm), so the test knows the flood exactly.
 FLOOD_ID = 0x7F0
-FLOOD_TASKS = 4
-FLOOD_HZ = 1000 * FLOOD_TASKS
+FLOOD_TASKS = 2
+FLOOD_HZ = (1 - P.bus_load_pct(P.BITRATE) / 100) * P.BITRATE / (34 + 8 * 8 + 13)
 _FLOODER = """
 import os, re, signal, sys, time
 import can
-stop = []
+stop, go = [], []
 signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+signal.signal(signal.SIGUSR1, lambda *a: go.append(1))
 bus = can.Bus(interface="socketcan", channel="vcan0")
-base, tasks = int(sys.argv[1]), int(sys.argv[2])
-jobs = [bus.send_periodic(can.Message(arbitration_id=base + i, data=bytes(8), is_extended_id=False), 0.001)
+base, tasks, period = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+print("ready", flush=True)
+while not go and not stop:
+    time.sleep(0.01)
+jobs = [bus.send_periodic(can.Message(arbitration_id=base + i, data=bytes(8), is_extended_id=False), period)
         for i in range(tasks)]
 t0 = time.monotonic()
 while not stop:
@@ -221,18 +241,22 @@ print(sent, secs, flush=True)
 @pytest.mark.vcan
 @pytest.mark.flood
 def test_two_process_survives_a_flooding_node_on_vcan(procs, tmp_path):
-    flooder = {}
+    flooder = procs([PY, "-c", _FLOODER, str(FLOOD_ID), str(FLOOD_TASKS), str(FLOOD_TASKS / FLOOD_HZ)])
+    assert flooder.stdout.readline().strip() == "ready", flooder.communicate(timeout=15)
 
     def start_flood(_ctl):
         time.sleep(2.0)  # flood once the controller is armed and tracking
-        flooder["p"] = procs([PY, "-c", _FLOODER, str(FLOOD_ID), str(FLOOD_TASKS)])
-        return flooder["p"]
+        flooder.send_signal(signal.SIGUSR1)
+        return flooder
 
-    ctl, plant, log = _closed_loop(procs, "interface=socketcan,channel=vcan0", tmp_path, during=start_flood)
+    ctl, plant, log = _closed_loop(procs, "interface=socketcan,channel=vcan0", tmp_path, during=start_flood,
+                                   rt=VCAN_RT)
     _check(ctl, plant, log)  # still ACTIVE, tracking, never SAFE, safe state on the wire at the end
-    out, err = flooder["p"].communicate(timeout=15)
+    out, err = flooder.communicate(timeout=15)
     sent, secs = (float(x) for x in out.split())
-    assert sent > 0.5 * FLOOD_HZ * secs, f"the flooder sent only {sent:.0f} frames in {secs:.1f} s: {err}"
+    print(f"flood: {sent:.0f} frames in {secs:.1f} s ({sent / secs:.0f}/s of {FLOOD_HZ:.0f}); controller loop "
+          f"{ctl['loop']['missed_periods']} missed periods, late p99 <= {ctl['loop']['late_p99_le_us']} us")
+    assert sent > 0.8 * FLOOD_HZ * secs, f"the flooder sent only {sent:.0f} frames in {secs:.1f} s: {err}"
     # the controller drained the flood as it came (its socket buffer never overflowed) and dropped every
     # flood frame as unknown, counted, none reaching a driver; no poll handled more than its budget
     unknown = ctl["hal"]["bus"]["unknown_ids"]

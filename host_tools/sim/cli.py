@@ -146,6 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the valve's own command timeout (default 10 ms, the safety concept's valve-side layer)")
     s.add_argument("--spin-us", type=int, default=150,
                    help="busy-wait this long before each deadline (0: sleep only, less CPU, more jitter)")
+    s.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run the plant loop under SCHED_FIFO at priority N (1-99; needs root or CAP_SYS_NICE): "
+                        "where the plant and the controller share one CPU, the plant is physics and the "
+                        "devices' own hardware, which nothing on the controller's side can hold up")
     return p
 
 
