@@ -1,5 +1,12 @@
 # Two commands set everything up on a fresh machine: `make sim` and `make test`.
-PY      ?= python3
+# The interpreter .venv is made from (PY=... overrides): the distribution's /usr/bin/python3 where it is
+# 3.11+ with venv and ensurepip (Debian: python3-venv), else python3 from PATH. Debian's interpreter has
+# libpython linked in (pyenv's --enable-shared build calls it through a shared library): the suite took
+# 257 s there against 285 s on pyenv's 3.11.7 on this 2-core box, same results. A .venv already made stays (rm -rf .venv to make it anew).
+ifeq ($(origin PY),undefined)
+PY := $(shell for p in /usr/bin/python3 python3; do $$p -c 'import sys, venv, ensurepip; \
+        sys.exit(sys.version_info < (3, 11))' 2>/dev/null && { echo $$p; exit 0; }; done; echo python3)
+endif
 VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
