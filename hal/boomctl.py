@@ -262,6 +262,9 @@ def run(args) -> int:
             closers.append(cab_bus.shutdown)
             cab = CabTerminal(cab_bus)
         mon = Monitor(core, args.arm, None if args.quiet else sys.stderr, cab=cab)
+        # before the watchdog opens, so a refusal cannot leave it armed; the imports and set-up above ran
+        # at the caller's priority
+        sched = set_rt_priority(args.rt_priority)
         if args.watchdog:
             try:
                 wdog = LinuxWatchdog(args.watchdog)
@@ -293,7 +296,6 @@ def run(args) -> int:
             old[sig] = signal.signal(sig, on_signal)
         print(f"controller: law {args.law}, reference {kind}, CAN {args.can!r}, IMU {args.serial}; "
               f"{'until SIGINT/SIGTERM' if args.duration is None else f'{args.duration:g} s'}", flush=True)
-        sched = set_rt_priority(args.rt_priority)  # the loop only: start-up above ran at the caller's priority
         gc.collect()
         gc.freeze()  # start-up objects out of future collections; the tick allocates nothing retained
         loop_error = None
