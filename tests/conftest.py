@@ -78,6 +78,17 @@ def have_vcan0() -> bool:
     return os.path.exists("/sys/class/net/vcan0")
 
 
+# On vcan0 the real-time loops (controller, plant, excite) run SCHED_FIFO (`--rt-priority`), as the
+# controller does on its target, where permitted (root: CI, inside user-mode Linux). There one guest CPU
+# carries every node of the bench, and the plant stands for physics and the devices' own hardware, which
+# nothing on a real bus holds up; under the default scheduler either 1 ms loop waited behind the other's
+# work and any third process (test_two_process's flood case went SAFE on OVERRUN in about half the runs;
+# with both loops FIFO none did, measured). The flood's per-frame work stays the controller's own, inside
+# its tick, so that test still fails when draining it does not fit the period. Over the websocket relay
+# (make test) the loops keep the default scheduler.
+VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
+
+
 # Scheduling for `make test` (pytest-xdist --dist loadgroup --no-loadscope-reorder): a module whose tests share
 # one expensive computation (a module-level cache of SIL runs) is one xdist group, so one worker computes it
 # once instead of both computing it; and the longest work is queued first, so the two workers finish

@@ -23,6 +23,7 @@ import sys
 import time
 
 import pytest
+from conftest import VCAN_RT
 
 from firmware.calibration import save
 from hal import protocol as P
@@ -42,14 +43,6 @@ LOOSE = {  # freshness and monitor windows for a loaded box and a websocket rela
     # each hold leaves a backlog that takes a few polls; timing, like the freshness windows above
     "error_frames_max": 50.0,
 }
-# On vcan0 the controller and the plant run SCHED_FIFO (`--rt-priority`), as the controller does on its
-# target, where permitted (root: CI, inside user-mode Linux). There one guest CPU carries every node of
-# the bench, and the plant stands for physics and the devices' own hardware, which nothing on a real bus
-# holds up; under the default scheduler either 1 ms loop waited behind the other's work and any third
-# process (the flood case went SAFE on OVERRUN in ~half the runs; with both FIFO 8/8, measured). On a
-# real bus the flood's per-frame work stays the controller's own, inside its tick, so the test still
-# fails when draining it does not fit the period. Over the websocket relay (make test) the default.
-VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
 
 
 def _stop(proc: subprocess.Popen, sig=signal.SIGTERM, wait_s: float = 15.0) -> None:

@@ -22,6 +22,7 @@ import time
 
 import can
 import pytest
+from conftest import VCAN_RT
 
 from firmware.calibration import save
 from firmware.records import Inputs, SampleStatus
@@ -134,7 +135,8 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
     save(cal_path, cal, comment="lab nominal set, loose timing for vcan inside UML")
     link = str(tmp_path / "imu")
     plant = subprocess.Popen([PY, "-m", "host_tools.sim.cli", "serve", "--can", VCAN, "--scenario", "lab",
-                              "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0"],
+                              "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0",
+                              "--rt-priority", str(VCAN_RT)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 60
@@ -145,9 +147,11 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
         logd = tmp_path / "log"
         ex = subprocess.run([PY, "-m", "host_tools.bench.cli", "excite", "--can", VCAN, "--serial", link, "--arm",
                              "--calibration", str(cal_path), "--duration", "2", "--log-dir", str(logd),
-                             "--spin-us", "0"],
+                             "--spin-us", "0", "--rt-priority", str(VCAN_RT)],
                             capture_output=True, text=True, timeout=180)
         assert ex.returncode == 0, ex.stdout[-2000:] + ex.stderr[-2000:]
+        want = f"fifo:{VCAN_RT}" if VCAN_RT else "default"
+        assert json.loads(ex.stdout.strip().splitlines()[-1])["sched"] == want, ex.stdout[-2000:]
     finally:
         plant.send_signal(signal.SIGINT)
         try:

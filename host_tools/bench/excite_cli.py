@@ -188,15 +188,19 @@ def run_sil(scenario: str, plan: excite.Plan, log_dir: str, seed: int = 1, param
 
 
 def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, params: dict,
-            baudrate: int = 921600, progress=None, can_name: str = "can.log", spin_us: int = 200) -> dict:
-    """Run the plan on a real bus at 1 kHz (App.run_realtime); the recorder is the same LogDir."""
+            baudrate: int = 921600, progress=None, can_name: str = "can.log", spin_us: int = 200,
+            rt_priority: int = 0) -> dict:
+    """Run the plan on a real bus at 1 kHz (App.run_realtime); the recorder is the same LogDir.
+    ``rt_priority``: SCHED_FIFO priority of the loop (hal.cliutil.set_rt_priority; 0: the default)."""
     import serial
 
     from firmware.app import App
     from firmware.core import Core
     from hal.bus import open_bus
+    from hal.cliutil import check_rt_priority, set_rt_priority
     from hal.hal import Hal
     from hal.logdir import LogDir
+    check_rt_priority(rt_priority)
     bus = open_bus(can_config)
     try:
         port = serial.serial_for_url(serial_port, baudrate=baudrate, timeout=0)
@@ -219,6 +223,7 @@ def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, 
                     progress(sess.progress)
 
             app.on_tick = on_tick
+            sched = set_rt_priority(rt_priority)
             old = _install_sigint(sess)
             try:
                 app.run_realtime(duration_s=plan.total_s + 10.0, should_stop=lambda: sess.finished,
@@ -232,7 +237,7 @@ def run_bus(can_config: str, serial_port: str, plan: excite.Plan, log_dir: str, 
                         app.step(t + 1000 * i)
             summary = {"target": can_config, "completed": sess.completed, "reason": sess.reason,
                        "ticks": sess.ticks, "mode": Mode(core.telemetry.mode).name,
-                       "loop": app.stats.as_dict()}
+                       "loop": app.stats.as_dict(), "sched": sched}
             ld.meta.update({"excite": {**summary, "plan": dataclasses.asdict(plan)}})
     finally:
         try:
@@ -311,6 +316,8 @@ def cmd_excite(args: argparse.Namespace) -> int:
         from firmware import calibration
         cal = calibration.load(args.calibration)
     plan, des = plan_from_args(args, cal)
+    from hal.cliutil import check_rt_priority
+    check_rt_priority(args.rt_priority)
     if not args.sil and not (args.can and args.serial) and not args.dry_run:
         print("boom-bench excite: give --sil SCENARIO or both --can CONFIG and --serial PORT", file=sys.stderr)
         return 2
@@ -339,7 +346,8 @@ def cmd_excite(args: argparse.Namespace) -> int:
                       file=sys.stderr)
                 return 2
             summary = run_bus(args.can, args.serial, plan, args.log_dir, cal, progress=bar,
-                              can_name=can_name(args.can_format), spin_us=args.spin_us)
+                              can_name=can_name(args.can_format), spin_us=args.spin_us,
+                              rt_priority=args.rt_priority)
             if args.check_s > 0 and summary["completed"]:
                 # after the run (the 1 kHz loop could not wait): the verdict and its advice, no extension
                 from host_tools.bench.information import InformationCheck, seam_path
@@ -387,4 +395,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--spin-us", type=int, default=200,
                    help="on a bus: busy-wait this long before each deadline (0: sleep only, less CPU, more jitter)")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="on a bus: run the 1 kHz loop under SCHED_FIFO at priority N (1-99; needs root or "
+                        "CAP_SYS_NICE; 0, the default: the default scheduler). The lockstep SIL is not paced")
     p.set_defaults(func=cmd_excite)
