@@ -70,7 +70,7 @@ arm: setup
 
 # issue 14's proof at full length: the whole fault matrix closed loop with each core (same reactions), both
 # scenarios' full compare with each core (Me, mu, sigma within 1 %), every fault run's inputs through both
-# cores. About 5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms.
+# cores. About 3.5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms.
 equiv: setup
 	$(VENV)/bin/boom-sim faults --core c --json out/faults_c.json
 	$(VENV)/bin/boom-sim faults --core py --json out/faults_py.json
