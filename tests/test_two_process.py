@@ -249,7 +249,8 @@ def test_two_process_survives_a_flooding_node_on_vcan(procs, tmp_path):
     sent, secs = (float(x) for x in out.split())
     print(f"flood: {sent:.0f} frames in {secs:.1f} s ({sent / secs:.0f}/s of {FLOOD_HZ:.0f}); controller loop "
           f"{ctl['loop']['missed_periods']} missed periods, late p99 <= {ctl['loop']['late_p99_le_us']} us")
-    assert sent > 0.8 * FLOOD_HZ * secs, f"the flooder sent only {sent:.0f} frames in {secs:.1f} s: {err}"
+    # UML's timers fire a little late: 2197-2258/s on an idle host, 1935/s with the host's cores busy
+    assert sent > 0.7 * FLOOD_HZ * secs, f"the flooder sent only {sent:.0f} frames in {secs:.1f} s: {err}"
     # the controller drained the flood as it came (its socket buffer never overflowed) and dropped every
     # flood frame as unknown, counted, none reaching a driver; no poll handled more than its budget
     unknown = ctl["hal"]["bus"]["unknown_ids"]
