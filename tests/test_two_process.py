@@ -195,8 +195,8 @@ def test_two_process_closed_loop(procs, tmp_path, transport):
 # The third process hands the frames to the kernel's cyclic sender (CAN_BCM TX_SETUP), which puts them on
 # vcan0 itself: a babbling node is its own hardware, and inside UML a Python send loop at this rate took
 # ~40 % of the one CPU the controller under test shares with it (measured). FLOOD_TASKS jobs, each every
-# FLOOD_TASKS / FLOOD_HZ s: each job's timer is a (costly) UML timer interrupt, and 2 jobs at 0.82 ms
-# cost the guest about a tenth of what 4 at 1 ms did (guest CPU 70-77 % busy vs 82-90 %, measured).
+# FLOOD_TASKS / FLOOD_HZ s: each job's timer is a (costly) UML timer interrupt. Measured in the guest:
+# 70-77 % busy with no flood, the same with 2 jobs at 0.82 ms, 82-90 % with the old 4 at 1 ms.
 # The flooder starts (imports, opens its bus) before the plant and controller and floods on SIGUSR1: a
 # Python process's start-up is most of a second of the guest's one CPU, not part of a babbling node.
 # The kernel counts what it sent (/proc/net/can-bcm), so the test knows the flood exactly.
