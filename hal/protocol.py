@@ -240,10 +240,11 @@ CAN_ERR_BUSOFF = 0x00000040
 CAN_ERR_RESTARTED = 0x00000100
 
 
-def frame_bits(dlc: int, extended: bool = False) -> int:
-    """Worst-case classic CAN frame length with bit stuffing (can_and_safety.md 2.1, Davis et al. 2007)."""
+def frame_bits(dlc: int, extended: bool = False, stuffing: bool = True) -> int:
+    """Worst-case classic CAN frame length with bit stuffing (can_and_safety.md 2.1, Davis et al. 2007);
+    ``stuffing=False``: the shortest, with no stuff bits (the most frames a bus can carry)."""
     g = 54 if extended else 34
-    return g + 8 * dlc + 13 + (g + 8 * dlc - 1) // 4
+    return g + 8 * dlc + 13 + ((g + 8 * dlc - 1) // 4 if stuffing else 0)
 
 
 def bus_load_pct(bitrate: int, db=None) -> float:

@@ -78,3 +78,4 @@ def test_bus_load_rate_plan_b():
     assert P.bus_load_pct(500_000) <= 50.0
     assert P.frame_bits(8) == 135 and P.frame_bits(8, True) == 160 and P.frame_bits(0) == 55
     assert P.frame_bits(1) == 65
+    assert P.frame_bits(8, stuffing=False) == 111 and P.frame_bits(8, True, stuffing=False) == 131

@@ -202,7 +202,7 @@ def test_two_process_closed_loop(procs, tmp_path, transport):
 # The kernel counts what it sent (/proc/net/can-bcm), so the test knows the flood exactly.
 FLOOD_ID = 0x7F0
 FLOOD_TASKS = 2
-FLOOD_HZ = (1 - P.bus_load_pct(P.BITRATE) / 100) * P.BITRATE / (34 + 8 * 8 + 13)
+FLOOD_HZ = (1 - P.bus_load_pct(P.BITRATE) / 100) * P.BITRATE / P.frame_bits(8, stuffing=False)
 _FLOODER = """
 import os, re, signal, sys, time
 import can
