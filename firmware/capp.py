@@ -236,6 +236,9 @@ class CAppCore(CCore):
     def note_overrun(self, missed_cycles: int = 1) -> None:
         pass  # the application's own schedule counts it (ob_app_tick), from the same now_us
 
+    def note_lateness(self, late_us: int) -> None:
+        pass  # likewise: ob_app_tick reports its late ticks to the supervisor itself
+
     def note_exception(self, now_us: int) -> None:
         """The glue's part of the tick raised (App.step): the application's exception path, which queues
         this tick's frames (the neutral command) for the HAL's send."""

@@ -137,6 +137,7 @@ class Mode(IntEnum):
     ACTIVE = 2
     DEGRADED = 3
     SAFE = 4
+    TEST = 5  # the supervised test stroke (firmware/supervisor.py): after a RESET, at the first ARM
 
 
 class Fault(IntFlag):
@@ -172,6 +173,9 @@ class Fault(IntFlag):
     OPERATOR = 1 << 26  # the cab terminal was seen and is now silent (timeout) or its last frame was refused
     FOREIGN_SENDER = 1 << 27  # a frame with one of the controller's own TX ids that it did not send
     VALVE_ECHO = 1 << 28  # the valve's CmdCounterEcho does not follow our VALVE_CMD, or it is enabled when told not
+    TEST_STROKE = 1 << 29  # the supervised test stroke failed (Telemetry.test_stroke names how)
+    INSTABILITY = 1 << 30  # growing oscillation, rail-to-rail limit cycle, or sustained lateness
+    CROSSCHECK = 1 << 31  # a tip reading or an IMU channel disagrees with the others
 
 
 class RefuseReason(IntEnum):

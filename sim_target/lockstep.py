@@ -93,6 +93,12 @@ class RunConfig:
     pump_off: bool = False  # pump off, chambers vented (Plant.depressurise): zeroing the pressure transducers
     core: str = "py"  # "py": firmware.core.Core and the Python HAL; "c": the whole C controller (firmware.capp)
     gains: dict[str, float] = field(default_factory=dict)  # commissioned gains on top (boom-sim commission)
+    # bind the calibration to the plant's [machine] identity (Core.set_machine): ARM then needs the I/O
+    # node's NODE_INFO (inputs.link.machine_id, from the node emulator: the plant's id) to match
+    bind_machine: bool = False
+    # False: the first ARM goes straight to ACTIVE (Core.waive_test_stroke), for comparisons of the laws'
+    # closed loops that must start from the same state as before the test stroke existed
+    test_stroke: bool = True
 
 
 def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
@@ -124,8 +130,8 @@ def controller_params(ps, cfg: RunConfig) -> dict[str, float]:
 
 
 class SilWatchdog:
-    """The hardware window watchdog of docs/safety.md section 3, as the SIL models it: armed by the first
-    kick; ``timeout_us`` without a kick cuts the valve's stage supply (``valve.power_ok = False``: the
+    """The hardware window watchdog of docs/safety.md section 3, as the SIL models it: the valve's stage
+    supply is off until the first kick; ``timeout_us`` without a kick cuts the valve's stage supply (``valve.power_ok = False``: the
     spool spring-centres and blocks, whatever the controller or a faulty valve driver does). Kicks again
     restore it (a retriggerable relay; real hardware may need a manual restart). Plant time."""
 
@@ -136,6 +142,7 @@ class SilWatchdog:
         self.last_kick_us = -1
         self.kicks = 0
         self.cuts = 0
+        valve.power_ok = False  # the relay closes on the first service: no valve power before the loop runs
 
     def kick(self) -> None:
         self.last_kick_us = self.clock_us()
@@ -302,6 +309,8 @@ class Rig:
                 self.core = self.capp.core
             else:
                 self.core = make_core(params, law=law, core=cfg.core)
+            if cfg.bind_machine:
+                self.core.set_machine(self.side.ps.machine_id)  # the C app's core too (CAppCore is a CCore)
             sc = self.scenario
             self.core.set_reference(sc.reference, **sc.reference_args)
             if self.capp is not None:
@@ -326,6 +335,8 @@ class Rig:
                 # (OPERATOR_CMD on the bus, the real driver, the core's tick); the bench law's session arms
                 # in-process (its tool is the operator at the bench)
                 self.ops = OperatorOps(self.side.operator, self.ops)
+            if not cfg.test_stroke:
+                self.ops.waive_test_stroke()  # through the seam writer when recording: a replay does the same
         except BaseException:
             self.close()
             raise
@@ -381,6 +392,8 @@ class Rig:
         not ACTIVE 50 ms later counts as a refusal)."""
         if self.core.mode == Mode.ACTIVE or self.core.mode == Mode.DEGRADED:
             self.armed = True
+        elif self.core.mode == Mode.TEST:  # the test stroke runs on the accepted press: no further presses
+            self._arm_pressed = False
         elif now_us >= self.cfg.arm_at_s * 1e6 and (now_us // 1000) % 50 == 0:
             self.arm_refusals += self._arm_pressed
             self._arm_pressed = True

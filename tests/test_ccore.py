@@ -107,6 +107,7 @@ def test_two_cores_side_by_side_are_independent():
                 s.update(v + (1e-6 + 1e-6 * v) * (k % 7), k * 1000)  # changes a float32 sees (not stuck)
             c.tick(k * 1000)
             if k == 20:
+                c.waive_test_stroke()  # open loop: no plant answers a test stroke
                 assert c.arm(), c.arm_reason()
     assert a.command.enable and b.command.enable
     assert a.command.u_v != b.command.u_v  # different gains, different commands: no shared state
@@ -205,8 +206,11 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
     runs = {}
     for core in ("py", "c"):
         dur = DUR_FIELD_NRCDC_S if (scenario, law) == ("field", "nrcdc") else DUR_S[scenario]
+        # without the test stroke: field NRCDC's closed loops part by ~5 % over 5 s when they start from the
+        # boom the stroke moved (its replay below still agrees to 1.5e-4 V); the stroke's own equivalence is
+        # tests/test_safety_sequences.py's (same verdicts, replayed through both cores)
         cfg = lockstep.RunConfig(scenario, law, duration_s=dur, core=core,
-                                 log_dir=str(tmp_path / core) if core == "py" else None)
+                                 log_dir=str(tmp_path / core) if core == "py" else None, test_stroke=False)
         runs[core] = lockstep.run(cfg).summary()["metrics"]
     # field NRCDC, an open defect: since this round's merges (E2E state machine start-up, the whole C app in the
     # loop) the two closed loops part by 4.7 % on Me and 8 % on sigma over 5 s (1.5 % at 10 s) while the replay
@@ -272,7 +276,7 @@ def test_boomctl_runs_the_c_core_and_its_log_replays(tmp_path):
     from firmware.params import defaults
     from host_tools.bench import replay
     cal = tmp_path / "cal.toml"
-    save(cal, {**defaults(), "tip_min_m": 0.0}, comment="defaults, the bench's ground-clearance monitor off")
+    save(cal, {**defaults(), "tip_min_m": 0.05}, comment="defaults, the bench's ground-clearance monitor at its limit")
     m, s = pty.openpty()
     try:
         r = subprocess.run([sys.executable, "-m", "hal.boomctl", "run", "--can", "interface=virtual,channel=cc",
@@ -328,6 +332,7 @@ def test_fault_values_are_saturated_at_the_estimators_entry():
                 s.update(v + 1e-6 * (k % 7), k * 1000)
             c.tick(k * 1000)
             if k == 20:
+                c.waive_test_stroke()  # open loop: no plant answers a test stroke
                 assert c.arm(), c.arm_reason()
             if k == 40:
                 assert c.mode == Mode.SAFE and c.telemetry.faults & Fault.BOOM_LIMIT and c.telemetry.faults & Fault.RANGE

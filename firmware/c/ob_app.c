@@ -32,6 +32,8 @@ int16_t ob_app_load_calibration(ob_app_t *a, const ob_nv_t *nv)
         a->cal_machine_id = image.machine_id;
         a->cal_flags = image.flags;
         a->cal_loaded = ob_core_set_params(&a->core, &image.params);
+        /* the image names its machine: ARM and RESET need NODE_INFO to report the same (MACHINE_MISMATCH) */
+        ob_core_set_machine(&a->core, image.machine_id);
     } else {
         ob_params_t p;
         ob_params_defaults(&p);
@@ -86,6 +88,10 @@ void ob_app_tick(ob_app_t *a, uint32_t now_us)
         a->t_next_us += missed * OB_APP_PERIOD_US;
     }
     a->late_periods = missed;
+    /* every late tick (app.py run_realtime): sustained lateness is INSTABILITY (ob_supervisor_note_lateness) */
+    if (late >= OB_APP_LATE_REPORT_US) {
+        ob_core_note_lateness(&a->core, (uint32_t)late);
+    }
     ob_hal_poll_end(&a->hal, &a->core.inputs, now_us);
     ob_core_tick(&a->core, now_us);
     ob_hal_send(&a->hal, &a->core.inputs, &a->core.command, &a->core.telemetry, now_us);

@@ -20,6 +20,7 @@
 #define OB_MODE_ACTIVE 2u
 #define OB_MODE_DEGRADED 3u
 #define OB_MODE_SAFE 4u
+#define OB_MODE_TEST 5u
 
 /* OPERATOR_CMD codes (records.OP_*) */
 #define OB_OP_NONE 0
@@ -60,6 +61,9 @@
 #define OB_F_OPERATOR 0x04000000UL
 #define OB_F_FOREIGN_SENDER 0x08000000UL
 #define OB_F_VALVE_ECHO 0x10000000UL
+#define OB_F_TEST_STROKE 0x20000000UL
+#define OB_F_INSTABILITY 0x40000000UL
+#define OB_F_CROSSCHECK 0x80000000UL
 
 /* RefuseReason (CTRL_STATUS2.RefuseReason) */
 #define OB_REFUSE_NONE 0u
