@@ -32,6 +32,7 @@ from firmware.paramspec import ParamError
 from firmware.records import (
     Fault,
     Inputs,
+    LiftRequest,
     LinkHealth,
     Mode,
     RefuseReason,
@@ -413,6 +414,7 @@ class CCore:
         cmd = self.command
         cmd.u_v = c.u_v
         cmd.enable = c.enable
+        cmd.lift = LiftRequest(c.lift)
         cmd.t_us = now_us
         t = self._ctm
         tm = self.telemetry
@@ -503,6 +505,7 @@ class CCore:
         cmd = self.command
         cmd.u_v = c.u_v
         cmd.enable = c.enable
+        cmd.lift = LiftRequest(c.lift)
         cmd.t_us = now_us
         t = self._ctm
         tm = self.telemetry

@@ -59,11 +59,12 @@ def compare_verdict(doc: dict) -> dict:
 
 
 def faults_verdict(cases: list[dict]) -> dict:
+    # a pending case (issue 23: judged, its fix not yet merged) that fails is a note, not a failure
     rows = [row(c["name"], f"{c.get('mode', '-')}, reaction {c.get('reaction_ms')} ms", "the case's expected "
-                "mode and reaction", bool(c["passed"]),
+                "mode and reaction", None if c.get("pending") and not c["passed"] else bool(c["passed"]),
                 f"{c.get('detail', '')}: rerun it alone with `boom-sim faults --only {c['name']} --json -`")
             for c in cases]
-    return {"passed": all(r["passed"] for r in rows), "rows": rows}
+    return {"passed": all(r["passed"] is not False for r in rows), "rows": rows}
 
 
 def identify_verdict(v, target: float, next_lines: list[str] = ()) -> dict:

@@ -63,6 +63,8 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
     # hydraulics and valve
     _S("bulk_modulus_pa", "Pa", 7e8, 1e7, 3e9, "effective bulk modulus beta_e"),
     _S("leakage_m3_s_pa", "m3/(s Pa)", 1e-12, 0.0, 1e-9, "internal leakage Ct (eq. 6-7)"),
+    _S("hold_leakage_frac", "1", 1.0, 0.0, 1.0, "share of Ct that still joins the chambers with the valve "
+       "holding (enable off): 1 without load-holding valves, 0 with load-holding valves on the cylinder ports"),
     _S("ku_m3_s_v_sqrtpa", "m3/(s V sqrt(Pa))", 1.21e-8, 1e-11, 1e-5, "valve flow gain k_u = sqrt(2) kq ki"),
     _S("u_max_v", "V", 10.0, 0.1, 100.0, "valve command full scale"),
     _S("supply_pressure_pa", "Pa", 1e7, 1e5, 5e7, "supply pressure Ps"),
@@ -156,6 +158,9 @@ def _check_geometry(p: Mapping[str, float], where: str) -> None:
                              f"l_pq_m = {lq}, l_pr_m = {lr} (allowed {abs(lq - lr):.4f} .. {lq + lr:.4f})")
 
 
+OPTIONAL_NOMINAL = {"hold_leakage_frac": 1.0}
+
+
 def load_plant(name_or_path: str | Path) -> PlantSet:
     """Load and validate ``lab``, ``field`` or a TOML file path; ``[truth]`` overrides ``[nominal]``."""
     path = Path(name_or_path)
@@ -171,7 +176,9 @@ def load_plant(name_or_path: str | Path) -> PlantSet:
     machine = _machine_name(doc.get("machine", {}), src)
     if doc.get("schema", "openboom.plant") != "openboom.plant":
         raise ParamError(f"{src}: schema = {doc.get('schema')!r}, expected 'openboom.plant'")
-    nominal = validate(PLANT_PARAMS, doc.get("nominal", {}), f"{src} [nominal]", require_all=True)
+    # keys added after plant files were written: their default is the behaviour those files had
+    nominal = validate(PLANT_PARAMS, {**OPTIONAL_NOMINAL, **doc.get("nominal", {})}, f"{src} [nominal]",
+                       require_all=True)
     over = doc.get("truth", {})
     validate(PLANT_PARAMS, over, f"{src} [truth]")   # unknown/bad keys are named in [truth]
     truth = validate(PLANT_PARAMS, {**nominal, **over}, f"{src} [truth]", require_all=True)

@@ -152,6 +152,7 @@ static float ob_dbc_q2f(int64_t num, uint64_t den)
 
 const ob_dbc_message_t OB_DBC_MESSAGES[OB_DBC_N_MESSAGES] = {
     {"VALVE_CMD", 0x100u, 0u, 8u, 2u, 417u, 2u, 4u, 2u, 1u, 1u, 2u, 3u, 0u, (uint16_t)sizeof(ob_dbc_valve_cmd_t)},
+    {"LIFT_REQ", 0x108u, 0u, 8u, 20u, 3614u, 2u, 4u, 2u, 1u, 1u, 2u, 3u, 0u, (uint16_t)sizeof(ob_dbc_lift_req_t)},
     {"CYL_POS", 0x110u, 0u, 8u, 2u, 690u, 2u, 4u, 2u, 1u, 1u, 2u, 3u, 0u, (uint16_t)sizeof(ob_dbc_cyl_pos_t)},
     {"PRESS", 0x120u, 0u, 8u, 2u, 963u, 2u, 4u, 2u, 1u, 1u, 2u, 3u, 0u, (uint16_t)sizeof(ob_dbc_press_t)},
     {"VALVE_STATUS", 0x130u, 0u, 8u, 10u, 1236u, 2u, 4u, 2u, 1u, 1u, 2u, 3u, 0u, (uint16_t)sizeof(ob_dbc_valve_status_t)},
@@ -247,6 +248,63 @@ int ob_dbc_valve_cmd_unpack(ob_dbc_valve_cmd_t *m, const uint16_t *octets, uint1
     r = 0u;
     r |= (uint64_t)((octets[4] >> 1) & 0x7u);
     m->control_mode = (uint32_t)r;
+    return 0;
+}
+
+void ob_dbc_lift_req_pack(const ob_dbc_lift_req_t *m, uint16_t octets[8])
+{
+    uint16_t i;
+    uint64_t r_crc;
+    uint64_t r_counter;
+    uint64_t r_data_id_nibble;
+    uint64_t r_request;
+    for (i = 0u; i < 8u; i++) {
+        octets[i] = 0u;
+    }
+    {
+        uint64_t x = (uint64_t)m->crc;
+        if (x > (uint64_t)UINT64_C(255)) { x = (uint64_t)UINT64_C(255); }
+        r_crc = (uint64_t)x;
+    }
+    octets[0] = (uint16_t)(octets[0] | (uint16_t)(r_crc & 0xFFu));
+    {
+        uint64_t x = (uint64_t)m->counter;
+        if (x > (uint64_t)UINT64_C(14)) { x = (uint64_t)UINT64_C(14); }
+        r_counter = (uint64_t)x;
+    }
+    octets[1] = (uint16_t)(octets[1] | (uint16_t)(r_counter & 0xFu));
+    {
+        uint64_t x = (uint64_t)m->data_id_nibble;
+        if (x > (uint64_t)UINT64_C(15)) { x = (uint64_t)UINT64_C(15); }
+        r_data_id_nibble = (uint64_t)x;
+    }
+    octets[1] = (uint16_t)(octets[1] | (uint16_t)((r_data_id_nibble & 0xFu) << 4));
+    {
+        uint64_t x = (uint64_t)m->request;
+        if (x > (uint64_t)UINT64_C(2)) { x = (uint64_t)UINT64_C(2); }
+        r_request = (uint64_t)x;
+    }
+    octets[2] = (uint16_t)(octets[2] | (uint16_t)(r_request & 0xFu));
+}
+
+int ob_dbc_lift_req_unpack(ob_dbc_lift_req_t *m, const uint16_t *octets, uint16_t dlc)
+{
+    uint64_t r;
+    if (dlc != 8u) {
+        return -1;
+    }
+    r = 0u;
+    r |= (uint64_t)(octets[0] & 0xFFu);
+    m->crc = (uint32_t)r;
+    r = 0u;
+    r |= (uint64_t)(octets[1] & 0xFu);
+    m->counter = (uint32_t)r;
+    r = 0u;
+    r |= (uint64_t)((octets[1] >> 4) & 0xFu);
+    m->data_id_nibble = (uint32_t)r;
+    r = 0u;
+    r |= (uint64_t)(octets[2] & 0xFu);
+    m->request = (uint32_t)r;
     return 0;
 }
 

@@ -6,7 +6,7 @@
 
 #include <stdint.h>
 
-#define OB_DBC_N_MESSAGES 11u
+#define OB_DBC_N_MESSAGES 12u
 
 /* one row per message, for table-driven receivers */
 typedef struct {
@@ -61,8 +61,35 @@ typedef struct {
 void ob_dbc_valve_cmd_pack(const ob_dbc_valve_cmd_t *m, uint16_t octets[8]);
 int ob_dbc_valve_cmd_unpack(ob_dbc_valve_cmd_t *m, const uint16_t *octets, uint16_t dlc);
 
+/* ---- LIFT_REQ: Request to the sprayer's main lift (the boom's height ram), E2E Profile 11 like VALVE_CMD. The contr */
+#define OB_DBC_LIFT_REQ_INDEX 1u
+#define OB_DBC_LIFT_REQ_ID 0x108u
+#define OB_DBC_LIFT_REQ_EXTENDED 0u
+#define OB_DBC_LIFT_REQ_DLC 8u
+#define OB_DBC_LIFT_REQ_CYCLE_MS 20u
+#define OB_DBC_LIFT_REQ_E2E_DATA_ID 3614u
+#define OB_DBC_LIFT_REQ_E2E_MAX_DELTA_COUNTER 2u
+#define OB_DBC_LIFT_REQ_E2E_WINDOW_SIZE 4u
+#define OB_DBC_LIFT_REQ_E2E_MIN_OK_STATE_INIT 2u
+#define OB_DBC_LIFT_REQ_E2E_MAX_ERROR_STATE_INIT 1u
+#define OB_DBC_LIFT_REQ_E2E_MIN_OK_STATE_VALID 1u
+#define OB_DBC_LIFT_REQ_E2E_MAX_ERROR_STATE_VALID 2u
+#define OB_DBC_LIFT_REQ_E2E_MIN_OK_STATE_INVALID 3u
+#define OB_DBC_LIFT_REQ_E2E_MAX_ERROR_STATE_INVALID 0u
+#define OB_DBC_LIFT_REQ_REQUEST_NONE 0
+#define OB_DBC_LIFT_REQ_REQUEST_RAISE 1
+#define OB_DBC_LIFT_REQ_REQUEST_HOLD 2
+typedef struct {
+    uint32_t crc; /* [0, 255] */
+    uint32_t counter; /* [0, 14] */
+    uint32_t data_id_nibble; /* [0, 15] */
+    uint32_t request; /* [0, 2] 0 none (the lift is the operator's), 1 raise, 2 hold. */
+} ob_dbc_lift_req_t;
+void ob_dbc_lift_req_pack(const ob_dbc_lift_req_t *m, uint16_t octets[8]);
+int ob_dbc_lift_req_unpack(ob_dbc_lift_req_t *m, const uint16_t *octets, uint16_t dlc);
+
 /* ---- CYL_POS: Cylinder stroke from the magnetostrictive sensor via the I/O node, position from fully retracted. E2 */
-#define OB_DBC_CYL_POS_INDEX 1u
+#define OB_DBC_CYL_POS_INDEX 2u
 #define OB_DBC_CYL_POS_ID 0x110u
 #define OB_DBC_CYL_POS_EXTENDED 0u
 #define OB_DBC_CYL_POS_DLC 8u
@@ -87,7 +114,7 @@ void ob_dbc_cyl_pos_pack(const ob_dbc_cyl_pos_t *m, uint16_t octets[8]);
 int ob_dbc_cyl_pos_unpack(ob_dbc_cyl_pos_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- PRESS: Both chamber pressures in one frame: one I/O node samples both transmitters at the same instant, so  */
-#define OB_DBC_PRESS_INDEX 2u
+#define OB_DBC_PRESS_INDEX 3u
 #define OB_DBC_PRESS_ID 0x120u
 #define OB_DBC_PRESS_EXTENDED 0u
 #define OB_DBC_PRESS_DLC 8u
@@ -113,7 +140,7 @@ void ob_dbc_press_pack(const ob_dbc_press_t *m, uint16_t octets[8]);
 int ob_dbc_press_unpack(ob_dbc_press_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- VALVE_STATUS: Valve status: spool actual, device state and fault bits. E2E P11 nibble header. */
-#define OB_DBC_VALVE_STATUS_INDEX 3u
+#define OB_DBC_VALVE_STATUS_INDEX 4u
 #define OB_DBC_VALVE_STATUS_ID 0x130u
 #define OB_DBC_VALVE_STATUS_EXTENDED 0u
 #define OB_DBC_VALVE_STATUS_DLC 8u
@@ -149,7 +176,7 @@ void ob_dbc_valve_status_pack(const ob_dbc_valve_status_t *m, uint16_t octets[8]
 int ob_dbc_valve_status_unpack(ob_dbc_valve_status_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- US_LEFT: Left tip ultrasonic height sensor (third-party, no E2E). Left and right are staggered by half a peri */
-#define OB_DBC_US_LEFT_INDEX 4u
+#define OB_DBC_US_LEFT_INDEX 5u
 #define OB_DBC_US_LEFT_ID 0x140u
 #define OB_DBC_US_LEFT_EXTENDED 0u
 #define OB_DBC_US_LEFT_DLC 4u
@@ -178,7 +205,7 @@ void ob_dbc_us_left_pack(const ob_dbc_us_left_t *m, uint16_t octets[8]);
 int ob_dbc_us_left_unpack(ob_dbc_us_left_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- US_RIGHT: Right tip ultrasonic height sensor (third-party, no E2E). */
-#define OB_DBC_US_RIGHT_INDEX 5u
+#define OB_DBC_US_RIGHT_INDEX 6u
 #define OB_DBC_US_RIGHT_ID 0x141u
 #define OB_DBC_US_RIGHT_EXTENDED 0u
 #define OB_DBC_US_RIGHT_DLC 4u
@@ -207,7 +234,7 @@ void ob_dbc_us_right_pack(const ob_dbc_us_right_t *m, uint16_t octets[8]);
 int ob_dbc_us_right_unpack(ob_dbc_us_right_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- OPERATOR_CMD: Operator request from the cab terminal node (arm, disarm, reset, height mode), cyclic every 100 ms p */
-#define OB_DBC_OPERATOR_CMD_INDEX 6u
+#define OB_DBC_OPERATOR_CMD_INDEX 7u
 #define OB_DBC_OPERATOR_CMD_ID 0x600u
 #define OB_DBC_OPERATOR_CMD_EXTENDED 0u
 #define OB_DBC_OPERATOR_CMD_DLC 8u
@@ -240,7 +267,7 @@ void ob_dbc_operator_cmd_pack(const ob_dbc_operator_cmd_t *m, uint16_t octets[8]
 int ob_dbc_operator_cmd_unpack(ob_dbc_operator_cmd_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- CTRL_STATUS: Controller status / heartbeat. E2E P11 nibble header. */
-#define OB_DBC_CTRL_STATUS_INDEX 7u
+#define OB_DBC_CTRL_STATUS_INDEX 8u
 #define OB_DBC_CTRL_STATUS_ID 0x700u
 #define OB_DBC_CTRL_STATUS_EXTENDED 0u
 #define OB_DBC_CTRL_STATUS_DLC 8u
@@ -274,7 +301,7 @@ void ob_dbc_ctrl_status_pack(const ob_dbc_ctrl_status_t *m, uint16_t octets[8]);
 int ob_dbc_ctrl_status_unpack(ob_dbc_ctrl_status_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- CTRL_STATUS2: Second controller status: the operator nonce and why the last request was refused. Cyclic every 100  */
-#define OB_DBC_CTRL_STATUS2_INDEX 8u
+#define OB_DBC_CTRL_STATUS2_INDEX 9u
 #define OB_DBC_CTRL_STATUS2_ID 0x701u
 #define OB_DBC_CTRL_STATUS2_EXTENDED 0u
 #define OB_DBC_CTRL_STATUS2_DLC 8u
@@ -322,7 +349,7 @@ void ob_dbc_ctrl_status2_pack(const ob_dbc_ctrl_status2_t *m, uint16_t octets[8]
 int ob_dbc_ctrl_status2_unpack(ob_dbc_ctrl_status2_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- DTC: Diagnostic trouble code, sent on a change of a fault flag, at most one frame per 100 ms (GenMsgCycle */
-#define OB_DBC_DTC_INDEX 9u
+#define OB_DBC_DTC_INDEX 10u
 #define OB_DBC_DTC_ID 0x710u
 #define OB_DBC_DTC_EXTENDED 0u
 #define OB_DBC_DTC_DLC 8u
@@ -347,7 +374,7 @@ void ob_dbc_dtc_pack(const ob_dbc_dtc_t *m, uint16_t octets[8]);
 int ob_dbc_dtc_unpack(ob_dbc_dtc_t *m, const uint16_t *octets, uint16_t dlc);
 
 /* ---- NODE_INFO: I/O node identity: the machine it is fitted to, sent every second. Not E2E protected (no safety data */
-#define OB_DBC_NODE_INFO_INDEX 10u
+#define OB_DBC_NODE_INFO_INDEX 11u
 #define OB_DBC_NODE_INFO_ID 0x720u
 #define OB_DBC_NODE_INFO_EXTENDED 0u
 #define OB_DBC_NODE_INFO_DLC 8u
