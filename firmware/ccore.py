@@ -266,7 +266,7 @@ class _SupView(_IndexedView):
               "peak_dir_us": (4, int), "peak_track_err": (5, float), "exceptions": (6, int), "degr": (7, bool),
               "trip_us": (8, int), "peak_stuck_swing": (9, float), "refuse": (10, int), "ts_result": (11, int),
               "test_ok": (12, bool), "resets": (13, int), "ts_u": (14, float), "ts_phase": (15, int),
-              "crit_act": (16, bool)}
+              "crit_act": (16, bool), "peak_xt_lie": (17, float), "peak_xi": (18, float), "xt_side": (19, int)}
 
     @property
     def mode(self) -> int:

@@ -226,6 +226,17 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("late_share_max", "-", 0.05, 0.001, 0.5, "lateness monitor: share of late ticks (over late_window_us) "
        "above which INSTABILITY"),
     _P("late_window_us", "us", 1_000_000.0, 100_000.0, 1e7, "lateness monitor: averaging window of the share"),
+    # --- cross-checks (issue 23 items 8, 9; docs/safety.md 4.8) -------------------------------------------
+    _P("xchk_tip_tol_m", "m", 0.3, 0.05, 2.0, "tip cross-check: the lie one ultrasonic must show before CROSSCHECK "
+       "(each tip's ground height relative to the joint P, s sin(beta) -/+ the reading, against its memory: a "
+       "change on one side only; the same change on both (heave, main lift, canopy) or an opposite one (ground "
+       "slope; d need only confirm a third of a lie's share). The paddy field's heave takes the nominal runs to 0.20 m"),
+    _P("xchk_tip_tau_s", "s", 30.0, 2.0, 600.0, "tip cross-check: memory of the tips' ground heights (a lie "
+       "growing slower than about tol / tau hides in it)"),
+    _P("xchk_imu_tol_rad", "rad", 0.010, 0.001, 0.2, "IMU cross-check: |roll change - integrated gyro| (leaky, "
+       "xchk_imu_tau_s) before CROSSCHECK: a frozen roll or gyro, a scale error, a roll or gyro drift"),
+    _P("xchk_imu_tau_s", "s", 5.0, 0.5, 60.0, "IMU cross-check: leak of the roll-gyro residual (a gyro bias b "
+       "settles at b tau: beyond tol / tau it is detected)"),
 )
 
 # Safety parameters (issue 23 item 6): the loosest value any file or parameter set may give (the firmware's
@@ -252,6 +263,8 @@ SAFETY_LIMITS: dict[str, tuple[float, int]] = {
     "ts_resp_us": (200_000.0, -1), "ts_zeta_max_rad": (0.03, -1), "ts_still_rad": (0.02, -1),
     "osc_rate_rad_s": (0.5, -1), "osc_growth": (2.0, -1), "osc_half_max_us": (600_000.0, +1),
     "late_tick_us": (20_000.0, -1), "late_share_max": (0.2, -1), "late_window_us": (2_000_000.0, -1),
+    "xchk_tip_tol_m": (0.6, -1), "xchk_tip_tau_s": (10.0, +1), "xchk_imu_tol_rad": (0.05, -1),
+    "xchk_imu_tau_s": (1.0, +1),
 }
 CONTROLLER_PARAMS = tuple(dataclasses.replace(s, limit=SAFETY_LIMITS[s.name][0], tighter=SAFETY_LIMITS[s.name][1])
                           if s.name in SAFETY_LIMITS else s for s in CONTROLLER_PARAMS)

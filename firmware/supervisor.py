@@ -4,10 +4,10 @@ check_inputs() runs first in the tick (freshness, sample status, stuck, link hea
 check_estimates() runs right after estimation (NaN, limits, plausibility) and decides the mode.
 
 Critical faults (-> SAFE, latched until reset() with every monitor green): stroke/IMU/valve-status stale
-or bad, stroke/IMU stuck, rate plausibility, link (bus-off, send failures, error-frame / CRC / E2E rates,
+or bad, stroke/IMU stuck, rate plausibility, the IMU cross-check (roll vs integrated gyro), link (bus-off, send failures, error-frame / CRC / E2E rates,
 valve fault), overrun, non-finite, boom limits. Degrading (-> DEGRADED, clears itself): pressures stale,
 bad or stuck (pressure-based law replaced by VFPI), one tip lost or tip plausibility (terrain target
-held); both tips lost -> SAFE when following terrain, else DEGRADED. Safe state: u_v = 0, enable False.
+held); both tips lost or the tip cross-check (one ultrasonic lies) -> SAFE when following terrain, else DEGRADED. Safe state: u_v = 0, enable False.
 
 The mode logic is one table, TRANSITIONS (mode x event -> mode, action), used by both cores: the C core's
 copy is generated from it (firmware/c/gen_headers.py -> ob_modes.h) and docs/safety.md prints it
@@ -60,6 +60,8 @@ F_FOREIGN = int(Fault.FOREIGN_SENDER)
 F_VALVE_ECHO = int(Fault.VALVE_ECHO)
 STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
 #                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
+XT_LPF_S = 0.5  # the tip cross-check's residuals are low-passed this much: one echo (a plant, a clod) is not a lie
+XT_CONFIRM_INV = 3.0  # the tip cross-check: the opposite change d must show a third of a lie's share (1 / 3)
 TS_STILL_RAD_S = 0.003  # the test stroke's gap lasts until |zeta_dot| is below this (at most 3 ts_gap_us)
 TS_ZD0_MAX = 0.05  # rad/s: the coasting rate the test stroke extrapolates is clamped to this
 TS_X3_WINDOW_US = 50_000  # the test stroke judges x3's sign (the pressures) over a pulse's first 50 ms
@@ -82,7 +84,8 @@ F_XCHK = int(Fault.CROSSCHECK)
 EVENTS = (
     ("CRIT", "a critical monitor is red (sensor, link, valve, motion, limits, oscillation, cross-check)"),
     ("CRIT_ACT", "a condition that is critical only while the valve is driven (tip below tip_min_m, both "
-                 "tips lost while following the terrain, loop overrun, sustained lateness)"),
+                 "tips lost or the tip cross-check red while following the terrain, loop overrun, sustained "
+                 "lateness)"),
     ("WAIT", "a critical signal never received since power-up"),
     ("TEST_FAIL", "the test stroke judged a failure (TestStrokeResult)"),
     ("TEST_PASS", "the test stroke passed, no ARM pending"),
@@ -280,6 +283,9 @@ class Supervisor:
         "ts_still", "ts_x3_tol", "ts_dz", "ts_tp", "ts_ucmd", "ts_sp_max", "ts_zd0",
         "osc_amp", "osc_growth", "osc_half_max", "osc_sign", "osc_since", "osc_peak", "osc_prev", "osc_rail",
         "osc_n", "late_tick", "late_max", "late_a", "late_share", "late_flag", "peak_late_share",
+        # cross-checks (issue 23 items 8, 9): check_tips_cross, check_imu_cross
+        "xt_tol", "xt_a", "xt_f", "xt_on", "xt_cs", "xt_ds", "xt_ch", "xt_dh", "xt_side", "peak_xt_lie",
+        "xi_tol", "xi_lam", "xi_on", "xi_ok", "xi_roll", "xi_y", "peak_xi",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
@@ -445,6 +451,19 @@ class Supervisor:
         self.late_share = 0.0
         self.late_flag = False
         self.peak_late_share = 0.0  # diagnostics
+        # cross-checks (issue 23 items 8, 9; docs/safety.md 4.8)
+        self.xt_tol = p["xchk_tip_tol_m"]
+        self.xt_a = H_S / p["xchk_tip_tau_s"]
+        self.xt_f = H_S / XT_LPF_S
+        self.xt_on = False
+        self.xt_cs = self.xt_ds = self.xt_ch = self.xt_dh = 0.0
+        self.xt_side = 0  # the tip the last CROSSCHECK named: -1 left, +1 right
+        self.peak_xt_lie = 0.0  # diagnostics: the largest one-sided lie seen (docs/safety.md margins)
+        self.xi_tol = p["xchk_imu_tol_rad"]
+        self.xi_lam = math.exp(-H_S / p["xchk_imu_tau_s"])
+        self.xi_on = self.xi_ok = False
+        self.xi_roll = self.xi_y = 0.0
+        self.peak_xi = 0.0  # diagnostics: the largest |roll - integrated gyro| residual
 
     def note_lateness(self, late_us: int) -> None:
         """Called by the app for a tick that started ``late_us`` late (App.run_realtime reports every tick at
@@ -559,6 +578,7 @@ class Supervisor:
         if self.st_stroke.update(inp.stroke_m, now_us, cmd) > w or imu_frozen:
             f |= F_STUCK
             crit = True
+        self.xi_ok = (c & F_IMU) == 0 and not wait  # the IMU cross-check runs on fresh, good samples
         if self.st_pa.update(inp.p_a_pa, now_us, cmd) > w or self.st_pb.update(inp.p_b_pa, now_us, cmd) > w:
             f |= F_STUCK
             pb = True
@@ -699,6 +719,16 @@ class Supervisor:
                     self.pl_tips_since = -1
             else:
                 self.pl_tips_since = -1
+            if self.check_imu_cross(est, self.xi_ok):
+                f |= F_XCHK
+                crit = True
+            # one ultrasonic against the other, IMU roll, stroke and the linkage: critical while the tips steer
+            if self.check_tips_cross(est):
+                f |= F_XCHK
+                if self.terrain:
+                    cact = True
+                else:
+                    self.degr = True
         if self.both_tips_lost and self.terrain:
             cact = True
         if self.timing_bad:
@@ -723,6 +753,76 @@ class Supervisor:
         if self.mode == M_TEST:
             ev = self.test_stroke(est, now_us)
         self._decide(now_us, ev)
+
+    def check_imu_cross(self, est: Estimator, ok: bool) -> bool:
+        """IMU single-channel faults (issue 23 item 9): the EKF roll's change against the integrated gyro,
+        y = leak(sum(h vartheta_dot) - (vartheta - vartheta_prev)), leak exp(-h / xchk_imu_tau_s), with the
+        estimator's offset- and bias-corrected channels (the gyro less the tracked bias, gyro_bias_tau_s). Both
+        see the same pendulum angle, so y stays at noise plus what the bias tracker has not yet absorbed; a
+        frozen roll (y -> the roll's motion), a frozen gyro (its value minus the true rate, integrated), a scale
+        error k (y -> (1 - k) times the roll's motion over tau), a bias step or a roll drift faster than the
+        tracker (b tau) take |y| beyond xchk_imu_tol_rad. Restarted while the IMU is stale or bad."""
+        th = est.vartheta
+        if not ok:
+            self.xi_on = False
+            self.xi_y = 0.0
+            return False
+        if not self.xi_on:
+            self.xi_on = True
+            self.xi_roll = th
+            self.xi_y = 0.0
+            return False
+        y = self.xi_lam * (self.xi_y + H_S * est.vartheta_dot - (th - self.xi_roll))
+        self.xi_roll = th
+        self.xi_y = y
+        ay = y if y >= 0.0 else -y
+        if ay > self.peak_xi:
+            self.peak_xi = ay
+        return ay > self.xi_tol
+
+    def check_tips_cross(self, est: Estimator) -> bool:
+        """A tip reading against the other, IMU roll, stroke and the linkage (issue 23 item 8).
+
+        Each tip's ground height relative to the joint P: q_r = s sin(beta) - h_r, q_l = -s sin(beta) - h_l
+        (beta = zeta + vartheta, eq. 1-3; the boom's own rotation cancels, so the loop's motion is not in
+        them). Terrain moves them together (c = (q_r + q_l) / 2: chassis heave, the main lift, a canopy, a
+        bench's targets in phase) or oppositely (d = (q_r - q_l) / 2: the ground slope under the boom); a lie
+        e on one sensor moves both by e / 2, with the same sign (right) or opposite signs (left). Each is taken
+        against its memory (a first-order low-pass, xchk_tip_tau_s) and low-passed (XT_LPF_S). c is the quiet
+        one (heave: 0.1 m on the paddy); d carries the ground slope times the half span, which on a long boom
+        can hide most of a lie's share, so d need only confirm a third of it: the lie the pair shows,
+        2 min(|c|, 3 |d|), beyond xchk_tip_tol_m is CROSSCHECK. Restarted while a tip is lost."""
+        if self.tipl_bad or self.tipr_bad:
+            self.xt_on = False
+            return False
+        sb = self.half_span * math.sin(est.beta)
+        hl = est.tip_l
+        hr = est.tip_r
+        c = -0.5 * (hl + hr)
+        d = sb - 0.5 * (hr - hl)
+        if not self.xt_on:
+            self.xt_on = True
+            self.xt_cs = c
+            self.xt_ds = d
+            self.xt_ch = self.xt_dh = 0.0
+            return False
+        a = self.xt_a
+        self.xt_cs += a * (c - self.xt_cs)
+        self.xt_ds += a * (d - self.xt_ds)
+        fa = self.xt_f
+        ch = self.xt_ch + fa * ((c - self.xt_cs) - self.xt_ch)
+        dh = self.xt_dh + fa * ((d - self.xt_ds) - self.xt_dh)
+        self.xt_ch = ch
+        self.xt_dh = dh
+        ac = ch if ch >= 0.0 else -ch
+        ad = (dh if dh >= 0.0 else -dh) * XT_CONFIRM_INV
+        lie = 2.0 * (ac if ac < ad else ad)
+        if lie > self.peak_xt_lie:
+            self.peak_xt_lie = lie
+        if lie > self.xt_tol:
+            self.xt_side = 1 if (ch >= 0.0) == (dh >= 0.0) else -1
+            return True
+        return False
 
     def check_motion(self, zd: float, err: float, now_us: int) -> int:
         """Motion plausibility (issue 12 item 2); returns the fault bits (SPOOL, MOTION, TRACKING).

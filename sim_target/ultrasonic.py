@@ -23,15 +23,18 @@ class UltrasonicEmulator(CanEmulator):
         self.sensors = sensors
         self.quality = quality
         half = P.US_LEFT.cycle_us // 2
-        self._tips = ((P.US_LEFT, Schedule(P.US_LEFT.cycle_us, 0), sensors.tip_left),
-                      (P.US_RIGHT, Schedule(P.US_RIGHT.cycle_us, half), sensors.tip_right))
+        # the sensor models by name, looked up at each reading: a fault kit's Warped model set on the suite
+        # (host_tools/sim/fault_kit._warp) after the emulator was built must be the one read
+        self._tips = ((P.US_LEFT, Schedule(P.US_LEFT.cycle_us, 0), "tip_left"),
+                      (P.US_RIGHT, Schedule(P.US_RIGHT.cycle_us, half), "tip_right"))
         self._counters = [0, 0]
 
     def step(self, now_us: int) -> None:
         self._flush_errors()
-        for i, (codec, sched, sensor) in enumerate(self._tips):
+        for i, (codec, sched, name) in enumerate(self._tips):
             if not sched.due(now_us):
                 continue
+            sensor = getattr(self.sensors, name)
             d = sensor.measure(now_us)
             echo = P.ECHO_OK
             if not math.isfinite(d) or d > _HI:

@@ -166,6 +166,12 @@ double ob_b_sup(const ob_core_t *c, int16_t what)
         return (double)s->ts_phase;
     case 16:
         return s->crit_act ? 1.0 : 0.0;
+    case 17:
+        return (double)s->peak_xt_lie;
+    case 18:
+        return (double)s->peak_xi;
+    case 19:
+        return (double)s->xt_side;
     default:
         return 0.0;
     }

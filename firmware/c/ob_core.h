@@ -26,6 +26,8 @@
 #define OB_TS_STILL_RAD_S 0.003f  /* supervisor.py TS_STILL_RAD_S: the test stroke's gap ends when the joint is still */
 #define OB_TS_ZD0_MAX 0.05f /* supervisor.py TS_ZD0_MAX: the coasting rate the test stroke extrapolates, clamped */
 #define OB_TS_X3_WINDOW_US 50000u /* supervisor.py TS_X3_WINDOW_US: x3's sign judged over a pulse's first 50 ms */
+#define OB_XT_LPF_S 0.5f /* supervisor.py XT_LPF_S: the tip cross-check's residuals are low-passed this much */
+#define OB_XT_CONFIRM_INV 3.0f /* supervisor.py XT_CONFIRM_INV: d must confirm a third of a lie's share */
 /* monitors hold at most this age, so an age never wraps the 32-bit clock (~17 min) */
 #define OB_AGE_CAP_US ((uint32_t)1000000000UL)
 
@@ -245,6 +247,11 @@ typedef struct {
     int16_t osc_sign;
     bool osc_rail, late_flag;
     float ts_zd0, ts_u_v, ts_gain_lo, ts_gain_hi, ts_zeta_max, ts_still, ts_x3_tol;
+    /* cross-checks (supervisor.py check_tips_cross, check_imu_cross; issue 23 items 8, 9) */
+    float xt_tol, xt_a, xt_f, xt_cs, xt_ds, xt_ch, xt_dh, peak_xt_lie;
+    bool xt_on, xi_on, xi_ok;
+    int16_t xt_side;
+    float xi_tol, xi_lam, xi_roll, xi_y, peak_xi;
 } ob_supervisor_t;
 
 /* ---- core.py ---------------------------------------------------------------------------------- */

@@ -147,9 +147,13 @@ typedef struct {
     float late_tick_us; /* us, 50.0 .. 50000.0: lateness monitor: a tick that starts this late counts as late (App.run */
     float late_share_max; /* -, 0.001 .. 0.5: lateness monitor: share of late ticks (over late_window_us) above whic */
     float late_window_us; /* us, 100000.0 .. 10000000.0: lateness monitor: averaging window of the share */
+    float xchk_tip_tol_m; /* m, 0.05 .. 2.0: tip cross-check: the lie one ultrasonic must show before CROSSCHECK (e */
+    float xchk_tip_tau_s; /* s, 2.0 .. 600.0: tip cross-check: memory of the tips' ground heights (a lie growing slo */
+    float xchk_imu_tol_rad; /* rad, 0.001 .. 0.2: IMU cross-check: |roll change - integrated gyro| (leaky, xchk_imu_tau_ */
+    float xchk_imu_tau_s; /* s, 0.5 .. 60.0: IMU cross-check: leak of the roll-gyro residual (a gyro bias b settles */
 } ob_params_t;
 
-#define OB_N_PARAMS 118
+#define OB_N_PARAMS 122
 
 typedef struct {
     const char *name;
@@ -282,6 +286,10 @@ typedef struct {
     {"late_tick_us", "us", 500.0f, 50.0f, 50000.0f, false, 20000.0f, -1}, \
     {"late_share_max", "-", 0.05f, 0.001f, 0.5f, false, 0.2f, -1}, \
     {"late_window_us", "us", 1000000.0f, 100000.0f, 10000000.0f, false, 2000000.0f, -1}, \
+    {"xchk_tip_tol_m", "m", 0.3f, 0.05f, 2.0f, false, 0.6f, -1}, \
+    {"xchk_tip_tau_s", "s", 30.0f, 2.0f, 600.0f, false, 10.0f, 1}, \
+    {"xchk_imu_tol_rad", "rad", 0.01f, 0.001f, 0.2f, false, 0.05f, -1}, \
+    {"xchk_imu_tau_s", "s", 5.0f, 0.5f, 60.0f, false, 1.0f, 1}, \
 }
 
 #endif

@@ -279,6 +279,94 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->late_share = 0.0f;
     s->late_flag = false;
     s->peak_late_share = 0.0f;
+    /* cross-checks (issue 23 items 8, 9; docs/safety.md 4.8) */
+    s->xt_tol = p->xchk_tip_tol_m;
+    s->xt_a = OB_H_S / p->xchk_tip_tau_s;
+    s->xt_f = OB_H_S / OB_XT_LPF_S;
+    s->xt_on = false;
+    s->xt_cs = s->xt_ds = s->xt_ch = s->xt_dh = 0.0f;
+    s->xt_side = 0;
+    s->peak_xt_lie = 0.0f;
+    s->xi_tol = p->xchk_imu_tol_rad;
+    s->xi_lam = ob_expf(-OB_H_S / p->xchk_imu_tau_s);
+    s->xi_on = s->xi_ok = false;
+    s->xi_roll = s->xi_y = 0.0f;
+    s->peak_xi = 0.0f;
+}
+
+/* supervisor.py check_imu_cross: the EKF roll's change against the integrated gyro (the estimator's offset- and
+ * bias-corrected channels), leaky (xchk_imu_tau_s); beyond xchk_imu_tol_rad: a frozen roll or gyro, a scale
+ * error, a bias step or a roll drift faster than the bias tracker */
+static bool check_imu_cross(ob_supervisor_t *s, const ob_estimator_t *est, bool ok)
+{
+    float th = est->vartheta;
+    float y;
+    float ay;
+    if (!ok) {
+        s->xi_on = false;
+        s->xi_y = 0.0f;
+        return false;
+    }
+    if (!s->xi_on) {
+        s->xi_on = true;
+        s->xi_roll = th;
+        s->xi_y = 0.0f;
+        return false;
+    }
+    y = s->xi_lam * (s->xi_y + OB_H_S * est->vartheta_dot - (th - s->xi_roll));
+    s->xi_roll = th;
+    s->xi_y = y;
+    ay = ob_fabsf(y);
+    if (ay > s->peak_xi) {
+        s->peak_xi = ay;
+    }
+    return ay > s->xi_tol;
+}
+
+/* supervisor.py check_tips_cross: each tip's ground height relative to P (s sin beta -/+ the reading, eq. 1-3),
+ * their common (c) and opposite (d) changes against a memory (xchk_tip_tau_s), low-passed (OB_XT_LPF_S); a lie
+ * on one sensor moves both, d need confirm a third of it: 2 min(|c|, 3 |d|) beyond xchk_tip_tol_m */
+static bool check_tips_cross(ob_supervisor_t *s, const ob_estimator_t *est)
+{
+    float sb;
+    float c;
+    float d;
+    float ch;
+    float dh;
+    float ac;
+    float ad;
+    float lie;
+    if (s->tipl_bad || s->tipr_bad) {
+        s->xt_on = false;
+        return false;
+    }
+    sb = s->half_span * ob_sinf(est->beta);
+    c = -0.5f * (est->tip_l + est->tip_r);
+    d = sb - 0.5f * (est->tip_r - est->tip_l);
+    if (!s->xt_on) {
+        s->xt_on = true;
+        s->xt_cs = c;
+        s->xt_ds = d;
+        s->xt_ch = s->xt_dh = 0.0f;
+        return false;
+    }
+    s->xt_cs += s->xt_a * (c - s->xt_cs);
+    s->xt_ds += s->xt_a * (d - s->xt_ds);
+    ch = s->xt_ch + s->xt_f * ((c - s->xt_cs) - s->xt_ch);
+    dh = s->xt_dh + s->xt_f * ((d - s->xt_ds) - s->xt_dh);
+    s->xt_ch = ch;
+    s->xt_dh = dh;
+    ac = ob_fabsf(ch);
+    ad = ob_fabsf(dh) * OB_XT_CONFIRM_INV;
+    lie = 2.0f * (ac < ad ? ac : ad);
+    if (lie > s->peak_xt_lie) {
+        s->peak_xt_lie = lie;
+    }
+    if (lie > s->xt_tol) {
+        s->xt_side = ((ch >= 0.0f) == (dh >= 0.0f)) ? 1 : -1;
+        return true;
+    }
+    return false;
 }
 
 /* supervisor.py note_lateness: the share of late ticks; above late_share_max: INSTABILITY */
@@ -416,6 +504,7 @@ void ob_supervisor_check_inputs(ob_supervisor_t *s, const ob_inputs_t *inp, uint
         f |= OB_F_STUCK;
         crit = true;
     }
+    s->xi_ok = (c & OB_F_IMU_STALE) == 0u && !wait; /* the IMU cross-check runs on fresh, good samples */
     if (stuck_update(&s->st_pa, &inp->p_a_pa, now_us, cmd) > w
         || stuck_update(&s->st_pb, &inp->p_b_pa, now_us, cmd) > w) {
         f |= OB_F_STUCK;
@@ -827,6 +916,19 @@ void ob_supervisor_check_estimates(ob_supervisor_t *s, const ob_estimator_t *est
             }
         } else {
             s->pl_tips_on = false;
+        }
+        if (check_imu_cross(s, est, s->xi_ok)) {
+            f |= OB_F_CROSSCHECK;
+            crit = true;
+        }
+        /* one ultrasonic against the other, IMU roll, stroke and the linkage: critical while the tips steer */
+        if (check_tips_cross(s, est)) {
+            f |= OB_F_CROSSCHECK;
+            if (s->terrain) {
+                cact = true;
+            } else {
+                s->degr = true;
+            }
         }
     }
     if (s->both_tips_lost && s->terrain) {

@@ -244,8 +244,26 @@ P_E2E = "safety-bus (item 3): the E2E Profile 11 state machine (a second sender 
 P_FOREIGN = "safety-bus (item 4): a foreign sender of the controller's own identifiers is a critical fault"
 P_NONCE = "safety-bus (item 5): ARM and RESET valid only with the controller's current nonce"
 P_CAL = "safety-core (item 6): safety parameters have hard limits that no calibration file can cross"
-P_XCHECK = "safety-core (item 8): each tip reading cross-checked against IMU roll, stroke and the linkage"
-P_IMU = "safety-core (item 9): IMU channel cross-checks (gyro vs stroke, roll vs tips)"
+# the cross-checks' design bounds (docs/safety.md 4.9). A one-sided tip lie e shows as e plus the terrain's own
+# one-sided motion (up to twice the paddy's 0.1 m of heave): detectable from xchk_tip_tol_m - 0.2 m on, caught by
+# xchk_tip_tol_m + 0.2 m: the budget is the time the lie takes from one to the other, plus a second. An IMU channel
+# fault is judged from the injection: a frozen channel or a scale error within XI_BUDGET_MS on the field's roll;
+# a gyro bias step or a roll drift (b tau against xchk_imu_tol_rad, less what the bias tracker absorbs and the
+# SIL's up to 0.1 deg/s of uncalibrated gyro bias) within XI_BIAS_BUDGET_MS
+XT_LIE_MIN_M = 0.1
+XT_LIE_MAX_M = 0.5
+XI_BUDGET_MS = 3000.0
+XI_BIAS_BUDGET_MS = 8000.0
+
+
+def _tip_lie(name: str, side: str, rate_m_s: float, cap_m: float, why: str, duration_s: float) -> Case:
+    """A tip that reads wrong by rate_m_s per s (negative: short) up to cap_m, judged on the lie's bounds."""
+    return Case(name, "ultrasonic", "slow lie", "SAFE",
+                _warp(side, lambda v, t: v + math.copysign(min(abs(rate_m_s) * t, cap_m), rate_m_s)),
+                lie_beyond(side, XT_LIE_MIN_M, abs(rate_m_s)), why, duration_s=duration_s,
+                budget_ms=1000.0 * ((XT_LIE_MAX_M - XT_LIE_MIN_M) / abs(rate_m_s) + 1.0))
+
+
 P_INSTAB = "safety-core (item 10): a growing oscillation, a limit cycle or sustained lateness is a fault"
 
 # the faults each mode meets as its starting state (critical stale, bus, runaway, degrading)
@@ -350,23 +368,33 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
               why="the same calibration, then the stroke goes silent: caught on the design's 10 ms timeout")]
     # slowly growing lies, IMU channel faults
     out += [
-        Case("tip_left_slow_lie", "ultrasonic", "slow lie", "SAFE", _warp("tip_left", lambda v, t: v + min(0.05 * t, 0.5)),
-             lie_beyond("tip_left", 0.1, 0.05), "the left tip reads long by 0.5 m over 10 s (a canopy, a drifting "
-             "sensor): the loop lowers the true tip", duration_s=14.0, budget_ms=1000.0, pending=P_XCHECK),
-        Case("tip_right_slow_lie", "ultrasonic", "slow lie", "SAFE",
-             _warp("tip_right", lambda v, t: v + min(0.05 * t, 0.5)), lie_beyond("tip_right", 0.1, 0.05),
-             "the right tip reads long by 0.5 m over 10 s", duration_s=14.0, budget_ms=1000.0, pending=P_XCHECK),
+        # slow lies (issue 23 item 8): the tip cross-check (docs/safety.md 4.9)
+        _tip_lie("tip_left_slow_lie", "tip_left", 0.05, 0.5, "the left tip reads long by 0.5 m over 10 s (a "
+                 "drifting sensor): the loop lowers the true tip", 14.0),
+        _tip_lie("tip_right_slow_lie", "tip_right", 0.05, 0.5, "the right tip reads long by 0.5 m over 10 s", 14.0),
+        _tip_lie("tip_right_slow_lie_short", "tip_right", -0.05, 0.5, "the right tip reads short by 0.5 m over "
+                 "10 s: the loop lowers the left tip", 14.0),
+        _tip_lie("tip_left_fast_lie", "tip_left", 0.25, 0.6, "the left tip reads long by 0.6 m over 2.4 s", 6.0),
+        # IMU channel faults with a valid status word (item 9): the roll's change against the integrated gyro
         Case("imu_roll_frozen_valid", "sbg", "channel stuck", "SAFE", _knob("imu_roll", "stuck"), at_injection,
-             "EKF roll frozen with a valid status word, the gyro live", duration_s=8.0, budget_ms=1000.0,
-             pending=P_IMU),
+             "EKF roll frozen with a valid status word, the gyro live", duration_s=8.0, budget_ms=XI_BUDGET_MS),
+        Case("imu_rate_frozen_valid", "sbg", "channel stuck", "SAFE", _knob("imu_rate", "stuck"), at_injection,
+             "gyro frozen with a valid status word, the roll live", duration_s=8.0, budget_ms=XI_BUDGET_MS),
         Case("imu_rate_scale", "sbg", "channel scale", "SAFE", _warp("imu_rate", lambda v, t: 1.5 * v), at_injection,
-             "gyro scale +50 %", duration_s=8.0, budget_ms=1000.0, pending=P_IMU),
+             "gyro scale +50 %", duration_s=8.0, budget_ms=XI_BUDGET_MS),
+        Case("imu_rate_scale_half", "sbg", "channel scale", "SAFE", _warp("imu_rate", lambda v, t: 0.5 * v),
+             at_injection, "gyro scale -50 %", duration_s=8.0, budget_ms=XI_BUDGET_MS),
+        Case("imu_rate_bias_5mrad", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v + 0.005),
+             at_injection, "gyro bias steps by 5 mrad/s (0.29 deg/s)", duration_s=12.0,
+             budget_ms=XI_BIAS_BUDGET_MS),
+        Case("imu_rate_bias_neg_5mrad", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v - 0.005),
+             at_injection, "gyro bias steps by -5 mrad/s", duration_s=12.0, budget_ms=XI_BIAS_BUDGET_MS),
         Case("imu_rate_drift", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v + 0.01 * t),
-             lie_beyond("imu_rate", 0.02, 0.01), "gyro bias drifting 0.01 rad/s per s", duration_s=10.0,
-             budget_ms=1000.0, pending=P_IMU),
+             at_injection, "gyro bias drifting 0.01 rad/s per s", duration_s=10.0, budget_ms=XI_BUDGET_MS),
         Case("imu_roll_drift", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v + 0.005 * t),
-             lie_beyond("imu_roll", 0.01, 0.005), "EKF roll drifting 0.005 rad per s", duration_s=10.0,
-             budget_ms=1000.0, pending=P_IMU),
+             at_injection, "EKF roll drifting 0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
+        Case("imu_roll_drift_neg", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v - 0.005 * t),
+             at_injection, "EKF roll drifting -0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
     ]
     # after SAFE the boom must stay off the ground however the machine moves on: a held cylinder whose seal
     # leaks (the joint then sinks towards the boom hanging level), on the field and onto a side slope

@@ -1,0 +1,78 @@
+"""The cross-checks' measured table for docs/safety.md 4.9 (issue 23 items 8, 9), from `boom-sim faults --json`.
+
+    boom-sim faults --only <the cross-check cases> --plant field --core py --json out/faults_xchk_field_py.json
+    python -m host_tools.sim.xcheck_report --write docs/safety.md out/faults_xchk_*.json
+
+Each file is one machine and core, named ``faults_xchk_<machine>_<core>.json``; a row per cross-check case
+(``XCHECK_CASES``): the matrix's reaction (SAFE after the fault became detectable, host_tools/sim/fault_cases.py
+XT_LIE_MIN_M for the tips, the injection for the IMU) and the lowest true tip after the injection.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+
+XCHECK_CASES = ("tip_left_slow_lie", "tip_right_slow_lie", "tip_right_slow_lie_short", "tip_left_fast_lie",
+                "imu_roll_frozen_valid", "imu_rate_frozen_valid", "imu_rate_scale", "imu_rate_scale_half",
+                "imu_rate_bias_5mrad", "imu_rate_bias_neg_5mrad", "imu_rate_drift", "imu_roll_drift",
+                "imu_roll_drift_neg")
+BEGIN = "<!-- BEGIN XCHECK (python -m host_tools.sim.xcheck_report --write docs/safety.md out/faults_xchk_*.json) -->"
+END = "<!-- END XCHECK -->"
+_MIN_TIP = re.compile(r"\(([-0-9.]+) m after the injection")
+
+
+def _label(path: str) -> str:
+    b = os.path.basename(path)
+    m = re.match(r"faults_xchk_(.+)_(py|c)\.json$", b)
+    return f"{m.group(1)} {m.group(2)}" if m else b
+
+
+def table(paths: list[str]) -> str:
+    cols = []
+    for p in paths:
+        with open(p, encoding="utf-8") as fh:
+            cases = {c["name"]: c for c in json.load(fh)["cases"]}
+        cols.append((_label(p), cases))
+    out = ["| case | " + " | ".join(lab for lab, _ in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for n in XCHECK_CASES:
+        cells = []
+        for _, cases in cols:
+            c = cases.get(n)
+            if c is None:
+                cells.append("-")
+                continue
+            m = _MIN_TIP.search(c.get("detail", ""))
+            r = c.get("reaction_ms")
+            cells.append(f"{'pass' if c['passed'] else 'FAIL'} {c['mode']} "
+                         f"{'-' if r is None else f'{r:.0f} ms'}" + (f", tip {float(m.group(1)):.2f} m" if m else ""))
+        out.append(f"| `{n}` | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="the cross-checks' measured table (docs/safety.md 4.9)")
+    ap.add_argument("json", nargs="+", help="boom-sim faults --json files, faults_xchk_<machine>_<core>.json")
+    ap.add_argument("--write", metavar="MD", help="rewrite MD between its BEGIN/END XCHECK markers")
+    a = ap.parse_args(argv)
+    t = table(a.json)
+    if not a.write:
+        sys.stdout.write(t)
+        return 0
+    with open(a.write, encoding="utf-8") as fh:
+        text = fh.read()
+    if BEGIN not in text or END not in text:
+        print(f"{a.write}: no {BEGIN} ... {END} markers", file=sys.stderr)
+        return 1
+    i = text.index(BEGIN) + len(BEGIN)
+    j = text.index(END)
+    from firmware.files import atomic_write_text
+    atomic_write_text(a.write, text[:i] + "\n" + t + text[j:])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
