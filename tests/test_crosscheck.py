@@ -145,3 +145,46 @@ def test_the_same_change_on_both_tips_is_terrain(core):
     c.set_reference("terrain")
     assert _run(c, 0.001, 4.0, tips=lambda t, hl, hr: (hl + min(0.5, 0.5 * t), hr + min(0.5, 0.5 * t))) is None
     assert c.sup.peak_xt_lie < 0.01 and c.mode == Mode.STANDBY
+
+
+def _sil(core: str, channel: str, fn, t_inj_s: float, dur_s: float, log_dir: str | None = None):
+    """The field scenario through the real HAL and emulators; ``channel``'s sensor model warped from t_inj_s."""
+    from host_tools.sim.fault_kit import Warped
+    from sim_target import lockstep as L
+    cfg = L.RunConfig("field", "nrcdc", duration_s=dur_s, core=core, log_dir=log_dir)
+    with L.Rig(cfg) as rig:
+        sens = rig.side.sensors
+        setattr(sens, channel, Warped(getattr(sens, channel), fn, t_inj_s))
+        active = safe_at = None
+        tip_min = 9.0
+        for k in range(int(dur_s * 1000)):
+            rig.step()
+            m = rig.core.mode
+            if m == Mode.ACTIVE and active is None:
+                active = k
+            if m == Mode.SAFE and safe_at is None:
+                safe_at = k * 1e-3
+            pl = rig.side.plant
+            tip_min = min(tip_min, pl.tip_left_height_m, pl.tip_right_height_m)
+        return active, safe_at, int(rig.core.sup.latched), int(rig.core.sup.xt_side), tip_min
+
+
+def test_sil_a_lying_tip_goes_safe_before_the_true_tip_sinks(tmp_path):
+    # the left ultrasonic reads long by 1 m/s from 1.0 s (after the test stroke): the tip cross-check names it
+    from firmware import seamlog
+    from host_tools.dev import core_equiv
+    active, safe_at, latched, side, tip_min = _sil("py", "tip_left", lambda v, t: v + t, 1.0, 1.9, str(tmp_path))
+    assert active is not None and active < 1000, active  # the loop ran ACTIVE before the lie
+    assert safe_at is not None and 1.0 < safe_at < 1.9 and latched & Fault.CROSSCHECK, (safe_at, Fault(latched))
+    assert side == -1 and tip_min > 0.3, (side, tip_min)
+    # the recorded run replayed through the C core: the same trip, within the replay bound
+    r, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), False)
+    assert not bad, {k: v for k, v in r.items() if k != "outputs"}
+
+
+def test_sil_c_core_a_gyro_bias_step_is_a_crosscheck():
+    # the C controller: the gyro gains 0.04 rad/s from 1.0 s (below the 0.06 rad/s rate plausibility)
+    active, safe_at, latched, _, _ = _sil("c", "imu_rate", lambda v, t: v + 0.04, 1.0, 1.6)
+    assert active is not None and active < 1000, active
+    assert safe_at is not None and 1.0 < safe_at < 1.6 and latched & Fault.CROSSCHECK, (safe_at, Fault(latched))
+    assert not latched & Fault.PLAUSIBILITY_RATE, Fault(latched)
