@@ -284,7 +284,7 @@ class Supervisor:
         "osc_amp", "osc_growth", "osc_half_max", "osc_sign", "osc_since", "osc_peak", "osc_prev", "osc_rail",
         "osc_n", "late_tick", "late_max", "late_a", "late_share", "late_flag", "peak_late_share",
         # cross-checks (issue 23 items 8, 9): check_tips_cross, check_imu_cross
-        "xt_tol", "xt_a", "xt_f", "xt_on", "xt_cs", "xt_ds", "xt_ch", "xt_dh", "xt_side", "peak_xt_lie",
+        "xt_tol", "xt_a", "xt_f", "xt_on", "xt_red", "xt_cs", "xt_ds", "xt_ch", "xt_dh", "xt_side", "peak_xt_lie",
         "xi_tol", "xi_lam", "xi_on", "xi_ok", "xi_roll", "xi_y", "peak_xi",
     )
 
@@ -455,7 +455,7 @@ class Supervisor:
         self.xt_tol = p["xchk_tip_tol_m"]
         self.xt_a = H_S / p["xchk_tip_tau_s"]
         self.xt_f = H_S / XT_LPF_S
-        self.xt_on = False
+        self.xt_on = self.xt_red = False
         self.xt_cs = self.xt_ds = self.xt_ch = self.xt_dh = 0.0
         self.xt_side = 0  # the tip the last CROSSCHECK named: -1 left, +1 right
         self.peak_xt_lie = 0.0  # diagnostics: the largest one-sided lie seen (docs/safety.md margins)
@@ -792,8 +792,15 @@ class Supervisor:
         one (heave: 0.1 m on the paddy); d carries the ground slope times the half span, which on a long boom
         can hide most of a lie's share, so d need only confirm a third of it: the lie the pair shows,
         2 min(|c|, 3 |d|), beyond xchk_tip_tol_m is CROSSCHECK. Restarted while a tip is lost."""
+        if self.mode == M_SAFE or (self.mode == M_STANDBY and self.op_lost):
+            # the core asks the main lift to raise the boom (core._lift): both tips move by our own command,
+            # so the memory restarts; a lie it found stays red (nothing can show it gone: RESET is refused
+            # until a power cycle)
+            self.xt_on = False
+            return self.xt_red
         if self.tipl_bad or self.tipr_bad:
             self.xt_on = False
+            self.xt_red = False
             return False
         sb = self.half_span * math.sin(est.beta)
         hl = est.tip_l
@@ -819,10 +826,11 @@ class Supervisor:
         lie = 2.0 * (ac if ac < ad else ad)
         if lie > self.peak_xt_lie:
             self.peak_xt_lie = lie
-        if lie > self.xt_tol:
+        red = lie > self.xt_tol
+        if red:
             self.xt_side = 1 if (ch >= 0.0) == (dh >= 0.0) else -1
-            return True
-        return False
+        self.xt_red = red
+        return red
 
     def check_motion(self, zd: float, err: float, now_us: int) -> int:
         """Motion plausibility (issue 12 item 2); returns the fault bits (SPOOL, MOTION, TRACKING).

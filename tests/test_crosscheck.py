@@ -155,7 +155,7 @@ def _sil(core: str, channel: str, fn, t_inj_s: float, dur_s: float, log_dir: str
     with L.Rig(cfg) as rig:
         sens = rig.side.sensors
         setattr(sens, channel, Warped(getattr(sens, channel), fn, t_inj_s))
-        active = safe_at = None
+        active = safe_at = reset_k = None
         tip_min = 9.0
         for k in range(int(dur_s * 1000)):
             rig.step()
@@ -164,16 +164,22 @@ def _sil(core: str, channel: str, fn, t_inj_s: float, dur_s: float, log_dir: str
                 active = k
             if m == Mode.SAFE and safe_at is None:
                 safe_at = k * 1e-3
+                reset_k = k + 300  # an operator reset 0.3 s after SAFE (heal_us is 0.15 s)
+            if safe_at is not None and k == reset_k:
+                rig.ops.reset()
             pl = rig.side.plant
             tip_min = min(tip_min, pl.tip_left_height_m, pl.tip_right_height_m)
+        if safe_at is not None and reset_k < int(dur_s * 1000) - 50:  # a reset pressed: refused, the fault named
+            assert rig.core.mode == Mode.SAFE and rig.core.sup.refuse == RefuseReason.FAULT_PRESENT
         return active, safe_at, int(rig.core.sup.latched), int(rig.core.sup.xt_side), tip_min
 
 
 def test_sil_a_lying_tip_goes_safe_before_the_true_tip_sinks(tmp_path):
-    # the left ultrasonic reads long by 1 m/s from 1.0 s (after the test stroke): the tip cross-check names it
+    # the left ultrasonic reads long by 1 m/s from 1.0 s (after the test stroke): the tip cross-check names it;
+    # a reset 0.3 s after SAFE is refused (the main lift moves both tips: nothing can show the lie gone)
     from firmware import seamlog
     from host_tools.dev import core_equiv
-    active, safe_at, latched, side, tip_min = _sil("py", "tip_left", lambda v, t: v + t, 1.0, 1.9, str(tmp_path))
+    active, safe_at, latched, side, tip_min = _sil("py", "tip_left", lambda v, t: v + t, 1.0, 2.2, str(tmp_path))
     assert active is not None and active < 1000, active  # the loop ran ACTIVE before the lie
     assert safe_at is not None and 1.0 < safe_at < 1.9 and latched & Fault.CROSSCHECK, (safe_at, Fault(latched))
     assert side == -1 and tip_min > 0.3, (side, tip_min)

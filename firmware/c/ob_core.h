@@ -249,7 +249,7 @@ typedef struct {
     float ts_zd0, ts_u_v, ts_gain_lo, ts_gain_hi, ts_zeta_max, ts_still, ts_x3_tol;
     /* cross-checks (supervisor.py check_tips_cross, check_imu_cross; issue 23 items 8, 9) */
     float xt_tol, xt_a, xt_f, xt_cs, xt_ds, xt_ch, xt_dh, peak_xt_lie;
-    bool xt_on, xi_on, xi_ok;
+    bool xt_on, xt_red, xi_on, xi_ok;
     int16_t xt_side;
     float xi_tol, xi_lam, xi_roll, xi_y, peak_xi;
 } ob_supervisor_t;

@@ -283,7 +283,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->xt_tol = p->xchk_tip_tol_m;
     s->xt_a = OB_H_S / p->xchk_tip_tau_s;
     s->xt_f = OB_H_S / OB_XT_LPF_S;
-    s->xt_on = false;
+    s->xt_on = s->xt_red = false;
     s->xt_cs = s->xt_ds = s->xt_ch = s->xt_dh = 0.0f;
     s->xt_side = 0;
     s->peak_xt_lie = 0.0f;
@@ -336,8 +336,14 @@ static bool check_tips_cross(ob_supervisor_t *s, const ob_estimator_t *est)
     float ac;
     float ad;
     float lie;
+    if (s->mode == OB_MODE_SAFE || (s->mode == OB_MODE_STANDBY && s->op_lost)) {
+        /* the core raises the main lift: both tips move by our own command; a lie found stays red */
+        s->xt_on = false;
+        return s->xt_red;
+    }
     if (s->tipl_bad || s->tipr_bad) {
         s->xt_on = false;
+        s->xt_red = false;
         return false;
     }
     sb = s->half_span * ob_sinf(est->beta);
@@ -362,11 +368,11 @@ static bool check_tips_cross(ob_supervisor_t *s, const ob_estimator_t *est)
     if (lie > s->peak_xt_lie) {
         s->peak_xt_lie = lie;
     }
-    if (lie > s->xt_tol) {
+    s->xt_red = lie > s->xt_tol;
+    if (s->xt_red) {
         s->xt_side = ((ch >= 0.0f) == (dh >= 0.0f)) ? 1 : -1;
-        return true;
     }
-    return false;
+    return s->xt_red;
 }
 
 /* supervisor.py note_lateness: the share of late ticks; above late_share_max: INSTABILITY */
