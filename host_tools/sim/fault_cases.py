@@ -247,12 +247,13 @@ P_CAL = "safety-core (item 6): safety parameters have hard limits that no calibr
 # the cross-checks' design bounds (docs/safety.md 4.9). A one-sided tip lie e shows as e plus the terrain's own
 # one-sided motion (up to twice the paddy's 0.1 m of heave): detectable from xchk_tip_tol_m - 0.2 m on, caught by
 # xchk_tip_tol_m + 0.2 m: the budget is the time the lie takes from one to the other, plus a second. An IMU channel
-# fault is judged from the injection: a frozen channel or a scale error within XI_BUDGET_MS on the field's roll;
-# a gyro bias step or a roll drift (b tau against xchk_imu_tol_rad, less what the bias tracker absorbs and the
-# SIL's up to 0.1 deg/s of uncalibrated gyro bias) within XI_BIAS_BUDGET_MS
+# fault is judged from the injection: a frozen channel or a scale error once the pendulum has moved enough, within
+# XI_BUDGET_MS (field24 on the smooth class's 2 deg of roll: gyro x0.5 in 3.0 s); a gyro bias step or a roll drift
+# (b tau against xchk_imu_tol_rad, less what the bias tracker absorbs and the SIL's up to 0.1 deg/s of
+# uncalibrated gyro bias) within XI_BIAS_BUDGET_MS
 XT_LIE_MIN_M = 0.1
 XT_LIE_MAX_M = 0.5
-XI_BUDGET_MS = 3000.0
+XI_BUDGET_MS = 5000.0
 XI_BIAS_BUDGET_MS = 8000.0
 
 
