@@ -23,7 +23,7 @@ class LoopStats:
     """Real-time loop figures (us); ``late_us`` is a fixed histogram (no growth in the loop)."""
 
     __slots__ = ("ticks", "overruns", "missed_periods", "max_late_us", "late_hist", "max_work_us", "exceptions",
-                 "hook_errors", "last_error", "kicks")
+                 "hook_errors", "last_error", "kicks", "cpu_us")
 
     BINS_US = (10, 50, 100, 200, 500, 1000, 2000, 5000, 10**9)
 
@@ -38,6 +38,9 @@ class LoopStats:
         self.hook_errors = 0  # on_tick hook failures (logging, monitor): counted, the loop goes on
         self.last_error = ""
         self.kicks = 0  # watchdog services
+        # the process's CPU time over the loop (time.process_time_ns): with ticks, the CPU its tick needs, which
+        # tells a host that did not give the loop the CPU from a loop whose own work did not fit its period
+        self.cpu_us = 0
 
     def note(self, late_us: int, work_us: int) -> None:
         self.ticks += 1
@@ -67,7 +70,7 @@ class LoopStats:
                 "late_p99_le_us": self.percentile_us(0.99),
                 "late_hist_us": dict(zip([str(b) for b in self.BINS_US], self.late_hist)),
                 "exceptions": self.exceptions, "hook_errors": self.hook_errors, "last_error": self.last_error,
-                "watchdog_kicks": self.kicks}
+                "watchdog_kicks": self.kicks, "cpu_us": self.cpu_us}
 
 
 class NullWatchdog:
@@ -146,6 +149,7 @@ class App:
         loop never bursts.
         """
         period_ns = self.PERIOD_US * 1000
+        cpu0 = time.process_time_ns()
         t0 = clock_ns()
         t_next = t0
         end = None if duration_s is None else t0 + int(duration_s * 1e9)
@@ -177,4 +181,5 @@ class App:
             self.step((start - t0) // 1000)
             self.stats.note(late_ns // 1000, (clock_ns() - start) // 1000)
             t_next += period_ns
+        self.stats.cpu_us += (time.process_time_ns() - cpu0) // 1000
         return self.stats

@@ -8,6 +8,8 @@ converted. An empty string uses python-can's own configuration (``~/.canrc``, ``
 
 from __future__ import annotations
 
+import errno
+import functools
 import inspect
 
 import can
@@ -136,3 +138,40 @@ def accept_only(bus: can.BusABC, frame_ids) -> bool:
         return False
     bus.set_filters([{"can_id": int(i), "can_mask": 0x7FF, "extended": False} for i in frame_ids])
     return True
+
+
+def tick_io(bus: can.BusABC):
+    """``(recv0, send0)`` for a 1 ms tick: ``recv0()`` -> the next received frame or None, never waiting;
+    ``send0(msg)`` queues one frame at once or raises (``OSError``/``can.CanError``: a full queue).
+
+    On SocketCAN (a kernel-filtered socket bound to one channel) each is one system call on the bus's socket,
+    made non-blocking: python-can's ``recv(0)`` and ``send(timeout=0)`` ask ``select()`` first, two calls per
+    frame. Inside user-mode Linux (``make test-vcan``) each trapped call costs 10-40 us of the one guest CPU,
+    so under a babbling node's 2400 frames/s the ``select()``s alone took about a tenth of it (python-can's
+    recv 154 us a frame there, one ``recvmsg`` 80 us, measured). The frames are python-can's own
+    (``capture_message``: flags, timestamp, channel); every other bus keeps python-can's calls."""
+    sock = getattr(bus, "socket", None)
+    channel = getattr(bus, "channel", "")
+    if (type(bus).__name__ != "SocketcanBus" or sock is None or not channel
+            or not getattr(bus, "_is_filtered", False)):
+        return functools.partial(bus.recv, 0), functools.partial(bus.send, timeout=0)
+    from can.interfaces.socketcan.socketcan import build_can_frame, capture_message
+
+    sock.setblocking(False)  # python-can's own calls select() first, so they are unaffected
+    empty = (errno.EAGAIN, errno.EWOULDBLOCK)
+
+    def recv0():
+        try:
+            msg = capture_message(sock, False)
+        except can.CanOperationError as exc:
+            if exc.error_code in empty:
+                return None
+            raise
+        if msg is not None and not msg.channel:
+            msg.channel = channel
+        return msg
+
+    def send0(msg: can.Message) -> None:
+        sock.send(build_can_frame(msg))
+
+    return recv0, send0

@@ -27,6 +27,7 @@ import can
 
 from firmware.records import Inputs, ValveCommand
 from hal import protocol as P
+from hal.bus import tick_io
 from hal.candriver import DriverStats
 from hal.e2e import E2ESender, E2ESmState
 from hal.ionode import IoNodeDriver
@@ -134,6 +135,16 @@ class Hal:
         self.dtc_occurrences = [0] * 32
         self.tap = None  # optional callable(msg, now_us, tx): a recorder's view of every frame in and out
         self._tx_us = 0
+        self._io_bus: Any = None  # the bus _recv0/_send0 belong to (a test may swap hal.bus)
+        self._recv0: Any = None
+        self._send0: Any = None
+
+    def _io(self, bus):
+        """The tick's receive and send calls for ``bus`` (hal.bus.tick_io: one system call each on SocketCAN)."""
+        if bus is not self._io_bus:
+            self._io_bus = bus
+            self._recv0, self._send0 = tick_io(bus)
+        return self._recv0, self._send0
 
     # -- receive --
     def _foreign_handler(self, frame_id: int):
@@ -174,10 +185,10 @@ class Hal:
         dispatch = self.dispatch
         n = 0
         if bus is not None:
-            recv = bus.recv
+            recv = self._io(bus)[0]
             while n < RX_BUDGET:
                 try:
-                    msg = recv(0)
+                    msg = recv()
                 except (can.CanError, OSError, ValueError):
                     self.stats.bus_errors += 1
                     self.link.error_frames += 1
@@ -216,7 +227,7 @@ class Hal:
     # -- transmit --
     def _send(self, msg: can.Message) -> bool:
         try:
-            self.bus.send(msg, timeout=0)
+            self._io(self.bus)[1](msg)
         except (can.CanError, OSError, ValueError):
             self.stats.send_failures += 1
             self.link.send_failures += 1

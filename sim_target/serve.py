@@ -73,6 +73,11 @@ class Server:
             self.side = PlantSide(bus, self.pty.master, self.scenario, seed, "nrcdc", plant_file=plant_file,
                                   excitation=excitation, cab=False)
             self.side.valve.timeout_us = int(valve_timeout_ms * 1000)
+            # the controller's hardware watchdog is another process's here, with no wire to this one: the
+            # valve's stage supply stays on (SilWatchdog starts it off until a kick that never comes, which
+            # held the spool centred: every test stroke NO_RESPONSE, SAFE); the valve's own command timeout
+            # still drops the enable when the controller stops
+            self.side.valve.power_ok = True
             if imu_tcp is not None:
                 ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                 ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -143,6 +148,7 @@ class Server:
         prev_timeouts = valve.timeouts
         gc.collect()
         gc.freeze()
+        cpu0 = time.process_time_ns()
         t0 = clock_ns()
         t_next = t0 + PERIOD_NS
         k = 0
@@ -178,6 +184,7 @@ class Server:
             if k % ACCEPT_EVERY_MS == 0 and self.listener is not None:
                 self.accept_imu()
         wall_s = (clock_ns() - t0) / 1e9
+        stats.cpu_us += (time.process_time_ns() - cpu0) // 1000
         gc.unfreeze()
         return self.summary(k, wall_s)
 

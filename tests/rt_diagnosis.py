@@ -1,14 +1,22 @@
 """What a failed real-time test says: did the host miss the deadlines the test needs, or did the controller
 misbehave on time? From the controller's and the plant's loop figures and the seam log's input ages.
 
-``diagnose(ctl, plant, seam_path, limits)`` -> one paragraph: the measured lateness of both loops and the
-worst age of every input the controller used (now - sample time, from the seam log), each beside what the
-test's calibration allows, then the verdict: "HOST" when any of them exceeded its limit before the first
-fault (the box could not run the test), else "CONTROLLER" (the host kept the deadlines and the controller
-still went SAFE: a defect).
+``diagnose(ctl, plant, seam_path, limits, busy)`` -> one paragraph: the measured lateness of both loops, the
+CPU each loop's tick took (its process's CPU time per tick, ``loop.cpu_us``), how busy the machine was
+(``busy_share``) and the worst age of every input the controller used (now - sample time, from the seam
+log), each beside what the test allows, then the verdict: "CONTROLLER" when the controller's own tick
+needs more CPU than its period leaves (no host explains that), else "HOST" when a lateness or an age
+exceeded its limit before the first fault (the box did not give the loops the CPU their ticks fit in),
+else "CONTROLLER" (the host kept the deadlines and the controller still went SAFE: a defect).
 """
 
 from __future__ import annotations
+
+PERIOD_US = 1000
+# The share of the 1 ms period a loop's tick may take of its process's CPU time: the loop then keeps its
+# deadlines on a CPU of its own (the target), whatever else a test machine runs beside it. Measured: the
+# controller 189 us of CPU per tick, the plant about 190 us (python-can-remote, a busy 2-core host).
+CPU_SHARE_MAX = 0.8
 
 # seam-log channel -> the calibration key of its freshness limit
 FRESHNESS = {"stroke_m": "timeout_stroke_us", "p_a_pa": "timeout_pressure_us", "p_b_pa": "timeout_pressure_us",
@@ -44,10 +52,28 @@ def first_fault(ctl: dict) -> tuple[float, str] | None:
     return None
 
 
-def diagnose(ctl: dict, plant: dict, seam_path: str | None, limits: dict[str, float]) -> str:
+def cpu_busy() -> tuple[int, int]:
+    """(busy, total) jiffies of the machine so far (/proc/stat), for ``busy_share``."""
+    try:
+        with open("/proc/stat") as fh:
+            v = [int(x) for x in fh.readline().split()[1:8]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(v) - v[3] - v[4], sum(v)  # all but idle and iowait
+
+
+def busy_share(before: tuple[int, int], after: tuple[int, int]) -> float | None:
+    """The share of every CPU the machine spent busy between two ``cpu_busy()`` readings."""
+    d = after[1] - before[1]
+    return (after[0] - before[0]) / d if d > 0 else None
+
+
+def diagnose(ctl: dict, plant: dict, seam_path: str | None, limits: dict[str, float],
+             busy: float | None = None) -> str:
     overrun_us = 1000.0 * limits.get("overrun_max_cycles", 2.0)
     lines = []
-    host_bad = []
+    host_bad: list[str] = []
+    own_bad: list[str] = []  # the loop's own work did not fit: no host explains that
     ff = first_fault(ctl)
     for who, loop in (("controller", ctl.get("loop", {})), ("plant", plant.get("loop", {}))):
         late = loop.get("max_late_us")
@@ -58,6 +84,17 @@ def diagnose(ctl: dict, plant: dict, seam_path: str | None, limits: dict[str, fl
         if late > overrun_us:
             host_bad.append(f"the {who} loop was held {late / 1000:.0f} ms")
         ticks, missed = loop.get("ticks") or 0, loop.get("missed_periods") or 0
+        cpu = loop.get("cpu_us")
+        per_tick = cpu / ticks if cpu is not None and ticks else None
+        if per_tick is not None:
+            # the loop's own work: its process's CPU per tick against the 1 ms period. Above CPU_SHARE_MAX of
+            # it the tick does not fit whatever the host does (the controller's defect); below, periods it
+            # missed were the host's (the CPU went to other processes: in UML, every node shares one CPU)
+            lines.append(f"{who} loop: {per_tick:.0f} us of CPU per tick ({cpu / 1e6:.2f} s over {ticks} ticks; "
+                         f"the test needs <= {CPU_SHARE_MAX * PERIOD_US:.0f} us of the {PERIOD_US} us period)")
+            if per_tick > CPU_SHARE_MAX * PERIOD_US:
+                (own_bad if who == "controller" else host_bad).append(
+                    f"the {who} loop's tick needs {per_tick:.0f} us of CPU per {PERIOD_US} us period")
         if ticks and missed > 0.1 * ticks:
             host_bad.append(f"the {who} loop ran {ticks} of {ticks + missed} periods ({100 * ticks / (ticks + missed):.0f} %: "
                             f"the host did not give it the CPU)")
@@ -79,7 +116,11 @@ def diagnose(ctl: dict, plant: dict, seam_path: str | None, limits: dict[str, fl
         host_bad.append(f"the IMU pty was not drained: {sbg['overflow_bytes']} bytes dropped by the emulator "
                         "(the kernel's pty worker or the reader was starved)")
     head = f"first SAFE at t={ff[0]:.2f} s on {ff[1]}" if ff else "no SAFE"
-    if host_bad:
+    if busy is not None:
+        lines.append(f"the machine the loops ran on was {100 * busy:.0f} % busy over the run (every CPU it has)")
+    if own_bad:
+        verdict = "CONTROLLER: its own work does not fit the deadlines (" + "; ".join(own_bad) + ")"
+    elif host_bad:
         verdict = "HOST: the box missed the deadlines this test needs (" + "; ".join(host_bad) + ")"
     else:
         verdict = "CONTROLLER: the host kept every deadline the test needs, so the controller misbehaved"

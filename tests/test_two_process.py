@@ -25,6 +25,7 @@ import time
 
 import pytest
 from conftest import VCAN_RT
+from rt_diagnosis import busy_share, cpu_busy
 
 from firmware.calibration import save
 from hal import protocol as P
@@ -121,6 +122,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
     save(cal_path, cal, comment="lab nominal set, loose timing for the two-process test")
     link = str(tmp_path / "imu")
     stats_path = tmp_path / "ctl.json"
+    busy0 = cpu_busy()
     # The IMU over loopback TCP, not the pty: a pty hands the bytes to the reader from a kernel worker
     # (flush_to_ldisc, an ordinary-priority kworker), which a busy box holds back by hundreds of ms: the
     # controller then sees IMU_STALE with nothing wrong in either process (the cause of the busy-box
@@ -141,6 +143,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
     if extra is not None:
         extra.send_signal(signal.SIGINT)
     assert ctl.poll() is None, f"boomctl exited early (rc {ctl.returncode}):\n{ctl.communicate()}"
+    busy = busy_share(busy0, cpu_busy())  # the machine's load over the run (all of it, the test's own nodes too)
     ctl.send_signal(signal.SIGTERM)  # the operator's stop: safe state, then exit
     c_out, c_err = ctl.communicate(timeout=30)
     # 3: the run ended in SAFE; _check says whether the host or the controller failed
@@ -152,6 +155,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
     assert not os.path.lexists(link), "serve left its pty symlink behind"
     doc = json.loads(stats_path.read_text())
     assert doc == _last_json(c_out)
+    doc["machine_busy"] = busy  # the test's, for _Info
     p_doc = _last_json(p_out)
     want = f"fifo:{rt}" if rt else "default"
     assert doc["sched"] == p_doc["sched"] == want, (doc["sched"], p_doc["sched"])
@@ -175,7 +179,7 @@ class _Info:
     def __str__(self) -> str:
         from rt_diagnosis import diagnose
         ctl = self.ctl
-        return (f"\n{diagnose(ctl, self.plant, self.seam, LOOSE)}"
+        return (f"\n{diagnose(ctl, self.plant, self.seam, LOOSE, ctl.get('machine_busy'))}"
                 f"\ncontroller: {json.dumps({k: ctl[k] for k in ctl if k != 'hal'})}\nplant: {json.dumps(self.plant)}")
 
     __repr__ = __str__  # pytest shows an assertion message with repr
