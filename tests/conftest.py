@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import resource
 import threading
 import time
 
@@ -72,6 +74,30 @@ def no_leaks():
         problems.append(f"child processes left running: {sorted(leaked_kids)}")
     if problems:
         pytest.fail("resource leak: " + "; ".join(problems))
+
+
+# OPENBOOM_CPU_DURATIONS=FILE: one JSON line per test (setup + call + teardown): its CPU seconds in this
+# process and in the children it reaped (forked pools, subprocesses), and its wall seconds. On a shared box
+# the wall time says how busy the box was; the CPU time is the test's own cost (what the suite's budget
+# is made of): `python -m host_tools.dev.cpu_durations FILE` ranks them.
+_CPU_LOG = os.environ.get("OPENBOOM_CPU_DURATIONS")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not _CPU_LOG:
+        yield
+        return
+    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    c0, w0 = time.process_time(), time.monotonic()
+    yield
+    c1, w1 = time.process_time(), time.monotonic()
+    ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    kids = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
+    line = json.dumps({"test": item.nodeid, "cpu_s": round(c1 - c0, 3), "children_cpu_s": round(kids, 3),
+                       "wall_s": round(w1 - w0, 3), "worker": os.environ.get("PYTEST_XDIST_WORKER", "")})
+    with open(_CPU_LOG, "a", encoding="utf-8") as fh:  # one short line per write: workers may share the file
+        fh.write(line + "\n")
 
 
 def have_vcan0() -> bool:

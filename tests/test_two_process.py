@@ -25,7 +25,7 @@ import time
 
 import pytest
 from conftest import VCAN_RT
-from rt_diagnosis import busy_share, cpu_busy
+from rt_diagnosis import CPU_SHARE_MAX, PERIOD_US, busy_share, cpu_busy
 
 from firmware.calibration import save
 from hal import protocol as P
@@ -206,6 +206,10 @@ def _check(ctl: dict, plant: dict, log: str, seam: str | None = None) -> None:
     assert not v["enable_at_end"] and v["last_disabled_by"] == "command", info
     b = plant["beta_deg_last_5s"]
     assert b["max"] - b["min"] > 0.5 * A_DEG, info  # the boom really moved (peak-to-peak)
+    # the controller's own work fits its period (its CPU time per tick, whatever the host did around it): on
+    # its own CPU, the target, it would keep every deadline
+    lp = ctl["loop"]
+    assert lp["cpu_us"] <= CPU_SHARE_MAX * PERIOD_US * lp["ticks"], info
 
 
 @pytest.mark.sil
