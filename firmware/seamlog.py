@@ -97,6 +97,11 @@ class SeamWriter:
                   "params": {k: float(v) for k, v in params.items()},
                   "reference": reference or {"kind": "hold", "args": {}}, "tick_format": TICK_FORMAT,
                   "meta": meta or {}, "nonce_seed": None if nonce_seed is None else int(nonce_seed)}
+        sup = getattr(core, "sup", None)
+        if sup is not None and getattr(sup, "machine_bound", False):
+            # the calibration's machine binding (Core.set_machine): ARM and RESET depend on it, so a replay
+            # binds its core the same (without it a replay accepted the ARM a machine mismatch had refused)
+            header["machine_id"] = int(sup.machine_expect)
         blob = json.dumps(header, sort_keys=True).encode("utf-8")
         fh.write(MAGIC + struct.pack("<I", len(blob)) + blob)
         fh.flush()

@@ -123,8 +123,12 @@ class Monitor:
                 if active:
                     self.armed = True
                 elif self.pressed_us < 0:
+                    sup = getattr(core, "sup", None)
                     if (now_us >= ARM_FROM_US and mode == Mode.STANDBY and not core.telemetry.faults
-                            and cab.status2_seen):  # the terminal has read the controller's nonce
+                            and cab.status2_seen  # the terminal has read the controller's nonce
+                            # a bound calibration: the I/O node has named the machine (NODE_INFO, every 1 s);
+                            # pressed before that, the ARM is refused (MACHINE_MISMATCH, "no NODE_INFO yet")
+                            and (sup is None or not sup.machine_bound or sup.machine_seen != 0)):
                         self.arm_requests += 1
                         self.pressed_us = now_us
                         cab.now_us = now_us

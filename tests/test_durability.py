@@ -72,9 +72,10 @@ def test_sigkill_leaves_logs_that_decode_to_the_last_second(procs, tmp_path):  #
     can_cfg = f"interface=remote,channel=ws://127.0.0.1:{port}/"
     cal = nominal_calibration(load_plant("lab").nominal)
     cal.update(LOOSE)
-    cal_mod.save(tmp_path / "cal.toml", cal)
+    cal_mod.save(tmp_path / "cal.toml", cal, machine=load_plant("lab").machine)  # unnamed: refused once NODE_INFO came
     link = str(tmp_path / "imu")
     plant = procs([PY, "-m", "host_tools.sim.cli", "serve", "--can", can_cfg, "--scenario", "lab", "--seed", "1",
+                   "--excitation", "none",  # a parked machine: the test stroke at ARM (test_two_process says why)
                    "--pty-link", link, "--imu-tcp", "0", "--valve-timeout-ms", "200", "--spin-us", "0",
                    "--rt-priority", str(rt)])
     _wait_link(link, plant)

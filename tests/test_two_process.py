@@ -2,7 +2,7 @@
 
 Over python-can-remote (a `virtual` backend behind a websocket server on 127.0.0.1, as on CI) and, where
 the kernel has it, SocketCAN vcan0. The IMU goes over a real pty. The controller runs the lab reference
-for about 9 s wall, is stopped with SIGTERM (so the safe-state path runs) and the plant with SIGINT.
+for 8 s of its loop, is stopped with SIGTERM (so the safe-state path runs) and the plant with SIGINT.
 
 The assertions are functional, not timing: the controller went ACTIVE and stayed out of SAFE, its measured
 tracking error is a fraction of the reference amplitude, the valve saw valid commands with no E2E errors,
@@ -33,8 +33,9 @@ from host_tools.sim.soak import free_port, stop_process
 from sim_target.params import load_plant, nominal_calibration
 
 PY = sys.executable
-RUN_S = 9.0
+RUN_S = 8.0  # of the controller's loop (from its seam log's opening)
 A_DEG = 2.865  # the lab reference amplitude, 0.05 rad
+LAB_MACHINE = load_plant("lab").machine
 LOOSE = {  # freshness and monitor windows for a loaded box and a websocket relay (see module doc)
     "timeout_stroke_us": 200_000.0, "timeout_pressure_us": 200_000.0, "timeout_imu_us": 250_000.0,
     "timeout_valve_us": 300_000.0, "timeout_tip_us": 1_000_000.0, "overrun_max_cycles": 100.0,
@@ -119,7 +120,10 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
     cal = nominal_calibration(load_plant("lab").nominal)
     cal.update(LOOSE)
     cal_path = tmp_path / "cal.toml"
-    save(cal_path, cal, comment="lab nominal set, loose timing for the two-process test")
+    # the lab machine's identity, as a user's calibration carries it: a calibration bound to no machine is refused
+    # at ARM once the I/O node's NODE_INFO (every 1 s) has named the machine, so an unnamed one armed only when
+    # the ARM at 0.3 s came first (a race a slow start-up on a busy box lost)
+    save(cal_path, cal, comment="lab nominal set, loose timing for the two-process test", machine=LAB_MACHINE)
     link = str(tmp_path / "imu")
     stats_path = tmp_path / "ctl.json"
     busy0 = cpu_busy()
@@ -127,14 +131,25 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
     # (flush_to_ldisc, an ordinary-priority kworker), which a busy box holds back by hundreds of ms: the
     # controller then sees IMU_STALE with nothing wrong in either process (the cause of the busy-box
     # failures; the pty path keeps its own tests: test_sbg_pty_overflow, test_durability, test_realtime_cli).
+    # the chassis still (--excitation none): the controller starts seconds after the plant on a busy box, and
+    # its first ARM's test stroke then judged a boom swinging with the rolling platform (the lab roll from
+    # plant time 0, whatever phase the ARM met: INVERTED_STROKE or HARD_OVER by chance); the operator arms a
+    # parked machine, and the loop's disturbance rejection is proven in lockstep (test_sil, compare)
     plant = start([PY, "-m", "host_tools.sim.cli", "serve", "--can", can_config, "--scenario", "lab",
-                   "--seed", "1", "--pty-link", link, "--imu-tcp", "0", "--valve-timeout-ms", "200",
+                   "--excitation", "none", "--seed", "1", "--pty-link", link, "--imu-tcp", "0", "--valve-timeout-ms", "200",
                    "--spin-us", "0", "--rt-priority", str(rt)])
     _wait_link(link, plant)
     imu_url = _wait_line(plant, "imu tcp: ")
     ctl = start([PY, "-m", "hal.boomctl", "run", "--can", can_config, "--serial", imu_url, "--law", "nrcdc",
                  "--calibration", str(cal_path), "--scenario", "lab", "--arm", "--json", str(stats_path),
                  "--spin-us", "0", "--rt-priority", str(rt), "--log", str(tmp_path / "log")])
+    # RUN_S of the controller's loop, not of its start-up: the imports take seconds on a busy box (4.6 s of
+    # the old 9 s wall at load 10, which left too little ACTIVE time); the log's seam file opens just before
+    # the loop starts
+    seam_file = tmp_path / "log" / "seam.bin"
+    end = time.monotonic() + 60.0
+    while not seam_file.exists() and ctl.poll() is None and time.monotonic() < end:
+        time.sleep(0.02)
     extra = during(ctl) if during is not None else None  # e.g. a third node flooding the bus
     try:
         ctl.wait(RUN_S)

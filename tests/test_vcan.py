@@ -169,7 +169,8 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
     cal = nominal_calibration(load_plant("lab").nominal)
     cal.update(LOOSE)
     cal_path = tmp_path / "cal.toml"
-    save(cal_path, cal, comment="lab nominal set, loose timing for vcan inside UML")
+    save(cal_path, cal, comment="lab nominal set, loose timing for vcan inside UML",
+         machine=load_plant("lab").machine)  # named: an unnamed calibration is refused once NODE_INFO came
     link = str(tmp_path / "imu")
     # the IMU over loopback TCP: in UML the pty's kernel worker (ordinary priority) waits behind the two
     # SCHED_FIFO loops on the guest's one CPU and the pty overflowed (test_two_process says more)

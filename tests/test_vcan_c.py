@@ -40,6 +40,7 @@ def boomctl_c(tmp_path_factory) -> str:
 
 def _plant(start, link: str, rt: int):
     plant = start([PY, "-m", "host_tools.sim.cli", "serve", "--can", VCAN, "--scenario", "lab", "--seed", "1",
+                   "--excitation", "none",  # a parked machine: the test stroke at ARM (test_two_process says why)
                    "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0", "--rt-priority", str(rt)])
     _wait_link(link, plant)
     return plant
@@ -62,7 +63,8 @@ def test_boomctl_c_closed_loop_on_vcan(procs, tmp_path, boomctl_c):  # noqa: F81
     cal = nominal_calibration(load_plant("lab").nominal)
     cal.update(LOOSE)
     toml = tmp_path / "cal.toml"
-    save(toml, cal, comment="lab nominal set, loose timing for the two-process test")
+    save(toml, cal, comment="lab nominal set, loose timing for the two-process test",
+         machine=load_plant("lab").machine)  # named: an unnamed calibration is refused once NODE_INFO came
     # exported before the plant starts: the plant runs SCHED_FIFO on the guest's one CPU, and a converter
     # at the default priority (boomctl-c runs `python -m firmware.calimage` for a TOML) would crawl behind it
     cal_path = tmp_path / "cal.bin"

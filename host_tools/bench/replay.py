@@ -38,6 +38,8 @@ def make_core(header: dict, core: str = "py"):
     core.set_reference(ref["kind"], **ref.get("args", {}))
     if header.get("nonce_seed") is not None:  # the operator nonces the recorded run published and accepted
         core.seed_nonce(int(header["nonce_seed"]))
+    if header.get("machine_id") is not None:  # the recorded run's machine binding (ARM/RESET refusals)
+        core.set_machine(int(header["machine_id"]))
     return core
 
 

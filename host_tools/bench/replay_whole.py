@@ -123,6 +123,8 @@ def _controller(header: dict, core: str, bus, port):
         raise ValueError(f"--core must be py or c, got {core!r}")
     ref = header.get("reference") or {"kind": "hold"}
     c.set_reference(ref["kind"], **ref.get("args", {}))
+    if header.get("machine_id") is not None and hasattr(c, "set_machine"):  # the recorded run's binding
+        c.set_machine(int(header["machine_id"]))
     seed = header.get("nonce_seed")  # the operator nonces the recorded run published and accepted
     return App(hal, c, nonce_seed=None if seed is None else int(seed)), c
 

@@ -29,7 +29,7 @@ _plant = plant_arg
 def _excitation(text: str) -> str:
     """A shipped profile, a terrain class or a roll-record file (loaded now, so its errors come first)."""
     from sim_target.excitation import excitation_names, load_roll_record
-    if text in excitation_names():
+    if text in excitation_names() or text == "none":  # none: the chassis still (make_excitation)
         return text
     try:
         load_roll_record(text)
