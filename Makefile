@@ -178,7 +178,7 @@ soak: setup
 
 # Bench identification on the SIL, seeds 1-3 of both rigs (tests/test_identify_sil.py; make test runs seed 1)
 ident-sil: setup
-	IDENT_SEEDS=1-3 $(VPY) -m pytest -q -n 0 tests/test_identify_sil.py
+	IDENT_SEEDS=1-3 IDENT_FULL=1 $(VPY) -m pytest -q -n 0 tests/test_identify_sil.py
 
 # The README's and docs/*.md's runnable blocks (```sh run) in a fresh worktree of HEAD (host_tools/dev/doc_blocks.py)
 doc-blocks: setup

@@ -9,6 +9,7 @@ Then: NRCDC on the identified calibration within 1.1x of its Me on the true para
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 
@@ -67,10 +68,17 @@ def _run(scenario, seed, tmp):
     return _CACHE[(scenario, seed)]
 
 
+# The closed-loop check's run length: make test runs each pair (identified, true) over the shorter spans the
+# control-quality tests judge (field 30 s, lab 10 pi s: half the CPU of the pair); `make ident-sil` (CI) over
+# the scenario's full compare (IDENT_FULL=1), the README's claim. Both sides of a pair are the same length.
+ME_S = None if os.environ.get("IDENT_FULL") == "1" else {"field": 30.0, "lab": 10 * math.pi}
+
+
 def _me(args):
     from sim_target import lockstep as L
     scenario, cal = args
-    return L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=cal)).summary()["metrics"]["Me_deg"]
+    dur = None if ME_S is None else ME_S[scenario]
+    return L.run(L.RunConfig(scenario, "nrcdc", seed=1, calibration=cal, duration_s=dur)).summary()["metrics"]["Me_deg"]
 
 
 @pytest.fixture(scope="module")

@@ -312,7 +312,9 @@ def test_two_process_survives_a_flooding_node_on_vcan(procs, tmp_path):
     out, err = flooder.communicate(timeout=15)
     sent, secs = (float(x) for x in out.split())
     print(f"flood: {sent:.0f} frames in {secs:.1f} s ({sent / secs:.0f}/s of {FLOOD_HZ:.0f}); controller loop "
-          f"{ctl['loop']['missed_periods']} missed periods, late p99 <= {ctl['loop']['late_p99_le_us']} us")
+          f"{ctl['loop']['missed_periods']} missed periods, late p99 <= {ctl['loop']['late_p99_le_us']} us, "
+          f"{ctl['loop']['cpu_us'] / max(1, ctl['loop']['ticks']):.0f} us of CPU per tick; machine "
+          f"{100 * (ctl.get('machine_busy') or 0):.0f} % busy")
     # UML's timers fire a little late: 2197-2258/s on an idle host, 1935/s with the host's cores busy
     assert sent > 0.7 * FLOOD_HZ * secs, f"the flooder sent only {sent:.0f} frames in {secs:.1f} s: {err}"
     # the controller drained the flood as it came (its socket buffer never overflowed) and dropped every
