@@ -106,10 +106,11 @@ heldout: setup sim
 # processor in the loop: the C core on a Cortex-M4F under QEMU vs the host build, bit for bit
 # (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
 # (issue 25: every law through every mode, the bench law, every fault-matrix case; every output field; the
-# M4-only mutants must be caught)
+# M4-only mutants must be caught; --app: the whole C application, frames and bytes in, frames out, on every
+# law's tour and a set of fault-matrix cases, frame for frame: host_tools/dev/app_pil.py)
 arm: setup
 	rm -rf out/pil
-	$(VPY) -m host_tools.dev.pil --record out/pil/rec --work out/pil/work --mutants --compilers \
+	$(VPY) -m host_tools.dev.pil --record out/pil/rec --work out/pil/work --mutants --compilers --app \
 	    --coverage out/pil_coverage.txt --json out/pil.json
 	$(VPY) -m host_tools.dev.cstatic --json out/cstatic.json
 

@@ -51,8 +51,8 @@ def test_pil_tour_bit_identical_exercised_and_mutants_caught(tour, tmp_path):
     r = pil.run_cases([tour], str(tmp_path / "w"))
     c = r["cases"][0]
     assert r["ok"], pil.summary(r)
-    assert c["exercised"]["modes"] == ["INIT", "STANDBY", "ACTIVE", "DEGRADED", "SAFE"]
-    assert c["exercised"]["active_command_ticks"] >= 1500
+    assert set(c["exercised"]["modes"]) == set(pil._TOUR_MODES)
+    assert c["exercised"]["active_command_ticks"] >= 1200
     assert r["m4_core"]["data"] == 0 and r["m4_core"]["bss"] == 0  # no static data on the target either
     assert 0 < r["m4_core"]["tick_stack_bytes"] < 1024
     assert r["m4_cost"]["by_law"]["vfpi"]["worst_insn"] > 0
@@ -132,3 +132,39 @@ def test_misra_deviation_table_parses():
     from host_tools.dev import cstatic
     d = cstatic.documented()
     assert {"12.1", "15.7", "10.4", "19.2"} <= set(d) and all(v > 0 for v in d.values())
+
+
+def test_app_frames_compare_names_case_tick_message_and_signal():
+    """The whole application's frame comparison (host_tools.dev.app_pil): one flipped bit of a sent frame
+    fails and names the case, the tick, the message and the signal; a missing frame and a kick too."""
+    from hal import protocol as P
+    from host_tools.dev import app_pil
+    n = 3 + len(pil.out_fields())
+    st = bytes(P.CTRL_STATUS.encode([0] * len(P.CTRL_STATUS.names)))
+    frames = ((), ((P.CTRL_STATUS.frame_id, 8, st),))
+
+    def out(fr, kick=(1, 1)):
+        return app_pil.AppOut([1000, 2000], list(fr), np.zeros((2, n), dtype=np.uint32), list(kick))
+    a = out(frames)
+    assert app_pil.compare_frames(a, out(frames), "c")["identical"]
+    flipped = bytearray(st)
+    flipped[2] ^= 1 << (P.CTRL_STATUS.signal("Saturated").start - 16)
+    r = app_pil.compare_frames(a, out(((), ((P.CTRL_STATUS.frame_id, 8, bytes(flipped)),))), "case_q")
+    assert not r["identical"] and r["differing_frames"] == 1
+    assert "case_q" in r["first"][0] and "tick 2 (now_us 2000)" in r["first"][0]
+    assert "CTRL_STATUS (0x700)" in r["first"][0] and "Saturated: 0 vs 1" in r["first"][0]
+    assert not app_pil.compare_frames(a, out(((), ())), "c")["identical"]
+    assert not app_pil.compare_frames(a, out(frames, (1, 0)), "c")["identical"]
+
+
+def test_app_claims_fail_when_nothing_was_commanded():
+    """A whole-application trace with no valve command sent in ACTIVE (and no kick) fails its claims."""
+    from host_tools.dev import app_pil
+    names = pil.field_names()
+    rows = np.zeros((50, len(names)), dtype=np.uint32)
+    rows[:, 0] = 1
+    rows[:, names.index("telemetry.mode")] = int(pil.Mode.ACTIVE)
+    o = app_pil.AppOut(list(range(50)), [()] * 50, rows, [0] * 50)
+    got, bad = app_pil.frame_claims(o, pil.Claims(active_ticks=10, modes=("ACTIVE",)))
+    assert got["active_valve_cmd_frames"] == 0
+    assert any("VALVE_CMD" in b for b in bad) and any("watchdog" in b for b in bad)

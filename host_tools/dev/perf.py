@@ -17,7 +17,9 @@ Keys (design.md, "Command-line contracts"):
   tick call tree; ``m4.cost``: QEMU instructions per ``ob_core_tick`` over every law's mode tour, median and
   worst ``by_law``, ``by_mode``, ``by_law_mode``, with the cycles and the share of 1 ms at 168 MHz under the
   stated CPI (``host_tools.dev.pil.cost``); ``m4.make_arm``: the same from make arm's out/pil.json over
-  every case, with its coverage, compilers, sanitizers, mutants and the FPU-less M3 figures; skipped
+  every case, with its coverage, compilers, sanitizers, mutants and the FPU-less M3 figures; ``m4.app``: the
+  whole C application (host_tools.dev.app_pil) on the same tours: text/data/bss, sizeof(ob_app_t), the
+  worst stack of ob_loop_tick, instructions per ob_loop_tick by law and mode, frame-for-frame identity; skipped
   without gcc-arm-none-eabi / qemu-system-arm).
 - ``campaign`` (issue 27): a 16-cell ``boom-sim campaign`` on 1 and 2 local workers: ``wall_s_N``,
   ``cell_s_N`` (the cells' own time), ``overhead_per_cell_ms_N``, ``two_to_one``, ``tables_equal``.
@@ -47,6 +49,8 @@ TARGETS = {
     "sil_realtime_factor": (5.0, ">="),
     "c_tick_us.nrcdc.median": (2.0, "<="),
     "m4.cost.all.worst_pct_of_1ms": (5.0, "<="),  # issue 25: the core's worst M4 tick (aim 2 %)
+    # issue 24: the whole application's worst tick on schedule (aim 5 %); a tick after a stall is apart
+    "m4.app.cost.on_schedule.worst_pct_of_1ms": (10.0, "<="),
     "campaign.two_to_one": (0.6, "<="),  # issue 27: two local workers take <= 0.6x one's time
 }
 
@@ -191,7 +195,11 @@ def c_core(doc: dict, sil_seconds: float, laws) -> None:
     with tempfile.TemporaryDirectory(prefix="obbench-") as tmp:
         cases = [pil.record_tour(os.path.join(tmp, law), law) for law in laws]
         r = pil.run_cases(cases, os.path.join(tmp, "pil"))
+        _log("the whole C application on the same tours under QEMU ...")
+        from host_tools.dev import app_pil
+        app = app_pil.run_cases(cases, os.path.join(tmp, "app"))
     doc["m4"] = pil.bench_figures(r)
+    doc["m4"]["app"] = app_pil.bench_figures(app)
     full = os.path.join("out", "pil.json")  # make arm's full record: every case, coverage, compilers
     if os.path.exists(full):
         import json
@@ -226,6 +234,13 @@ def summary(doc: dict) -> str:
                      f"{m4['tick_stack_bytes']} B, median {w['median_insn']:.0f} / worst {w['worst_insn']:.0f} "
                      f"instructions/tick (QEMU) = {w['worst_pct_of_1ms']:.2f} % of 1 ms at 168 MHz, "
                      f"PIL bit-identical: {m4['pil_bit_identical']}")
+        a = m4.get("app")
+        if a:
+            w = a["cost"]["on_schedule"]
+            lines.append(f"Cortex-M4F whole application: text {a['text']} B, data {a['data']} B, bss {a['bss']} B, "
+                         f"ob_app_t {a['sizeof_app']} B, tick stack {a['tick_stack_bytes']} B, median "
+                         f"{w['median_insn']:.0f} / worst {w['worst_insn']:.0f} instructions/tick = "
+                         f"{w['worst_pct_of_1ms']:.2f} % of 1 ms, frames bit-identical: {a['pil_bit_identical']}")
     elif m4:
         lines.append(f"Cortex-M4F: {m4['skipped']}")
     miss = doc.get("missed") or []

@@ -53,7 +53,8 @@ M4_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard
 WARN = ("-Wall", "-Wextra", "-Wdouble-promotion", "-Wfloat-conversion", "-Wconversion", "-Wshadow", "-Werror")
 STRICT = ("-std=c99", "-O2", "-ffp-contract=off", *WARN)
 APT = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
-OPS = {"arm": 0, "reset": 1, "disarm": 2, "set_reference": 3, "note_overrun": 4, "set_excitation": 5}
+OPS = {"arm": 0, "reset": 1, "disarm": 2, "set_reference": 3, "note_overrun": 4, "set_excitation": 5,
+       "waive_test_stroke": 6, "note_lateness": 7}
 EV_WORDS = 24
 ICOUNT_SHIFT = 0  # 1 ns of virtual time per instruction
 SYSTICK_HZ = 25e6  # the AN386 CPU clock QEMU models
@@ -128,6 +129,8 @@ def _event_words(op: str, a: dict, params: dict) -> bytes:
     w = bytearray(struct.pack("<I", OPS[op]))
     if op == "note_overrun":
         w += struct.pack("<I", int(a.get("missed_cycles", 1)) & 0xFFFFFFFF)
+    elif op == "note_lateness":
+        w += struct.pack("<I", max(0, int(a.get("late_us", 0))) & 0xFFFFFFFF)
     elif op == "set_reference":
         from firmware.reference import Reference
         ref = Reference(params)
@@ -404,21 +407,24 @@ def check_claims(rows: np.ndarray, c: Claims) -> tuple[dict, list[str]]:
 
 
 TOUR_S = 3.5
+TOUR_RESET_MS = 3200
+_TOUR_MODES = ("INIT", "STANDBY", "TEST", "ACTIVE", "DEGRADED", "SAFE")
 
 
 def record_tour(d: str, law: str, scenario: str = "lab", overrides: dict | None = None,
                 refs: tuple = (), name: str | None = None, claims: Claims | None = None) -> PilCase:
     """A law through every mode, closed loop (lockstep SIL, the real drivers): INIT (the IMU silent for the
-    first 60 ms), STANDBY, ACTIVE (the cab terminal's arm at 0.3 s), DEGRADED (pressure A silent 1.2-1.5 s,
-    then its settling time), SAFE (the stroke silent 2.3-2.35 s), reset at 2.6 s and re-armed.
+    first 60 ms), STANDBY, TEST (the cab terminal's arm at 0.3 s: the test stroke, about 0.47 s), ACTIVE,
+    DEGRADED (pressure A silent 1.7-2.0 s, then its settling time), SAFE (the stroke silent 2.9-2.95 s),
+    reset at 3.2 s (TEST again) and re-armed.
     ``overrides``: controller parameters on top of the scenario's; ``refs``: (tick, kind, args) reference
     changes (the operator's set_reference, recorded as events)."""
     from sim_target.faults import FaultKnob
     from sim_target.lockstep import Rig, RunConfig, controller_params
     from sim_target.params import load_plant
     from sim_target.scenarios import SCENARIOS
-    knobs = {"imu_roll": FaultKnob("off", 0.0, 0.06), "p_a": FaultKnob("off", 1.2, 1.5),
-             "stroke": FaultKnob("off", 2.3, 2.35)}
+    knobs = {"imu_roll": FaultKnob("off", 0.0, 0.06), "p_a": FaultKnob("off", 1.7, 2.0),
+             "stroke": FaultKnob("off", 2.9, 2.95)}
     cfg = RunConfig(scenario, law, log_dir=d, faults=knobs)
     if overrides:
         cal = controller_params(load_plant(SCENARIOS[scenario].plant), cfg)
@@ -427,21 +433,21 @@ def record_tour(d: str, law: str, scenario: str = "lab", overrides: dict | None 
     at = {k: (kind, args) for k, kind, args in refs}
     with contextlib.nullcontext() if _have(d) else Rig(cfg) as rig:
         for k in range(0 if rig is None else int(TOUR_S * 1000)):
-            if k == 2600:
+            if k == TOUR_RESET_MS:
                 rig.ops.reset()
                 rig.armed = False  # and arm again, as the rig's own arming does
             if k in at:
                 rig.ops.set_reference(at[k][0], **at[k][1])
             rig.step()
     return PilCase(name or f"tour_{scenario}_{law}", law, d, claims or Claims(
-        active_ticks=1500, modes=("INIT", "STANDBY", "ACTIVE", "DEGRADED", "SAFE"),
+        active_ticks=1200, modes=_TOUR_MODES,
         faults=int(Fault.IMU_STALE | Fault.DEVICE | Fault.STROKE_STALE), latched=int(Fault.STROKE_STALE)))
 
 
 _STEP_CHIRP = ((800, "step", {"amplitude_rad": 0.03}), (1900, "chirp", {"amplitude_rad": 0.03, "f0_hz": 0.2,
                                                                          "f1_hz": 2.0, "duration_s": 0.5}),
                (2700, "hold", {}), (3200, "sine", {"amplitude_rad": 0.02, "freq_rad_s": 3.0}))
-_ALL = ("INIT", "STANDBY", "ACTIVE", "DEGRADED", "SAFE")
+_ALL = _TOUR_MODES
 _TOUR_SEEN = int(Fault.IMU_STALE | Fault.DEVICE)
 # the other forms a user can configure, each through the same mode tour: (name, law, overrides, refs[,
 # claims where the form trips on its own before the stroke fault: as measured, and as designed])
@@ -458,7 +464,7 @@ VARIANTS = (
     ("rfc_paper_form", "rfc", {"baseline_f32_mode": 0.0}, ()),
     # without its feed-forward VFPI lags the chirp beyond the tracking bound
     ("vfpi_no_pendulum_ff", "vfpi", {"vfpi_pendulum_ff": 0.0}, _STEP_CHIRP,
-     Claims(1500, _ALL, _TOUR_SEEN, int(Fault.TRACKING))),
+     Claims(1200, _ALL, _TOUR_SEEN, int(Fault.TRACKING))),
 )
 
 
@@ -484,6 +490,9 @@ def record_bench(d: str) -> PilCase:
     return PilCase("bench_excite", "excite", d, Claims(active_ticks=1500, modes=("STANDBY", "ACTIVE")), "bench")
 
 
+TEST_STROKE_S = 0.6  # the first ARM's test stroke (about 0.47 s in TEST) before ACTIVE, with a margin
+
+
 def matrix_claims(name: str, log_path: str) -> Claims:
     """A fault-matrix case: ACTIVE from the arm until the injection, its designed mode reached, and (SAFE,
     DEGRADED) a fault bit that the recording (Python) core had in its fault word there in the word too.
@@ -501,7 +510,8 @@ def matrix_claims(name: str, log_path: str) -> Claims:
             if kind == "tick" and v[0] >= faults.T_INJ_S * 1e6 and Mode(v[i_mode]).name == case.expect and v[i_f]:
                 bits = v[i_f] & -v[i_f]  # its lowest bit
                 break
-    return Claims(active_ticks=int((faults.T_INJ_S - 0.6) * 1000), modes=tuple(modes), faults=int(bits))
+    return Claims(active_ticks=int((faults.T_INJ_S - 0.6 - TEST_STROKE_S) * 1000), modes=tuple(modes),
+                  faults=int(bits))
 
 
 def _record_matrix_one(arg: tuple[str, str]) -> str:
@@ -765,9 +775,10 @@ MUTANTS = {
 }
 
 
-def mutate(dst: str, name: str) -> str:
-    """A copy of firmware/c in ``dst`` with mutant ``name`` applied; returns ``dst``."""
-    fname, after, code, _ = MUTANTS[name]
+def mutate(dst: str, name: str, table: dict | None = None) -> str:
+    """A copy of firmware/c in ``dst`` with mutant ``name`` (of ``table``, default MUTANTS) applied; returns
+    ``dst``."""
+    fname, after, code, _ = (MUTANTS if table is None else table)[name]
     shutil.copytree(C_DIR, dst, ignore=shutil.ignore_patterns("build", "__pycache__", "*.so"), dirs_exist_ok=True)
     path = os.path.join(dst, fname)
     with open(path) as fh:
@@ -803,6 +814,9 @@ def bench_figures(r: dict) -> dict:
                 for k, v in d.items()}
     out = {**r.get("m4_core", {}), "pil_bit_identical": bool(r["ok"]), "pil_cases": len(r["cases"]),
            "pil_ticks": sum(c["exercised"]["ticks"] for c in r["cases"]), "cost": rnd(r["m4_cost"])}
+    if "app" in r:
+        from host_tools.dev import app_pil
+        out["app"] = app_pil.bench_figures(r["app"])
     for k in ("coverage", "compilers", "mutants", "sanitizers", "unit"):
         if k in r:
             out[k] = r[k]
@@ -855,6 +869,9 @@ def main(argv: list[str] | None = None) -> int:
                     f"{COVER_FLOOR['branch']:g} % branches of the target code")
     ap.add_argument("--mutants", action="store_true", help="also build each M4-only mutant (MUTANTS) and run it on "
                     "the tours: every one must be caught")
+    ap.add_argument("--app", action="store_true", help="also the whole C application (host_tools.dev.app_pil: "
+                    "frames and serial bytes in, frames out) on every law's tour and app_pil.APP_MATRIX's cases, "
+                    "frame for frame and word for word, with its claims, cost and footprint")
     ap.add_argument("--json", metavar="PATH")
     a = ap.parse_args(argv)
     miss = missing()
@@ -883,6 +900,15 @@ def main(argv: list[str] | None = None) -> int:
         r = run_cases(cases, work, jobs=a.jobs)
         r["unit"] = unit(os.path.join(work, "unit"))
         r["ok"] &= r["unit"]["identical"]
+        if a.app:
+            from host_tools.dev import app_pil
+            acases = app_pil.app_cases(cases) or cases
+            print(f"PIL: the whole application on {len(acases)} cases ...", flush=True)
+            r["app"] = app_pil.run_cases(acases, os.path.join(work, "app"), jobs=a.jobs)
+            r["ok"] &= r["app"]["ok"]
+            if a.mutants:  # the application's M4-only mutants on one tour (what only its frames show)
+                r["app"]["mutants"] = app_pil.run_mutants(acases[:1], os.path.join(work, "app_mutants"), a.jobs)
+                r["ok"] &= all(m["caught"] for m in r["app"]["mutants"].values())
         traces = [os.path.join(work, "traces", c.name + ".bin") for c in cases]
         if a.compilers:
             tr = dict(zip((c.name for c in cases), traces))
@@ -905,6 +931,10 @@ def main(argv: list[str] | None = None) -> int:
             r["ok"] &= all(m["caught"] for m in r["mutants"].values())
     for ln in summary(r):
         print(ln)
+    if "app" in r:
+        from host_tools.dev import app_pil
+        for ln in app_pil.summary(r["app"]):
+            print(ln)
     if "unit" in r:
         print(f"unit driver (edge paths): {r['unit']['words']} result words, expectations met on host and M4, "
               f"{'bit-identical' if r['unit']['identical'] else 'DIFFERENT'}")
@@ -926,14 +956,17 @@ def main(argv: list[str] | None = None) -> int:
         w = v["cost"]["all"]
         print(f"{v['cpu']}: {'bit-identical' if v['identical'] else 'DIFFERENT'}; median {w['median_insn']:.0f}, "
               f"worst {w['worst_insn']:.0f} instructions per tick")
-    for name, m in r.get("mutants", {}).items():
+    for name, m in list(r.get("mutants", {}).items()) + list(r.get("app", {}).get("mutants", {}).items()):
         print(f"mutant {name}: {'caught' if m['caught'] else 'NOT CAUGHT'} in {len(m['differing_cases'])} cases; "
               f"{m['first'][0] if m['first'] else 'no difference'}")
     if a.json:
         from firmware.files import atomic_write_json
         atomic_write_json(a.json, r)
+    app = r.get("app")
     print(f"PIL: {sum(1 for c in r['cases'] if c['compare']['identical'] and not c['claim_failures'])} of "
-          f"{len(r['cases'])} cases pass: {'ok' if r['ok'] else 'FAIL'}")
+          f"{len(r['cases'])} cases pass"
+          + (f", the whole application {sum(1 for c in app['cases'] if c['identical'] and not c['claim_failures'])}"
+             f" of {len(app['cases'])}" if app else "") + f": {'ok' if r['ok'] else 'FAIL'}")
     return 0 if r["ok"] else 1
 
 
