@@ -24,6 +24,7 @@ import tempfile
 import numpy as np
 
 from host_tools.bench import identify as ident
+from host_tools.bench.ident.recording import recording_from_seam
 from host_tools.bench.ident.verdict import verdict
 
 
@@ -72,58 +73,6 @@ def calibration_from(base: dict[str, float], res: ident.Identification, levant_s
         lam = interlock(out["k3"])
     report = {"ftdo_l1": l1, "ftdo_l2": l2, "eq29_lambda_min": lam, "notes": notes}
     return out, report
-
-
-def recording_from_seam(path: str) -> tuple[ident.Recording, dict]:
-    """The excitation span (valve enabled) of a seam log as a Recording; plus the header's params."""
-    from firmware import seamlog
-    try:
-        log = seamlog.read(path)
-    except seamlog.SeamLogError as e:
-        raise ident.IdentificationError(str(e)) from e
-    a = log.arrays()
-    if a["now_us"].size == 0:
-        raise ident.IdentificationError(f"{path}: no tick records")
-    on = np.flatnonzero(a["enable"] != 0)
-    if on.size < 1000:
-        raise ident.IdentificationError(f"{path}: the valve was enabled for only {on.size} ms; nothing to identify")
-    sl = slice(int(on[0]), int(on[-1]) + 1)
-    t_us = a["now_us"]
-    t = t_us[sl] * 1e-6
-
-    def samples(name: str) -> tuple[np.ndarray, np.ndarray]:
-        # each new sample (count changed) at its own accept time t_us
-        cnt = a[f"{name}.count"]
-        new = np.flatnonzero(np.diff(cnt, prepend=cnt[0] - 1) != 0)
-        ts = a[f"{name}.t_us"][new].astype(float)
-        vs = np.asarray(a[f"{name}.value"][new], dtype=float)
-        keep = np.concatenate(([True], np.diff(ts) > 0))
-        if keep.sum() < 2:
-            raise ident.IdentificationError(f"{path}: channel {name} has fewer than two samples")
-        return ts[keep], vs[keep]
-
-    def channel(name: str) -> np.ndarray:
-        # linearly interpolated onto the 1 ms grid: undoes the zero-order hold of the slower channels
-        # (pressures/stroke 2 ms, IMU 5 ms, spool 10 ms)
-        ts, vs = samples(name)
-        return np.interp(t_us[sl].astype(float), ts, vs)
-
-    def raw(name: str) -> tuple[np.ndarray, np.ndarray]:
-        ts, vs = samples(name)
-        inside = (ts >= t_us[sl][0]) & (ts <= t_us[sl][-1])
-        return ts[inside] * 1e-6, vs[inside]
-
-    def period(name: str) -> float:
-        ts, _ = samples(name)
-        return float(np.median(np.diff(ts))) * 1e-6
-
-    ch = {k: channel(k) for k in ident.CHANNELS if k != "u_v"}
-    periods = {k: period(k) for k in ch}
-    periods["spool"] = period("valve_spool")
-    rec = ident.Recording(t_s=t, u_v=np.asarray(a["u_v"][sl], dtype=float), spool=channel("valve_spool"),
-                          spool_samples=raw("valve_spool"), imu_rate_samples=raw("imu_rate_rad_s"),
-                          interp_period_s=periods, source=path, **ch)
-    return rec, dict(log.header["params"])
 
 
 def _load_signals(d: str) -> ident.Recording:

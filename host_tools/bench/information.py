@@ -38,9 +38,9 @@ class InformationCheck:
         self.last = None   # (Identification, Verdict) of the last check
 
     def __call__(self, plan: excite.Plan, elapsed_s: float, flush) -> excite.Plan | None:
+        from host_tools.bench.ident.recording import recording_from_seam
         from host_tools.bench.ident.verdict import verdict
         from host_tools.bench.identify import IdentificationError, identify
-        from host_tools.bench.identify_cli import recording_from_seam
         flush()
         try:
             rec, base = recording_from_seam(self.seam_path)
@@ -146,7 +146,7 @@ def measure_probe(seam: str, calib: dict) -> dict:
 
     from host_tools import dsp
     from host_tools.bench.ident.fit import geometry, stroke_to_joint
-    from host_tools.bench.identify_cli import recording_from_seam
+    from host_tools.bench.ident.recording import recording_from_seam
     rec, base = recording_from_seam(seam)
     g = geometry({**base, **calib})
     fs = 1.0 / rec.dt_s

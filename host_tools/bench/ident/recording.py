@@ -1,5 +1,6 @@
 """Recording: the seam between a log and the fit (1 ms grid, per slow channel its raw samples and
-interpolation period), and the identification errors. ``recording_from_seam`` (identify_cli) and
+interpolation period), and the identification errors. ``recording_from_seam`` (here: a seam log's
+excitation span; ``boom-bench identify --log`` and the information check read logs through it) and
 ``sil_ident.simulate_direct`` both build it."""
 
 from __future__ import annotations
@@ -86,3 +87,55 @@ class Recording:
     @property
     def duration_s(self) -> float:
         return float(self.t_s[-1] - self.t_s[0])
+
+
+def recording_from_seam(path: str) -> tuple[Recording, dict]:
+    """The excitation span (valve enabled) of a seam log as a Recording; plus the header's params."""
+    from firmware import seamlog
+    try:
+        log = seamlog.read(path)
+    except seamlog.SeamLogError as e:
+        raise IdentificationError(str(e)) from e
+    a = log.arrays()
+    if a["now_us"].size == 0:
+        raise IdentificationError(f"{path}: no tick records")
+    on = np.flatnonzero(a["enable"] != 0)
+    if on.size < 1000:
+        raise IdentificationError(f"{path}: the valve was enabled for only {on.size} ms; nothing to identify")
+    sl = slice(int(on[0]), int(on[-1]) + 1)
+    t_us = a["now_us"]
+    t = t_us[sl] * 1e-6
+
+    def samples(name: str) -> tuple[np.ndarray, np.ndarray]:
+        # each new sample (count changed) at its own accept time t_us
+        cnt = a[f"{name}.count"]
+        new = np.flatnonzero(np.diff(cnt, prepend=cnt[0] - 1) != 0)
+        ts = a[f"{name}.t_us"][new].astype(float)
+        vs = np.asarray(a[f"{name}.value"][new], dtype=float)
+        keep = np.concatenate(([True], np.diff(ts) > 0))
+        if keep.sum() < 2:
+            raise IdentificationError(f"{path}: channel {name} has fewer than two samples")
+        return ts[keep], vs[keep]
+
+    def channel(name: str) -> np.ndarray:
+        # linearly interpolated onto the 1 ms grid: undoes the zero-order hold of the slower channels
+        # (pressures/stroke 2 ms, IMU 5 ms, spool 10 ms)
+        ts, vs = samples(name)
+        return np.interp(t_us[sl].astype(float), ts, vs)
+
+    def raw(name: str) -> tuple[np.ndarray, np.ndarray]:
+        ts, vs = samples(name)
+        inside = (ts >= t_us[sl][0]) & (ts <= t_us[sl][-1])
+        return ts[inside] * 1e-6, vs[inside]
+
+    def period(name: str) -> float:
+        ts, _ = samples(name)
+        return float(np.median(np.diff(ts))) * 1e-6
+
+    ch = {k: channel(k) for k in CHANNELS if k != "u_v"}
+    periods = {k: period(k) for k in ch}
+    periods["spool"] = period("valve_spool")
+    rec = Recording(t_s=t, u_v=np.asarray(a["u_v"][sl], dtype=float), spool=channel("valve_spool"),
+                          spool_samples=raw("valve_spool"), imu_rate_samples=raw("imu_rate_rad_s"),
+                          interp_period_s=periods, source=path, **ch)
+    return rec, dict(log.header["params"])
