@@ -89,19 +89,32 @@ campaign-proof: setup
 lib: setup
 	$(VPY) -m host_tools.dev.build_lib --out out/lib --json out/lib.json
 
-# issue 28: commission every law by the one rule (host_tools/sim/commission.py: 9 evaluations x 4 runs x 20 s
-# each, 720 s of simulation per law), then all of them on the held-out seeds 1-20 and every field excitation
-# (20 seeds x 7 excitations x 6 laws x 20 s = 16800 s of simulation: about 1 h on 2 free cores at the SIL's
-# ~5x real time), then the README's tables from the results (host_tools/sim/readme_table.py)
-HELDOUT_LAWS ?= nrcdc flc flci rfc rfci vfpi
+# issue 28: commission every law by the one rule (host_tools/sim/commission.py: HELDOUT_BUDGET evaluations x
+# 4 runs (lab: 2) x HELDOUT_CDUR s on seeds 1001-1002, the same for every law of a machine), then all of them
+# on the held-out seeds 1-20 and the held-out excitations on every machine (lab, field, field24, compact15),
+# one process; the README's tables from the results (host_tools/sim/readme_table.py). At the defaults
+# (9 x 20 s, every field excitation) several hours of one core (a finished calibration in out/commission is
+# reused: rm -rf out/commission for a fresh run); HELDOUT_EXCITATIONS=field (each machine's own
+# terrain only), HELDOUT_BUDGET=6 HELDOUT_CDUR=15 is what docs/control_quality.md 5.9 ran (~1.5 h).
+HELDOUT_LAWS ?= nrcdc flci rfci flc rfc vfpi
+HELDOUT_MACHINES ?= field lab field24 compact15
+HELDOUT_BUDGET ?= 9
+HELDOUT_CDUR ?= 20
+HELDOUT_DUR ?= 15
+HELDOUT_EXCITATIONS ?=
 heldout: setup sim
 	mkdir -p out/commission
-	for l in $(HELDOUT_LAWS); do $(VENV)/bin/boom-sim commission --plant field --law $$l \
-	  --out out/commission/field_$$l.toml --json out/commission/field_$$l.json || exit 1; done
-	$(VENV)/bin/boom-sim commission --heldout --plant field --law $$(echo $(HELDOUT_LAWS) | tr ' ' ,) \
-	  --gains $$(for l in $(HELDOUT_LAWS); do printf '%s=out/commission/field_%s.toml,' $$l $$l; done | sed 's/,$$//') \
-	  --json out/commission/heldout_field.json
-	$(VPY) -m host_tools.sim.readme_table --heldout out/commission/heldout_field.json
+	set -e; for m in $(HELDOUT_MACHINES); do \
+	  case $$m in lab) a="--scenario lab"; x=lab;; field) a="--scenario field"; x="$(HELDOUT_EXCITATIONS)";; \
+	    *) a="--scenario field --plant $$m"; x="$(HELDOUT_EXCITATIONS)";; esac; \
+	  for l in $(HELDOUT_LAWS); do [ -f out/commission/$${m}_$$l.toml ] || $(VENV)/bin/boom-sim commission $$a \
+	    --law $$l --budget $(HELDOUT_BUDGET) --duration $(HELDOUT_CDUR) --out out/commission/$${m}_$$l.toml \
+	    --json out/commission/$${m}_$$l.json; done; \
+	  $(VENV)/bin/boom-sim commission --heldout $$a --law $$(echo $(HELDOUT_LAWS) | tr ' ' ,) --jobs 1 \
+	    --duration $(HELDOUT_DUR) $${x:+--excitations $$(echo $$x | tr ' ' ,)} \
+	    --gains $$(for l in $(HELDOUT_LAWS); do printf '%s=out/commission/%s_%s.toml,' $$l $$m $$l; done | sed 's/,$$//') \
+	    --json out/commission/heldout_$$m.json; done
+	$(VPY) -m host_tools.sim.readme_table $(foreach m,$(HELDOUT_MACHINES),--heldout out/commission/heldout_$(m).json)
 
 # processor in the loop: the C core on a Cortex-M4F under QEMU vs the host build, bit for bit
 # (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)

@@ -172,7 +172,9 @@ def heldout(scenario: str, laws: Sequence[str], gains: dict[str, dict], seeds: S
             cell = {"seed": seed, "excitation": exc,
                     "Me_deg": {n: m["Me_deg"] for n, m in c.items()}, "verdict": {n: m["verdict"] for n, m in c.items()},
                     "strongest_fair": doc["ranking"]["strongest_fair"],
-                    "ratio": doc["ranking"]["ratio_to_strongest_fair"]}
+                    "ratio": doc["ranking"]["ratio_to_strongest_fair"],
+                    # what the study of a lost cell needs (saturation, a ringing line, the field's yardsticks)
+                    "detail": {n: _cell_detail(m) for n, m in c.items()}}
             cells.append(cell)
             if log:
                 log(f"  {exc:13s} seed {seed:3d}: " + "  ".join(f"{n} {m['Me_deg']:.3f}{'' if m['verdict'] == 'ok' else '!'}"
@@ -181,6 +183,16 @@ def heldout(scenario: str, laws: Sequence[str], gains: dict[str, dict], seeds: S
     return {"scenario": scenario, "plant": plant, "seeds": list(seeds), "excitations": list(excitations),
             "duration_s": duration_s, "param_error": PARAM_ERROR, "gains": gains, "cells": cells,
             "summary": summarize(cells, laws, excitations), "commission_seeds": list(COMMISSION_SEEDS)}
+
+
+def _cell_detail(m: dict) -> dict:
+    out = {k: m.get(k) for k in ("sat_pct", "osc_hz", "u_dom_hz", "mu_deg", "sigma_deg")}
+    tips = m.get("tips") or {}
+    for side in ("left", "right"):
+        if side in tips:
+            out[f"{side}_rms_cm"] = tips[side]["rms_cm"]
+            out[f"{side}_hockley"] = tips[side]["hockley"]
+    return out
 
 
 def merge_heldout(docs: Sequence[dict]) -> dict:
