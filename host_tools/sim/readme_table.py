@@ -45,13 +45,41 @@ def make_sim_table(docs: dict[str, dict]) -> str:
 
 
 def heldout_rows(docs: list[dict]) -> str:
+    """Per machine, excitation and law: the median and worst Me ratio to each run's strongest fair baseline."""
     lines = ["| machine | excitations | seeds | law | median ratio | worst ratio | failed runs |", "|---|---|---|---|---|---|---|"]
     for d in docs:
         for law, s in d["summary"].items():
-            med = "-" if s["median_ratio"] is None else f"{s['median_ratio']:.2f}x"
-            worst = "-" if s["worst_ratio"] is None else f"{s['worst_ratio']:.2f}x"
-            lines.append(f"| {d['plant'] or d['scenario']} | {', '.join(d['excitations'])} | {d['seeds'][0]}-"
-                         f"{d['seeds'][-1]} | {law} | {med} | {worst} | {s['failed_runs']}/{s['runs']} |")
+            rows = [(", ".join(d["excitations"]), s["median_ratio"], s["worst_ratio"], s["failed_runs"], s["runs"])]
+            if len(d["excitations"]) > 1:  # each excitation on its own row as well
+                for exc, v in s.get("per_excitation", {}).items():
+                    cells = [c for c in d["cells"] if c["excitation"] == exc]
+                    rows.append((exc, v["median"], v["worst"], sum(c["verdict"][law] != "ok" for c in cells), len(cells)))
+            for exc, med, worst, failed, runs in rows:
+                med_s = "-" if med is None else f"{med:.2f}x"
+                worst_s = "-" if worst is None else f"{worst:.2f}x"
+                lines.append(f"| {d['plant'] or d['scenario']} | {exc} | {_seed_span(d['seeds'])} | {law} | {med_s} | "
+                             f"{worst_s} | {failed}/{runs} |")
+    return "\n".join(lines)
+
+
+def _seed_span(seeds: list[int]) -> str:
+    s = sorted(seeds)
+    return f"{s[0]}-{s[-1]}" if s == list(range(s[0], s[-1] + 1)) else ",".join(map(str, s))
+
+
+def heldout_seed_table(doc: dict, exc: str | None = None) -> str:
+    """Me (deg) per held-out seed and law for one excitation ('!' = the run failed its verdict), with the
+    first law's ratio to the strongest fair baseline: the per-seed table of docs/control_quality.md."""
+    exc = exc or doc["excitations"][0]
+    cells = sorted((c for c in doc["cells"] if c["excitation"] == exc), key=lambda c: c["seed"])
+    laws = list(doc["summary"])
+    lines = ["| seed | " + " | ".join(str(c["seed"]) for c in cells) + " |", "|---|" + "---|" * len(cells)]
+    for law in laws:
+        lines.append(f"| {law} | " + " | ".join(f"{c['Me_deg'][law]:.3f}" + ("" if c["verdict"][law] == "ok" else "!")
+                                             for c in cells) + " |")
+    first = laws[0]
+    lines.append(f"| {first} / strongest fair | " + " | ".join(
+        "-" if first not in c["ratio"] else f"{c['ratio'][first]:.2f}" for c in cells) + " |")
     return "\n".join(lines)
 
 
@@ -61,7 +89,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lab", default="out/lab.json")
     ap.add_argument("--field", default="out/field.json")
     ap.add_argument("--heldout", action="append", default=[], metavar="JSON")
+    ap.add_argument("--seeds", action="store_true", help="with --heldout only: the per-seed tables, no make sim table")
     a = ap.parse_args(argv)
+    if a.seeds:
+        for p in a.heldout:
+            d = json.load(open(p))
+            for exc in d["excitations"]:
+                print(f"{d['plant'] or d['scenario']}, {exc}:\n")
+                print(heldout_seed_table(d, exc))
+                print()
+        return 0
     docs = {}
     for sc, path in (("lab", a.lab), ("field", a.field)):
         if a.run:
