@@ -17,6 +17,11 @@ Also: the M4 core's text/data/bss, the worst-case stack of the ``ob_core_tick`` 
 emulated CPU clock, and under ``-icount shift=0`` QEMU advances 1 ns of virtual time per instruction, so one
 count of the 25 MHz SysTick is 40 instructions (the resolution). Cycles at 168 MHz assume ``CPI``.
 
+``--app`` (``make arm``): also the whole C application (``host_tools.dev.app_pil``: the recorded frames and
+serial bytes in, the frames out, through ob_loop_tick) on every law's tour and app_pil.APP_MATRIX's
+fault-matrix cases, frame for frame and word for word, with its claims, its M4-only mutant, its cost per
+tick and footprint (``app`` in the record, ``m4.app`` in bench.json).
+
 Needs: ``apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm``; ``missing()`` names
 what is absent.
 """
