@@ -44,14 +44,16 @@ from firmware.records import (
 from firmware.reference import KINDS, Reference
 
 C_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "c")
-CORE_SOURCES = ("ob_fmath.c", "ob_linkage.c", "ob_estimation.c", "ob_reference.c", "ob_observers.c", "ob_adapt.c",
+CORE_SOURCES = ("ob_fmath.c", "ob_params.c", "ob_linkage.c", "ob_estimation.c", "ob_reference.c", "ob_observers.c", "ob_adapt.c",
                 "ob_laws.c", "ob_excitelaw.c", "ob_supervisor.c", "ob_nonce.c", "ob_core.c")
 # the protocol layer (issue 24): generated DBC codecs, E2E, sbgECom parser; bound by firmware/cproto.py
 PROTOCOL_SOURCES = ("ob_dbc.c", "ob_e2e.c", "ob_sbg.c")
 PROTOCOL_HEADERS = ("ob_dbc.h", "ob_e2e.h", "ob_sbg.h")
 BINDING_SOURCES: tuple[str, ...] = ("ob_binding.c", "ob_proto_binding.c")  # host library only (ctypes accessors)
 CORE_SOURCES += PROTOCOL_SOURCES
-HEADERS = ("ob_fmath.h", "ob_core.h", "ob_params.h", "ob_records.h", "ob_modes.h") + PROTOCOL_HEADERS
+HEADERS = ("ob_fmath.h", "ob_core.h", "ob_params.h", "ob_records.h", "ob_modes.h", "ob_linkage.h",
+           "ob_estimation.h", "ob_reference.h", "ob_observers.h", "ob_adapt.h", "ob_excitelaw.h", "ob_laws.h",
+           "ob_supervisor.h", "ob_nonce.h") + PROTOCOL_HEADERS
 # the application around the core (issue 24): the calibration image, the drivers, the HAL schedule and
 # the tick (ob_app.h); built into the same library, bound by firmware/capp.py
 APP_SOURCES = ("ob_calimage.c", "ob_candrv.c", "ob_valve.c", "ob_ionode.c", "ob_ultrasonic.c", "ob_operator.c",

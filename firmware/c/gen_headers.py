@@ -84,13 +84,17 @@ def params_h() -> str:
     for s in P.CONTROLLER_PARAMS:
         out.append(f'    {{"{s.name}", "{s.unit}", {_flt(s.default)}, {_flt(s.lo)}, {_flt(s.hi)}, '
                    f'{"true" if s.integer else "false"}, {_flt(s.limit if s.safety else 0.0)}, {s.tighter}}}, \\')
-    out += ["}", "", "#endif", ""]
+    out += ["}", "", "/* ob_params.c (params.py's functions) */", "void ob_params_defaults(ob_params_t *p);",
+            "int16_t ob_params_validate(const ob_params_t *p); /* index of the first invalid value, -1 if valid */",
+            "int16_t ob_choice(float v);                       /* params.choice: the one decoding of a choice code */",
+            "extern const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS];", "", "#endif", ""]
     return "\n".join(out)
 
 
 def records_h() -> str:
     out = [BANNER.format(src="firmware/records.py"), "#ifndef OB_RECORDS_H", "#define OB_RECORDS_H", "",
-           "#include <stdbool.h>", "#include <stdint.h>", ""]
+           "#include <stdbool.h>", "#include <stdint.h>", "",
+           f"#define OB_H_S {_flt(R.H_S)} /* the core's fixed period, s (records.H_S) */", ""]
     out.append("/* SampleStatus */")
     for m in R.SampleStatus:
         out.append(f"#define OB_ST_{m.name} {int(m)}u")

@@ -2,7 +2,9 @@
  * (NRCDC; not in the paper). Normalised gradient step on D2 ~ da4 r4 + da5 r5 with projection |a| <= a_max:
  *   a += gamma h D2 r / (nu^2 + |r|^2),  th4 = th4n (1 + a4),  th5 = th5n (1 + a5);
  * adapt_mode: OB_ADAPT_COMMON one factor a4 = a5 (r = r4 + r5), OB_ADAPT_THETA4 r5 = 0, OB_ADAPT_BOTH (adapt.py). */
-#include "ob_core.h"
+#include "ob_adapt.h"
+#include "ob_fmath.h"
+#include "ob_records.h" /* OB_H_S */
 
 void ob_adapt_configure(ob_adapt_t *a, const ob_params_t *p)
 {

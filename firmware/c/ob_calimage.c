@@ -6,7 +6,8 @@
  */
 #include "ob_calimage.h"
 
-#include "ob_core.h" /* ob_params_validate, OB_PARAM_SPECS */
+#include "ob_fmath.h"
+#include "ob_params.h" /* ob_params_validate, OB_PARAM_SPECS */
 
 #define CHUNK 16u
 

@@ -1,5 +1,6 @@
 /* estimation.py: joint angle, rates, boom angle, x3, hydraulic terms, ground angle (eq. 1-3, 5, 9, 12, 13). */
-#include "ob_core.h"
+#include "ob_estimation.h"
+#include "ob_fmath.h"
 
 void ob_svf2_init(ob_svf2_t *s, float w)
 {

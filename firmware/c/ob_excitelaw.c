@@ -1,5 +1,8 @@
 /* excitelaw.py: bench identification excitation on a hold loop on the joint angle. */
-#include "ob_core.h"
+#include "ob_excitelaw.h"
+#include "ob_laws.h"
+#include "ob_fmath.h"
+#include "ob_records.h" /* OB_H_S */
 
 static int32_t ticks_of(float s) /* round(s / H_S) for 0 <= s < 2e6 s */
 {
@@ -73,7 +76,6 @@ void ob_excite_reset(ob_law_t *l)
     x->u_exc = 0.0f;
 }
 
-float ob_excite_update(ob_law_t *l, const ob_estimator_t *est);
 
 /* hi + lo += x as a compensated sum (Fast2Sum, |hi| >= |x|; exact with IEEE ops, no contraction):
  * Python accumulates the chirp's frequency and phase in double over up to 10^5 ticks */

@@ -1,6 +1,8 @@
 /* laws.py: NRCDC and FLC (eq. 20-27 corrected), RFC, VFPI, FLC-i/RFC-i (integral of z1) behind one
  * update/post; fmath.py helpers. */
-#include "ob_core.h"
+#include "ob_laws.h"
+#include "ob_fmath.h"
+#include "ob_records.h" /* OB_H_S */
 
 float ob_sf(float x2, float c)
 {
@@ -260,7 +262,6 @@ static float vfpi_update(ob_law_t *l, const ob_estimator_t *est, const ob_refere
     return u;
 }
 
-float ob_excite_update(ob_law_t *l, const ob_estimator_t *est);
 
 float ob_law_update(ob_law_t *l, const ob_estimator_t *est, const ob_reference_t *ref, const ob_observers_t *obs)
 {

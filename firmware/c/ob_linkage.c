@@ -1,5 +1,6 @@
 /* linkage.py: the P-Q-R linkage, the one home of the cylinder kinematics (eq. 1, 2, 5). */
-#include "ob_core.h"
+#include "ob_linkage.h"
+#include "ob_fmath.h"
 
 void ob_linkage_init(ob_linkage_t *k, float l_pq_m, float l_pr_m, float l20_m, float stroke_at_l20_m)
 {

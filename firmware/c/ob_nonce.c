@@ -4,7 +4,8 @@
  * publication (the previous one accepted for GRACE_US more) and after every ARM/RESET, accepted or refused.
  * Operation for operation as firmware/nonce.py (uint32, modular times).
  */
-#include "ob_core.h"
+#include "ob_nonce.h"
+#include "ob_fmath.h"
 
 #define OB_NONCE_SEED_MIX 0x9E3779B9u
 #define OB_NONCE_ZERO_SEED 0x6D2B79F5u

@@ -1,5 +1,8 @@
 /* observers.py: FTDO (eq. 18 corrected, implicit or explicit Euler) or linear ESO for D1, D1', D2. */
-#include "ob_core.h"
+#include "ob_observers.h"
+#include "ob_estimation.h" /* ob_limits_t: the designed ranges */
+#include "ob_fmath.h"
+#include "ob_records.h" /* OB_H_S */
 
 static float sgn(float x)
 {

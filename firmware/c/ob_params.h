@@ -292,4 +292,10 @@ typedef struct {
     {"xchk_imu_tau_s", "s", 5.0f, 0.5f, 60.0f, false, 1.0f, 1}, \
 }
 
+/* ob_params.c (params.py's functions) */
+void ob_params_defaults(ob_params_t *p);
+int16_t ob_params_validate(const ob_params_t *p); /* index of the first invalid value, -1 if valid */
+int16_t ob_choice(float v);                       /* params.choice: the one decoding of a choice code */
+extern const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS];
+
 #endif

@@ -7,6 +7,8 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#define OB_H_S 0.001f /* the core's fixed period, s (records.H_S) */
+
 /* SampleStatus */
 #define OB_ST_NO_DATA 0u
 #define OB_ST_OK 1u

@@ -1,5 +1,7 @@
 /* reference.py: x1d and its first three derivatives (Hypothesis 2, model_notes #16). */
-#include "ob_core.h"
+#include "ob_reference.h"
+#include "ob_fmath.h"
+#include "ob_records.h" /* OB_H_S */
 
 static void prefilter3_set_bandwidth(ob_prefilter3_t *f, float w)
 {

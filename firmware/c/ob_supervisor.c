@@ -1,5 +1,6 @@
 /* supervisor.py: input checks, estimate checks, the mode (design.md "Safety concept", can_and_safety 4.5). */
-#include "ob_core.h"
+#include "ob_supervisor.h"
+#include "ob_fmath.h"
 
 static const uint16_t MODE_NEXT[OB_N_MODES][OB_N_EVENTS] = OB_MODE_NEXT_INIT;   /* supervisor.TRANSITIONS */
 static const uint16_t MODE_ACTION[OB_N_MODES][OB_N_EVENTS] = OB_MODE_ACTION_INIT;

@@ -13,7 +13,9 @@ includes fails here. Layout::
                                            skipped, and said so, without the cross compiler)
 
 It also checks the rule that the platform layer is the only code including OS or hardware headers: a
-library file including anything but <stdint.h>, <stdbool.h> and <stddef.h> fails the build.
+library file including anything but <stdint.h>, <stdbool.h> and <stddef.h> fails the build; and the
+headers' rules (``header_rules``, ``header_alone``): each library ``ob_X.c`` has and includes its own
+``ob_X.h``, the headers include each other without a circle, each compiles on its own.
 """
 
 from __future__ import annotations
@@ -57,6 +59,55 @@ def os_includes() -> list[str]:
     return bad
 
 
+def _quoted_includes(name: str) -> list[str]:
+    with open(os.path.join(C_DIR, name), encoding="utf-8") as fh:
+        return [os.path.basename(h) for h in re.findall(r'^\s*#\s*include\s*"([^"]+)"', fh.read(), re.M)]
+
+
+def header_rules() -> list[str]:
+    """The headers mirror the modules (issue 24 item 13): every library file ``ob_X.c`` offers its functions
+    and types through its own ``ob_X.h`` and includes it; the library headers include each other without a
+    circle (a part never includes the core that includes it). Returns the breaches, empty when none."""
+    bad = []
+    heads = {os.path.basename(h): h for h in library_headers()}
+    for src in library_sources():
+        base = os.path.basename(src)
+        if src.startswith("platform/"):
+            continue
+        own = base[:-2] + ".h"
+        if own not in heads:
+            bad.append(f"{base}: no header of its own ({own})")
+        elif own not in _quoted_includes(src):
+            bad.append(f"{base}: does not include its own header {own}")
+    graph = {h: [i for i in _quoted_includes(p) if i in heads] for h, p in heads.items()}
+
+    def walk(h: str, path: tuple[str, ...]) -> None:
+        for i in graph[h]:
+            if i in path:
+                bad.append("include circle: " + " -> ".join(path[path.index(i):] + (i,)))
+            elif len(path) < 32:
+                walk(i, path + (i,))
+    for h in sorted(graph):
+        walk(h, (h,))
+    return sorted(set(bad))
+
+
+def header_alone(cc: str, flags: tuple[str, ...] = ()) -> list[str]:
+    """Each library header compiled on its own (twice: its guard) with STRICT: the headers it names suffice."""
+    import tempfile
+    bad = []
+    with tempfile.TemporaryDirectory(prefix="obhdr-") as tmp:
+        for h in library_headers():
+            tu = os.path.join(tmp, "one.c")
+            with open(tu, "w") as fh:
+                fh.write(f'#include "{os.path.basename(h)}"\n#include "{os.path.basename(h)}"\n')
+            r = subprocess.run([cc, *flags, *STRICT, "-I", C_DIR, "-I", PLATFORM_DIR, "-fsyntax-only", tu],
+                               capture_output=True, text=True)
+            if r.returncode != 0:
+                bad.append(f"{h}: does not compile on its own:\n{r.stderr.strip()}")
+    return bad
+
+
 def _run(cmd: list[str]) -> None:
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
@@ -90,6 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         print("build_lib: library files include OS or hardware headers (only the platform layer may):\n  "
               + "\n  ".join(bad), file=sys.stderr)
+        return 1
+    bad = header_rules() + header_alone(os.environ.get("CC") or "cc")
+    if bad:
+        print("build_lib: the headers break their rules:\n  " + "\n  ".join(bad), file=sys.stderr)
         return 1
     inc = os.path.join(a.out, "include")
     os.makedirs(inc, exist_ok=True)
