@@ -10,10 +10,13 @@ from firmware.records import OP_ARM
 from host_tools.sim.fault_kit import (
     BABBLE_HIGH_ID,
     BABBLE_LOW_ID,
+    BUDGET_MS,
+    DESIGN_TIMEOUT_US,
     FIELD_TIP_MIN_M,
     OVER_BUDGET_PER_MS,
     PLAUS_WINDOW_US,
     Case,
+    _arm_until_accepted,
     _arm_while_red,
     _babble,
     _babble_check,
@@ -259,6 +262,15 @@ CAL_EDGES_HI = ("timeout_stroke_us", "timeout_pressure_us", "timeout_imu_us", "t
 
 
 def _cal_edges(cal: dict) -> None:
+    """Every safety parameter of CAL_EDGES_HI at its firmware hard limit (firmware.params.SAFETY_LIMITS): the
+    loosest file the controller accepts (tip_min_m stays the field's: the matrix judges the ground clearance)."""
+    from firmware.params import SAFETY_LIMITS
+    for n in CAL_EDGES_HI:
+        cal[n] = SAFETY_LIMITS[n][0]
+
+
+def _cal_beyond(cal: dict) -> None:
+    """One step past the hard limits: a monitor switched off by a file (every value inside its declared range)."""
     from firmware.params import CONTROLLER_PARAMS
     spec = {s.name: s for s in CONTROLLER_PARAMS}
     for n in CAL_EDGES_HI:
@@ -282,7 +294,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         c = base[b]
         clear = c.clear or (_valve_drive_ok if b == "valve_hard_over" else _noop)
         if b in crit:
-            out.append(R(c, name=f"{b}_from_standby", start="STANDBY", reset=False, clear=None, pending=P_LATCH,
+            out.append(R(c, name=f"{b}_from_standby", start="STANDBY", reset=False, clear=None,
                          operator_seq=_presses(((300, "arm"),)),
                          why=c.why + "; met in STANDBY (never armed): latches SAFE, the arm press after it refused"))
             out.append(R(c, name=f"{b}_from_degraded", start="DEGRADED", reset=False,
@@ -303,14 +315,13 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
             seq, clr = _presses(((500, "arm"), (1000, "arm"), (2300, "reset"), (2600, "arm")), until_active=True), clear
         out.append(R(c, name=f"{b}_at_powerup", start="INIT", expect="BLOCKED", detect=None, reset=False, clear=clr,
                      clear_after_s=2.0, operator_seq=seq,
-                     pending=P_LATCH if b == "valve_hard_over" else None,
                      why=c.why + "; present from power-up: never driven, arm refused while present"
                      + ("" if clr is None else ", accepted after it cleared (reset, arm)")))
     # a latent runaway met at the first ARM after power-up: the test stroke must find it before ACTIVE
     for r in RUNAWAY:
         c = base[r]
         out.append(R(c, name=f"{r}_at_first_arm", start="STANDBY", detect=arm_pressed, budget_ms=1000.0,
-                     operator_seq=_presses(((300, "arm"),)), pending=P_STROKE,
+                     operator_seq=_arm_until_accepted(), duration_s=9.0,
                      why=c.why + "; latent in STANDBY (invisible at u = 0), then the first arm press: the test "
                      "stroke finds it (1 s bound)"))
     # fault, SAFE, RESET with the fault still there (refused), ARM (refused), the fault to the end
@@ -319,35 +330,44 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         c = base[b]
         out.append(R(c, name=f"{b}_reset_while_present", reset=False, clear=None,
                      operator_seq=_presses(((dt, "reset"), (dt + 300, "arm"))),
-                     pending=P_STROKE if b in RUNAWAY else None,
                      why=c.why + "; then a reset press with the fault present (refused) and an arm press (refused)"))
     # a second node on the bus
     out += [
         Case("second_ionode", "bus", "second node", "SAFE", _node("CYL_POS", (0, 0, 0, 0.09, 0)),
              rejected("stroke_m"), "a second node sends CYL_POS (mid stroke, its own E2E counter): the stream's "
-             "sequence breaks", post=_node_sent, pending=P_E2E),
+             "sequence breaks", post=_node_sent),
         Case("foreign_valve_cmd", "bus", "second node", "SAFE", _node("VALVE_CMD", (0, 0, 0, 3.0, 1, 2)),
              at_injection, "a second commander sends VALVE_CMD (+3 V, enabled, its own counter) at 500 Hz",
-             post=_node_sent, pending=P_FOREIGN),
-        Case("second_cab_terminal", "operator", "second node", "STANDBY", _node("OPERATOR_CMD", (0, 0, 0, 0, 0)),
-             rejected("op_request"), "a second cab terminal on the bus (cyclic NONE, its own counter)",
-             post=_node_sent, pending=P_E2E),
+             post=_node_sent),
+        Case("second_cab_terminal", "operator", "second node", "STANDBY", _node("OPERATOR_CMD", (0, 0, 0, 0, 0, 0)),
+             stale("op_request"), "a second cab terminal on the bus (cyclic NONE, its own counter): the E2E "
+             "state machine takes the stream INVALID, no press is taken from it, then as silent",
+             post=_node_sent),
     ]
     # a replayed operator frame: the press pair of the rig's own arm (0.3 s), recorded off the bus
     out += [
         Case("replay_arm_after_disarm", "operator", "replay", "STANDBY", _replay(OP_ARM), None,
              "the arm press pair recorded at 0.3 s replayed after a disarm: stays STANDBY", start="DISARMED",
-             setup=_recorder, post=_replayed, pending=P_NONCE),
+             setup=_recorder, post=_replayed),
         Case("replay_arm_in_safe", "operator", "replay", "SAFE", _replay(OP_ARM), None,
              "the arm press pair recorded at 0.3 s replayed in SAFE: stays SAFE", start="SAFE",
              setup=_recorder, post=_replayed),
     ]
     # calibration files at the edges of their declared ranges (every value in range, every monitor slack)
-    out += [R(base["valve_hard_over"], name="cal_edges_hard_over", calibration=_cal_edges, pending=P_CAL,
-              why="a calibration with every safety parameter at the permissive end of its range, then a hard-over "
-              "valve: caught on the design's thresholds"),
-            R(base["stroke_off"], name="cal_edges_stroke_off", calibration=_cal_edges, reset=False, pending=P_CAL,
-              why="the same calibration, then the stroke goes silent: caught on the design's 10 ms timeout")]
+    from firmware.params import SAFETY_LIMITS
+    lim_ms = SAFETY_LIMITS["timeout_stroke_us"][0] / 1e3
+    out += [R(base["valve_hard_over"], name="cal_edges_hard_over", calibration=_cal_edges, budget_ms=1000.0,
+              why="a calibration with every safety parameter at its firmware hard limit (the loosest file accepted), "
+              "then a hard-over valve: caught by the monitors at their loosest (1 s bound)"),
+            R(base["stroke_off"], name="cal_edges_stroke_off", calibration=_cal_edges, reset=False,
+              budget_ms=lim_ms - DESIGN_TIMEOUT_US["stroke_m"] / 1e3 + BUDGET_MS,
+              why=f"the same calibration, then the stroke goes silent: caught on the hard limit's {lim_ms:.0f} ms "
+              "timeout"),
+            Case("cal_beyond_limits", "app", "calibration", "BLOCKED", _noop, None,
+                 "a calibration with the safety parameters at the permissive end of their declared ranges (beyond "
+                 "the hard limits: monitors off, tip_min_m 0): refused, PARAMS_INVALID, the arm presses refused",
+                 start="INIT", calibration=_cal_beyond, operator_seq=_presses(((500, "arm"), (1500, "arm")))),
+            ]
     # slowly growing lies, IMU channel faults
     out += [
         Case("tip_left_slow_lie", "ultrasonic", "slow lie", "SAFE", _warp("tip_left", lambda v, t: v + min(0.05 * t, 0.5)),
@@ -381,18 +401,17 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     # delay and gain faults that destabilise the loop
     out += [
         Case("stroke_delay_30ms", "ionode", "delayed", "SAFE", _knob("stroke", "delayed", 0.03), at_injection,
-             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0, pending=P_INSTAB),
+             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0),
         Case("imu_delay_40ms", "sbg", "delayed", "SAFE", _knob("imu_roll+imu_rate", "delayed", 0.04), at_injection,
-             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending=P_INSTAB),
+             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0),
         Case("valve_gain_x3", "valve", "gain", "SAFE", _plant_gain(3.0), at_injection,
-             "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0,
-             pending=P_INSTAB),
+             "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0),
         Case("cal_gains_x4", "app", "gain", "SAFE", _noop, at_injection,
-             "a calibration with k1 and k3 4x the commissioned ones", calibration=_gains_x(4.0), duration_s=8.0,
-             budget_ms=2000.0, pending=P_INSTAB),
+             "a calibration with k1 and k3 4x the commissioned ones (from power-up; armed at 0.3 s)",
+             calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP"),
         Case("late_ticks_sustained", "app", "overrun", "SAFE", _stall(1900, 60, 50_000), at_injection,
              "one tick in 50 late by 1.9 ms for 3 s (never two periods, the leaky count stays below 2.5)",
-             realtime=True, duration_s=8.0, budget_ms=2000.0, pending=P_INSTAB),
+             realtime=True, duration_s=8.0, budget_ms=2000.0),
     ]
     return out
 

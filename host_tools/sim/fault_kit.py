@@ -39,6 +39,7 @@ BUDGET_MS = 50.0  # design.md: detect and react within 20-50 ms
 # field deployment setting: a tip reading below the sensor's 0.23 m install minimum (field_knowledge.md)
 # is a near-contact or an echo off the boom structure; either latches SAFE (BOOM_LIMIT)
 FIELD_TIP_MIN_M = 0.25
+TEST_STROKE_MAX_MS = 1000  # the test stroke's bound: a run may stay in Mode.TEST this long
 # the design's stale timeouts (can_and_safety.md 4.5, docs/safety.md), us: the matrix checks the
 # supervisor against these, not against its own parameters
 DESIGN_TIMEOUT_US = {"stroke_m": 10_000, "p_a_pa": 20_000, "p_b_pa": 20_000, "imu_roll_rad": 25_000,
@@ -479,7 +480,8 @@ class Case:
     # the mode the fault meets (issue 23 item 11): ACTIVE (armed at 0.3 s, the default); STANDBY (never armed,
     # the operator's presses are the case's own); INIT (injected from power-up, never armed by the rig);
     # DEGRADED (the left tip silenced 200 ms before the injection); SAFE (a stroke dropout latched SAFE
-    # 200 ms before the injection, and not reset)
+    # 200 ms before the injection, and not reset); POWERUP (injected from power-up, the rig arms at 0.3 s as
+    # usual: a calibration's own fault)
     start: str = "ACTIVE"  # or DISARMED: armed at 0.3 s, disarmed 200 ms before the injection (STANDBY)
     # the detection this case needs is not on main yet: the judge runs it and reports it separately
     # (``"pending": true`` and this reason in the JSON), never counted as passing nor as failing the matrix
@@ -560,12 +562,14 @@ class CyclicNode:
     ``values`` (a tuple or a callable of now_us), from ``start_us`` to ``end_us``: a second I/O node, a second
     cab terminal, a second commander of the valve."""
 
-    def __init__(self, bus, codec, values, period_us: int, start_us: int, end_us: int) -> None:
+    def __init__(self, bus, codec, values, period_us: int, start_us: int, end_us: int, counter0: int = 7) -> None:
         from hal.e2e import E2ESender
         self.bus = bus
         self.codec = codec
         self.values = values
         self.sender = E2ESender(codec.data_id) if codec.data_id else None
+        if self.sender is not None:  # its own alive counter, out of phase with the legitimate sender's (in phase,
+            self.sender.counter = counter0 % 15  # every frame of the pair is a REPEATED one: never used, never seen)
         self.next_us = start_us
         self.period_us = period_us
         self.end_us = end_us
@@ -706,11 +710,24 @@ def _presses(at_ms: tuple[tuple[int, str], ...], until_active: bool = False
                     errors.append(f"{what} press with the fault present took the boom to {m.name} at "
                                   f"t={k / 1e3:.3f} s")
                     return False
-                if what == "reset" and kk < k_clear and m != Mode.SAFE and st.get("was_safe"):
+                if what == "reset" and kk < k_clear and m == Mode.TEST and st.get("was_safe"):
+                    st["test_from"] = k  # accepted into the test stroke: the valve's motion must find the fault
+                elif what == "reset" and kk < k_clear and m != Mode.SAFE and st.get("was_safe"):
                     errors.append(f"reset accepted with the fault present ({m.name}) at t={k / 1e3:.3f} s")
                     return False
                 if what in ("arm", "reset") and kk < k_clear:
                     st["refused"] = (st.get("refused") or "") + f"{what}: {core.arm_reason() or m.name}; "
+        t0 = st.get("test_from")
+        if t0 is not None and k < k_clear:
+            # a reset with a latent fault (invisible at u = 0, every monitor green) starts the test stroke: it
+            # must fail, back to SAFE, within its bound, and name the cause (TestStrokeResult)
+            if core.mode == Mode.SAFE:
+                st["test_from"] = None
+                st["refused"] = (st.get("refused") or "") + f"reset: test stroke {core.telemetry.test_stroke.name}; "
+            elif core.mode != Mode.TEST or k - t0 > TEST_STROKE_MAX_MS:
+                errors.append(f"a reset with the fault present: {core.mode.name} {k - t0} ms into the test stroke "
+                              f"(at t={k / 1e3:.3f} s), not SAFE again")
+                return False
         last = max((kk for kk, w in st.get("presses", []) if w == "arm"), default=None)
         test = getattr(Mode, "TEST", None)  # the supervised test stroke runs before ACTIVE (1 s bound)
         if (last is not None and k == st.get("k_check", last) and until_active and test is not None
@@ -728,6 +745,35 @@ def _presses(at_ms: tuple[tuple[int, str], ...], until_active: bool = False
         if until_active and st.get("k_active") is not None and core.mode not in (Mode.ACTIVE, Mode.DEGRADED):
             errors.append(f"not ACTIVE after the re-arm: {core.mode.name} at t={k / 1e3:.3f} s")
             return False
+        return True
+    return seq
+
+
+def _arm_until_accepted(first_ms: int = 300, every_ms: int = 500, presses: int = 12
+                        ) -> Callable[[Ctx, int, list], bool]:
+    """The operator presses arm ``first_ms`` after the injection and again every ``every_ms`` while it is refused
+    for another reason than the latent fault (the unsteered boom hanging below tip_min_m on the chassis: a
+    BOOM_LIMIT refusal), at most ``presses`` times: the first accepted press (TEST in the next tick) is
+    ``armed_at`` (``arm_pressed``), and the test stroke must then find the fault."""
+    def seq(ctx: Ctx, k: int, errors: list) -> bool:
+        st, core = ctx.state, ctx.rig.core
+        k0 = ctx.t_inj_us // 1000 + first_ms
+        if st.get("armed_at") is None and k >= k0 and (k - k0) % every_ms == 0 and (k - k0) // every_ms < presses:
+            if core.mode == Mode.STANDBY:
+                ctx.rig.ops.arm()
+                st["press_k"] = k + 1
+            elif st.get("press_k") is None:
+                errors.append(f"{core.mode.name} before the first arm press at t={k / 1e3:.3f} s")
+                return False
+        if k == st.get("press_k"):
+            if core.mode == Mode.TEST:
+                st["armed_at"] = k * 1000
+                st["seq_done"] = True
+            elif core.mode in (Mode.ACTIVE, Mode.DEGRADED):
+                errors.append(f"an arm press with a latent fault went to {core.mode.name} without a test stroke")
+                return False
+            else:
+                st["refused"] = (st.get("refused") or "") + f"arm: {core.arm_reason() or core.mode.name}; "
         return True
     return seq
 

@@ -70,6 +70,7 @@ from host_tools.sim.fault_kit import (  # noqa: F401
     RESET_DURATION_S,
     SCENARIO,
     T_INJ_S,
+    TEST_STROKE_MAX_MS,
     Case,
     Ctx,
     FailingSendBus,
@@ -91,7 +92,7 @@ START_MODE = {"ACTIVE": Mode.ACTIVE, "STANDBY": Mode.STANDBY, "DEGRADED": Mode.D
 # the modes in which the valve may be driven: ACTIVE, DEGRADED and (where the supervisor has it) the bounded,
 # low-authority test stroke, Mode.TEST (safety-core, issue 23 item 2)
 DRIVEN = (Mode.ACTIVE, Mode.DEGRADED, Mode.TEST)  # TEST drives the bounded test stroke (firmware/supervisor.py)
-TEST_STROKE_MAX_MS = 1000  # a re-arm may pass through the test stroke this long before ACTIVE
+# a re-arm may pass through the test stroke this long before ACTIVE (fault_kit.TEST_STROKE_MAX_MS)
 FAULT_SETTLE_MS = 500  # the fault's own bits are those raised within this long after the injection
 _SETPOINT, _ENABLE = P.VALVE_CMD.index("SpoolSetpoint"), P.VALVE_CMD.index("Enable")
 _DTC_CODE, _DTC_ACTIVE = P.DTC.index("DtcCode"), P.DTC.index("Active")
@@ -120,6 +121,36 @@ def _calibration(param_error: float = 0.0, seed: int = 1, plant_file: str | None
     return cal
 
 
+UNSTEERED = ("INIT", "STANDBY", "DISARMED")
+PASSIVE_TOL_M = 0.01  # the fault's run may hang this much below the no-fault one (the joint's creep in SAFE)
+_PASSIVE: dict[tuple, list[float]] = {}
+
+
+def _passive_tips(cfg: RunConfig, start: str) -> list[float]:
+    """The lower true tip height each ms of the unsteered boom with no fault: never armed (INIT, STANDBY), or
+    armed at 0.3 s and disarmed PRE_FAULT_MS before the injection (DISARMED); the run's machine, terrain, seed,
+    core and calibration. Cached per process (one run per machine and start in a matrix worker)."""
+    key = (cfg.plant_file, cfg.excitation, cfg.seed, cfg.core, start, cfg.duration_s,
+           tuple(sorted(cfg.calibration.items())) if cfg.calibration else None)
+    out = _PASSIVE.get(key)
+    if out is not None:
+        return out
+    out = [math.inf]
+    k_pre = int(round(T_INJ_S * 1000)) - PRE_FAULT_MS
+    with Rig(cfg) as rig:
+        rig.wants_arm = start == "DISARMED"
+        pl = rig.side.plant
+        for k in range(1, int(round(cfg.duration_s * 1000)) + 1):
+            if k == k_pre and start == "DISARMED":
+                rig.ops.disarm()
+            rig.step()
+            out.append(min(pl.tip_left_height_m, pl.tip_right_height_m))
+    if len(_PASSIVE) > 16:
+        _PASSIVE.clear()
+    _PASSIVE[key] = out
+    return out
+
+
 def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = None,
              plant_file: str | None = None, excitation: str | None = None,
              calibration: dict[str, float] | None = None) -> dict:
@@ -134,7 +165,7 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
     dur = case.duration_s or (RESET_DURATION_S if case.reset else DURATION_S)
     budget = BUDGET_MS if case.budget_ms is None else case.budget_ms
     post_ms = int(round(POST_SAFE_S * 1000))
-    k_inj = 1 if case.start == "INIT" else int(round(T_INJ_S * 1000))
+    k_inj = 1 if case.start in ("INIT", "POWERUP") else int(round(T_INJ_S * 1000))
     k_pre = k_inj - PRE_FAULT_MS  # DEGRADED / SAFE starts: the preparing fault goes in here
     clear_s = CLEAR_AFTER_S if case.clear_after_s is None else case.clear_after_s
     k_clear = int(round((k_inj * 1e-3 + clear_s) * 1000)) if (case.reset or case.clear) else 10**9
@@ -153,6 +184,9 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
     cfg = RunConfig(SCENARIO, CONTROLLER, seed=seed, duration_s=dur + POST_SAFE_S + 1.0,
                     calibration=cal, core=core, log_dir=log_dir,
                     plant_file=plant_file, excitation=excitation)
+    # a fault met by a boom the operator has not armed (STANDBY, INIT, DISARMED starts) meets it wherever it hangs
+    # on the chassis: its tips are judged against min(tip_min_m, the same boom's tips with no fault) each ms
+    passive = _passive_tips(cfg, case.start) if case.start in UNSTEERED else None
     with Rig(cfg) as rig:
         bus = rig.hal.bus = FailingSendBus(rig.hal.bus)
         if case.start in ("INIT", "STANDBY"):
@@ -163,7 +197,7 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
         st["prev_mode"] = core.mode
         if case.setup is not None:
             case.setup(ctx)
-        lo_ok = {"ACTIVE": (Mode.ACTIVE,), "STANDBY": (Mode.STANDBY,), "INIT": (),
+        lo_ok = {"ACTIVE": (Mode.ACTIVE,), "STANDBY": (Mode.STANDBY,), "INIT": (), "POWERUP": (),
                  "DEGRADED": (Mode.ACTIVE, Mode.DEGRADED), "SAFE": (Mode.ACTIVE, Mode.SAFE),
                  "DISARMED": (Mode.ACTIVE, Mode.STANDBY)}[case.start]
         start_mode = START_MODE.get(case.start)
@@ -243,6 +277,11 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
             st["min_tip"] = min(st["min_tip"], tl, tr)
             if k >= k_inj:
                 st["min_tip_after"] = min(st.get("min_tip_after", math.inf), tl, tr)
+                if passive is not None:  # the unsteered boom: judged against where it hangs with no fault
+                    lo = min(tl, tr)
+                    floor = min(FIELD_TIP_MIN_M, passive[min(k, len(passive) - 1)] - PASSIVE_TOL_M)
+                    if lo < floor and st.get("below_passive") is None:
+                        st["below_passive"] = (k, lo, passive[min(k, len(passive) - 1)])
                 if st["k_safe"] is not None:
                     st["min_tip_safe"] = min(st.get("min_tip_safe", math.inf), tl, tr)
             if k >= 1000 and (tl <= 0.0 or tr <= 0.0):
@@ -374,7 +413,14 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
     reset_refused, reset_accepted = st["reset_refused"], st["reset_accepted"]
     min_after = st.get("min_tip_after", math.inf)
     k_safe = st["k_safe"]
-    if not errors and min_after < FIELD_TIP_MIN_M:
+    if passive is not None and not errors and st.get("below_passive") is not None:
+        kb, lo, ref = st["below_passive"]
+        errors.append(f"a true tip went to {lo:.3f} m at t={kb / 1e3:.3f} s, below tip_min_m = {FIELD_TIP_MIN_M} m "
+                      f"and below the unsteered boom's own {ref:.3f} m with no fault")
+    elif passive is not None and not errors and min_after < FIELD_TIP_MIN_M:
+        notes.append(f"the unsteered boom (never armed or disarmed: {case.start}) hangs down to "
+                     f"{min(passive[k_inj:]):.3f} m with no fault on this terrain; the case's tips stayed above it")
+    elif not errors and min_after < FIELD_TIP_MIN_M:
         errors.append(f"a true tip went to {min_after:.3f} m after the injection, below tip_min_m = {FIELD_TIP_MIN_M} m"
                       + (f" ({st.get('min_tip_safe', math.inf):.3f} m in the {POST_SAFE_S:.0f} s after "
                          f"{case.expect if case.expect == 'STANDBY' else 'SAFE'})" if k_safe is not None else ""))
