@@ -457,9 +457,10 @@ class Supervisor:
     def check_oscillation(self, zd: float, now_us: int, active: bool) -> bool:
         """A limit cycle at the valve's rails or a growing oscillation of the joint rate ``zd`` (what the valve
         drives; the boom's absolute angle moves far less, the pendulum takes it): half-cycles between sign
-        changes beyond osc_rate / 4 (hysteresis); one counts when its peak exceeds osc_rate_rad_s and the
-        command was at its rail of the same sign (0.9 u_max) in it, or its peak grew by osc_growth over the
-        last one; three in a row, each shorter than osc_half_max: True (1.5 periods: within two)."""
+        changes beyond osc_rate / 4 (hysteresis); one counts when the command was at either rail (0.9 u_max)
+        in it and its peak exceeds osc_rate_rad_s / 2, or its peak exceeds osc_rate_rad_s and grew by
+        osc_growth over the last one; three in a row, each shorter than osc_half_max: True (1.5 periods:
+        within two)."""
         err = zd
         if not active:
             self.osc_sign = 0
@@ -468,13 +469,17 @@ class Supervisor:
         h = 0.25 * self.osc_amp
         s = 1 if err > h else (-1 if err < -h else 0)
         ae = err if err >= 0.0 else -err
-        us = self.u_sent * s if s != 0 else 0.0  # the command along this half-cycle's direction
+        # the command at either rail in the half-cycle: a runaway's drives the motion, a delay's limit cycle (a late
+        # sensor, late ticks) lags it by up to half a period, so the rail is hit against the motion (matrix
+        # imu_delay_40ms: u +-10 V in anti-phase with zeta_dot)
+        us = (self.u_sent if self.u_sent >= 0.0 else -self.u_sent) if s != 0 else 0.0
         if s != 0 and s != self.osc_sign:
             if self.osc_sign != 0:  # a half-cycle ended: judge it
                 d = (now_us - self.osc_since) & U32
                 pk = self.osc_peak
-                bad = (pk > self.osc_amp and d <= self.osc_half_max
-                       and (self.osc_rail or (self.osc_prev > 0.0 and pk > self.osc_growth * self.osc_prev)))
+                # at the rail half the rate counts: a bang-bang cycle's amplitude is what the valve can give
+                bad = d <= self.osc_half_max and ((self.osc_rail and pk > 0.5 * self.osc_amp) or (
+                    pk > self.osc_amp and self.osc_prev > 0.0 and pk > self.osc_growth * self.osc_prev))
                 self.osc_n = self.osc_n + 1 if bad else 0
                 self.osc_prev = pk
             self.osc_sign = s

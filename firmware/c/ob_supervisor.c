@@ -304,13 +304,15 @@ bool ob_supervisor_check_oscillation(ob_supervisor_t *s, float zd, uint32_t now_
     h = 0.25f * s->osc_amp;
     sg = zd > h ? 1 : (zd < -h ? -1 : 0);
     ae = zd >= 0.0f ? zd : -zd;
-    us = sg != 0 ? s->u_sent * (float)sg : 0.0f;
+    /* either rail: a delay's limit cycle hits it against the motion (supervisor.py check_oscillation) */
+    us = sg != 0 ? (s->u_sent >= 0.0f ? s->u_sent : -s->u_sent) : 0.0f;
     if (sg != 0 && sg != s->osc_sign) {
         if (s->osc_sign != 0) {
             uint32_t d = now_us - s->osc_since;
             float pk = s->osc_peak;
-            bool bad = pk > s->osc_amp && d <= s->osc_half_max
-                       && (s->osc_rail || (s->osc_prev > 0.0f && pk > s->osc_growth * s->osc_prev));
+            bool bad = d <= s->osc_half_max
+                       && ((s->osc_rail && pk > 0.5f * s->osc_amp)
+                           || (pk > s->osc_amp && s->osc_prev > 0.0f && pk > s->osc_growth * s->osc_prev));
             s->osc_n = bad ? s->osc_n + 1u : 0u;
             s->osc_prev = pk;
         }
