@@ -12,7 +12,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
 .PHONY: setup test test-vcan sim bench lint vcan soak robust faults ident-sweep clean arm equiv ranges \
-        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all
+        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all faults-doc
 
 setup: $(STAMP)
 
@@ -163,15 +163,19 @@ faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
 
 # Issue 23 item 11: the whole fault matrix on every shipped machine with both cores, each case judged to 8 s
-# after SAFE; cases whose detection is not on main yet run and are reported as pending, not counted. One
-# out/faults_<machine>_<core>.json and .txt each; fails when any judged case fails. CI runs it (.ci/run).
-FAULT_PLANTS ?= lab field field24 compact15
+# after SAFE; cases whose detection is not on main yet run and are reported as pending, not counted. One flat
+# pool of every (machine, core, case), longest first, on the campaign runner's LocalCluster (JOBS workers,
+# default the CPUs): out/faults_<machine>_<core>.json and .txt each, out/faults_all.json (the summary and the
+# CPU time); fails when any judged case fails. CI runs it (.ci/run); `make faults-doc` puts the detection
+# times per class into docs/safety.md from those files.
+FAULT_PLANTS ?= lab,field,field24,compact15
+FAULT_CORES ?= py,c
 faults-all: setup
-	@mkdir -p out; rc=0; for p in $(FAULT_PLANTS); do for c in py c; do \
-	  $(VENV)/bin/boom-sim faults --plant $$p --core $$c --json out/faults_$${p}_$$c.json \
-	    > out/faults_$${p}_$$c.txt 2> out/faults_$${p}_$$c.err || rc=1; \
-	  echo "faults $$p $$c: $$(grep -E 'cases passed|pending,' out/faults_$${p}_$$c.txt | tr '\n' ' ')"; \
-	done; done; exit $$rc
+	$(VPY) -m host_tools.sim.faults_all --plants $(FAULT_PLANTS) --cores $(FAULT_CORES) --out out -q \
+	  $(if $(JOBS),--jobs $(JOBS))
+
+faults-doc: setup
+	$(VPY) -m host_tools.sim.faults_doc --dir out --write docs/safety.md
 
 soak: setup
 	$(VPY) -m host_tools.sim.soak --duration $$(( $${MINUTES:-30} * 60 )) --json out/soak.json

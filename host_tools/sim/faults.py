@@ -42,6 +42,7 @@ JSON (design.md contract): ``{"cases": [{"name", "passed", "mode", "reaction_ms"
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import multiprocessing as mp
 import os
@@ -130,17 +131,19 @@ def _passive_tips(cfg: RunConfig, start: str) -> list[float]:
     """The lower true tip height each ms of the unsteered boom with no fault: never armed (INIT, STANDBY), or
     armed at 0.3 s and disarmed PRE_FAULT_MS before the injection (DISARMED); the run's machine, terrain, seed,
     core and calibration. Cached per process (one run per machine and start in a matrix worker)."""
-    key = (cfg.plant_file, cfg.excitation, cfg.seed, cfg.core, start, cfg.duration_s,
+    armed = start == "DISARMED"  # never armed, the valve never driven: the same for either core
+    key = (cfg.plant_file, cfg.excitation, cfg.seed, cfg.core if armed else "", armed,
            tuple(sorted(cfg.calibration.items())) if cfg.calibration else None)
+    n = int(round(cfg.duration_s * 1000)) + 1
     out = _PASSIVE.get(key)
-    if out is not None:
+    if out is not None and len(out) >= n:
         return out
     out = [math.inf]
     k_pre = int(round(T_INJ_S * 1000)) - PRE_FAULT_MS
-    with Rig(cfg) as rig:
-        rig.wants_arm = start == "DISARMED"
+    with Rig(dataclasses.replace(cfg, log_dir=None)) as rig:
+        rig.wants_arm = armed
         pl = rig.side.plant
-        for k in range(1, int(round(cfg.duration_s * 1000)) + 1):
+        for k in range(1, n):
             if k == k_pre and start == "DISARMED":
                 rig.ops.disarm()
             rig.step()
