@@ -221,3 +221,28 @@ def test_the_bus_check_sees_a_valve_cmd_the_core_did_not_make():
     finally:
         F.CASES = orig
     assert not r["passed"] and "SAFE but VALVE_CMD on the bus with setpoint 2.0 V" in r["detail"], r["detail"]
+
+
+def test_faults_all_writes_each_machine_and_core_and_the_doc_block(tmp_path):
+    """`make faults-all` (host_tools.sim.faults_all): one pool over machines x cores, a JSON and a table per
+    machine and core, the summary; host_tools.sim.faults_doc makes docs/safety.md's block from those files
+    (a stale block fails --check)."""
+    from host_tools.sim import faults_all, faults_doc
+    rc = faults_all.main(["--plants", "lab", "--cores", "py,c", "--only", "imu_slow", "--out", str(tmp_path),
+                          "--jobs", "1", "-q"])
+    assert rc == 0
+    doc = json.loads((tmp_path / "faults_all.json").read_text())
+    for mc in ("lab/py", "lab/c"):
+        s = doc["machines"][mc]
+        assert (s["run"], s["judged"], s["passed"], s["failed"]) == (1, 1, 1, [])
+        assert s["cpu_s"] > 0.0  # the case ran
+    rec = json.loads((tmp_path / "faults_lab_c.json").read_text())["cases"]
+    assert [r["name"] for r in rec] == ["imu_slow"] and rec[0]["passed"]
+    md = tmp_path / "safety.md"
+    md.write_text(f"x\n{faults_doc.BEGIN}\nold\n{faults_doc.END}\ny\n")
+    assert faults_doc.main(["--dir", str(tmp_path), "--check", str(md)]) == 1
+    assert faults_doc.main(["--dir", str(tmp_path), "--write", str(md)]) == 0
+    text = md.read_text()
+    assert "| lab / py | 1 | 1 | 1 | 0 | - |" in text and "| sbg | slow | ACTIVE | 2 (2) |" in text
+    assert faults_doc.main(["--dir", str(tmp_path), "--check", str(md)]) == 0
+    assert faults_all.cost_s("stroke_off") > faults_all.cost_s("imu_slow")  # longest first: SAFE runs 8 s on

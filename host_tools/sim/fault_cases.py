@@ -247,6 +247,19 @@ P_E2E = "safety-bus (item 3): the E2E Profile 11 state machine (a second sender 
 P_FOREIGN = "safety-bus (item 4): a foreign sender of the controller's own identifiers is a critical fault"
 P_NONCE = "safety-bus (item 5): ARM and RESET valid only with the controller's current nonce"
 P_CAL = "safety-core (item 6): safety parameters have hard limits that no calibration file can cross"
+# open defects the matrix found this round (issue 23), each named with where its fix belongs: run and reported
+# apart like the pending detections above, never counted as passing
+P_DIP = ("open defect (valve stage power in STANDBY): a hard-over valve met by the unsteered boom at its passive "
+         "dip (field: 0.26 m at the fault) drives it 0.1 m lower before MOTION latches SAFE (57 ms) and the "
+         "watchdog cuts the stage; only a valve unpowered outside the driven modes (a stage relay apart from the "
+         "processor's watchdog) removes it")
+P_REARM = ("open defect (reference after a re-arm far off target): re-armed with the boom 0.06 rad off its "
+           "terrain target, x1d slews faster than the boom follows with the valve at its rail and TRACKING "
+           "latches SAFE 150 ms after ACTIVE")
+P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-monitor parameter at its hard limit "
+            "(mon_spool_res_tau_s 0.2 s, mon_spool_tol 0.8, mon_window_us 0.3 s) a hard-over valve puts a tip on "
+            "the ground 0.44 s after the fault, before MOTION latches: the limits are looser than the field's "
+            "ground clearance allows")
 P_XCHECK = "safety-core (item 8): each tip reading cross-checked against IMU roll, stroke and the linkage"
 P_IMU = "safety-core (item 9): IMU channel cross-checks (gyro vs stroke, roll vs tips)"
 P_INSTAB = "safety-core (item 10): a growing oscillation, a limit cycle or sustained lateness is a fault"
@@ -295,7 +308,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         clear = c.clear or (_valve_drive_ok if b == "valve_hard_over" else _noop)
         if b in crit:
             out.append(R(c, name=f"{b}_from_standby", start="STANDBY", reset=False, clear=None,
-                         operator_seq=_presses(((300, "arm"),)),
+                         operator_seq=_presses(((300, "arm"),)), pending=P_DIP if b == "valve_hard_over" else None,
                          why=c.why + "; met in STANDBY (never armed): latches SAFE, the arm press after it refused"))
             out.append(R(c, name=f"{b}_from_degraded", start="DEGRADED", reset=False,
                          why=c.why + "; met in DEGRADED (left tip silent): SAFE as from ACTIVE"))
@@ -314,7 +327,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         else:
             seq, clr = _presses(((500, "arm"), (1000, "arm"), (2300, "reset"), (2600, "arm")), until_active=True), clear
         out.append(R(c, name=f"{b}_at_powerup", start="INIT", expect="BLOCKED", detect=None, reset=False, clear=clr,
-                     clear_after_s=2.0, operator_seq=seq,
+                     clear_after_s=2.0, operator_seq=seq, pending=P_REARM if b == "valve_hard_over" else None,
                      why=c.why + "; present from power-up: never driven, arm refused while present"
                      + ("" if clr is None else ", accepted after it cleared (reset, arm)")))
     # a latent runaway met at the first ARM after power-up: the test stroke must find it before ACTIVE
@@ -322,6 +335,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         c = base[r]
         out.append(R(c, name=f"{r}_at_first_arm", start="STANDBY", detect=arm_pressed, budget_ms=1000.0,
                      operator_seq=_arm_until_accepted(), duration_s=9.0,
+                     pending=P_DIP if r == "valve_hard_over" else None,
                      why=c.why + "; latent in STANDBY (invisible at u = 0), then the first arm press: the test "
                      "stroke finds it (1 s bound)"))
     # fault, SAFE, RESET with the fault still there (refused), ARM (refused), the fault to the end
@@ -357,6 +371,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     from firmware.params import SAFETY_LIMITS
     lim_ms = SAFETY_LIMITS["timeout_stroke_us"][0] / 1e3
     out += [R(base["valve_hard_over"], name="cal_edges_hard_over", calibration=_cal_edges, budget_ms=1000.0,
+              pending=P_LIMITS,
               why="a calibration with every safety parameter at its firmware hard limit (the loosest file accepted), "
               "then a hard-over valve: caught by the monitors at their loosest (1 s bound)"),
             R(base["stroke_off"], name="cal_edges_stroke_off", calibration=_cal_edges, reset=False,

@@ -29,12 +29,13 @@ _NAME = re.compile(r"faults_(?P<plant>[A-Za-z0-9]+)_(?P<core>py|c)\.json$")
 
 def load(d: str) -> dict[tuple[str, str], list[dict]]:
     out = {}
-    for path in sorted(glob.glob(os.path.join(d, "faults_*_*.json"))):
+    for path in glob.glob(os.path.join(d, "faults_*_*.json")):
         m = _NAME.search(os.path.basename(path))
         if m:
             with open(path, encoding="utf-8") as fh:
                 out[(m["plant"], m["core"])] = json.load(fh)["cases"]
-    return out
+    order = {p: i for i, p in enumerate(("lab", "field", "field24", "compact15"))}
+    return dict(sorted(out.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][0], kv[0][1] != "py")))
 
 
 def _ms(v: float) -> str:
