@@ -424,9 +424,13 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         Case("cal_gains_x4", "app", "gain", "SAFE", _noop, at_injection,
              "a calibration with k1 and k3 4x the commissioned ones (from power-up; armed at 0.3 s)",
              calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP"),
-        Case("late_ticks_sustained", "app", "overrun", "SAFE", _stall(1900, 60, 50_000), at_injection,
-             "one tick in 50 late by 1.9 ms for 3 s (never two periods, the leaky count stays below 2.5)",
+        Case("late_ticks_sustained", "app", "overrun", "SAFE", _stall(1900, 300, 10_000), at_injection,
+             "one tick in 10 late by 1.9 ms for 3 s (the issue's busy host: never two periods, the leaky overrun "
+             "count stays below 2.5; a 10 % share of late ticks, above late_share_max 5 %)",
              realtime=True, duration_s=8.0, budget_ms=2000.0),
+        Case("late_ticks_sparse", "app", "overrun", "ACTIVE", _stall(1900, 60, 50_000), None,
+             "one tick in 50 late by 1.9 ms for 3 s: a 2 % share, below late_share_max: benign",
+             realtime=True, duration_s=6.5),
     ]
     return out
 
