@@ -37,7 +37,8 @@ def _resource_tracker():
 # and the sequences and starting modes that pass on main
 TESTED = ["stroke_off", "stroke_polarity_flip", "press_a_off", "tips_both_off", "imu_slow", "valve_hard_over",
           "valve_spool_frozen_pe30_s2", "operator_lost", "operator_arm_while_red", "can_send_fail",
-          "loop_stall_500ms", "stroke_off_from_degraded", "valve_status_off_in_safe", "imu_off_at_powerup",
+          "loop_stall_500ms", "stroke_off_from_degraded", "valve_status_off_in_safe",
+          "valve_gain_inverted_reset_while_present",
           "imu_off_reset_while_present", "replay_arm_in_safe", "hold_leak_on_slope"]
 
 

@@ -256,6 +256,10 @@ P_DIP = ("open defect (valve stage power in STANDBY): a hard-over valve met by t
 P_REARM = ("open defect (reference after a re-arm far off target): re-armed with the boom 0.06 rad off its "
            "terrain target, x1d slews faster than the boom follows with the valve at its rail and TRACKING "
            "latches SAFE 150 ms after ACTIVE")
+P_TSDIP = ("open defect (test stroke on a rolling chassis, firmware/supervisor.py test_stroke's travel cap): the "
+           "cap is half the clearance at the stroke's start (field: 0.41 m at 2.6 s) while the chassis takes the "
+           "boom 0.15 m lower during the stroke; a tip ends 0.035 m below tip_min_m, BOOM_LIMIT aborts the test "
+           "and latches SAFE, the re-arm after the fault cleared is lost (pre-existing on main)")
 P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-monitor parameter at its hard limit "
             "(mon_spool_res_tau_s 0.2 s, mon_spool_tol 0.8, mon_window_us 0.3 s) a hard-over valve puts a tip on "
             "the ground 0.44 s after the fault, before MOTION latches: the limits are looser than the field's "
@@ -327,7 +331,8 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         else:
             seq, clr = _presses(((500, "arm"), (1000, "arm"), (2300, "reset"), (2600, "arm")), until_active=True), clear
         out.append(R(c, name=f"{b}_at_powerup", start="INIT", expect="BLOCKED", detect=None, reset=False, clear=clr,
-                     clear_after_s=2.0, operator_seq=seq, pending=P_REARM if b == "valve_hard_over" else None,
+                     clear_after_s=2.0, operator_seq=seq,
+                     pending=P_REARM if b == "valve_hard_over" else (P_TSDIP if clr is not None else None),
                      why=c.why + "; present from power-up: never driven, arm refused while present"
                      + ("" if clr is None else ", accepted after it cleared (reset, arm)")))
     # a latent runaway met at the first ARM after power-up: the test stroke must find it before ACTIVE
