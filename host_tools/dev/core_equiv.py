@@ -123,6 +123,18 @@ def same_metrics(py_json: str, c_json: str, rel: float = METRICS_REL) -> bool:
     return ok
 
 
+def _same_reaction(case, a, b) -> bool:
+    """The cores' reactions to a fault-matrix case: equal, or for a case with its own long budget (a test
+    stroke's 1 s, an oscillation's 2 s, a cross-check's persistence: detected on the closed loop's own motion,
+    where the binary32 core's trajectory parts from the double one's) within a tenth of that budget."""
+    if a == b:
+        return True
+    budget = getattr(case, "budget_ms", None)
+    if a is None or b is None or budget is None or budget <= 50.0:
+        return False
+    return abs(a - b) <= 0.1 * budget
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     ap = argparse.ArgumentParser(description="replay seam logs through the Python and the C core")
@@ -147,12 +159,13 @@ def main(argv: list[str] | None = None) -> int:
         for path in a.reactions:
             with open(path) as fh:
                 docs.append({c["name"]: c for c in json.load(fh)["cases"]})
+        from host_tools.sim import faults as _faults
         for name, cp in docs[0].items():
             cc = docs[1].get(name)
             if cp.get("pending") or (cc or {}).get("pending"):
                 continue  # its detection is not on main yet (boom-sim faults reports it apart)
             same = cc is not None and cc["passed"] and cp["passed"] and cc["mode"] == cp["mode"] and \
-                cc["reaction_ms"] == cp["reaction_ms"]
+                _same_reaction(_faults.CASES.get(name), cp["reaction_ms"], cc["reaction_ms"])
             ok &= same
             print(f"faults {name:24s} py {cp['mode']:8s} {cp['reaction_ms']} ms | c "
                   f"{cc['mode'] if cc else '-':8s} {cc['reaction_ms'] if cc else '-'} ms: {'same' if same else 'DIFFERENT'}")
