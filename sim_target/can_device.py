@@ -16,6 +16,7 @@ import random
 import can
 
 from hal import protocol as P
+from hal.bus import tick_io
 from hal.e2e import E2ESender
 
 SEND, DROP, GARBAGE = 0, 1, 2
@@ -39,6 +40,8 @@ def wire_action(knob, t_s: float, rng: random.Random) -> int:
 class CanEmulator:
     def __init__(self, bus: can.BusABC, seed: int = 0) -> None:
         self.bus = bus
+        self._io_bus: can.BusABC | None = None  # the bus _io_calls belong to
+        self._io_calls: tuple = ()
         self.rng = random.Random(seed)
         self.e2e_fault: str | None = None
         self.e2e_fault_frames = -1
@@ -69,9 +72,18 @@ class CanEmulator:
             self._raw_send(can.Message(arbitration_id=P.CAN_ERR_BUSOFF, is_error_frame=True, is_extended_id=False,
                                        data=bytes(8)))
 
+    def _io(self) -> tuple:
+        """(recv0, send0) for ``self.bus`` (hal.bus.tick_io: one system call a frame on SocketCAN, where
+        the guest of make test-vcan pays 10-40 us for each); rebuilt when a test swaps the bus."""
+        bus = self.bus
+        if bus is not self._io_bus:
+            self._io_bus = bus
+            self._io_calls = tick_io(bus)
+        return self._io_calls
+
     def _raw_send(self, msg: can.Message) -> None:
         try:
-            self.bus.send(msg)
+            self._io()[1](msg)
             self.sent += 1
         except (can.CanError, OSError):
             self.send_failures += 1

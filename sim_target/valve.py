@@ -118,10 +118,10 @@ class ValveEmulator(CanEmulator):
         self._timed_out = False
 
     def step(self, now_us: int) -> None:
-        bus = self.bus
+        recv = self._io()[0]
         while True:
             try:
-                msg = bus.recv(0)
+                msg = recv()
             except (can.CanError, OSError):
                 break
             if msg is None:
