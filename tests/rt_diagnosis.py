@@ -12,11 +12,16 @@ else "CONTROLLER" (the host kept the deadlines and the controller still went SAF
 
 from __future__ import annotations
 
+import os
+
 PERIOD_US = 1000
 # The share of the 1 ms period a loop's tick may take of its process's CPU time: the loop then keeps its
 # deadlines on a CPU of its own (the target), whatever else a test machine runs beside it. Measured: the
 # controller 189 us of CPU per tick, the plant about 190 us (python-can-remote, a busy 2-core host).
 CPU_SHARE_MAX = 0.8
+# Inside user-mode Linux: the guest (every node of the bench on one pinned host CPU) needs most of it; below
+# this share the host, not the code under test, held the loops back
+HOST_SHARE_MIN = 0.9
 
 # seam-log channel -> the calibration key of its freshness limit
 FRESHNESS = {"stroke_m": "timeout_stroke_us", "p_a_pa": "timeout_pressure_us", "p_b_pa": "timeout_pressure_us",
@@ -62,6 +67,36 @@ def cpu_busy() -> tuple[int, int]:
     return sum(v) - v[3] - v[4], sum(v)  # all but idle and iowait
 
 
+def host_cpu() -> tuple[float, float] | None:
+    """(host CPU s, wall s) the whole user-mode Linux guest got so far, from run-in-uml.sh's sampler (the
+    file ``UML_HOST_CPU_FILE``, every 0.5 s); None outside UML."""
+    path = os.environ.get("UML_HOST_CPU_FILE")
+    if not path:
+        return None
+    try:
+        with open(path) as fh:
+            cpu_s, wall_s = (float(x) for x in fh.read().split())
+    except (OSError, ValueError):
+        return None
+    return cpu_s, wall_s
+
+
+def host_share(before, after) -> float | None:
+    """The share of one host CPU the guest got between two ``host_cpu()`` readings (1.0: all of it)."""
+    if before is None or after is None or after[1] - before[1] < 1.0:
+        return None
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
+def own_cpu_per_tick(loop: dict, share: float | None = None) -> float | None:
+    """A loop's own CPU per tick (us). Inside UML a process's CPU time also counts the time the host took the
+    guest's CPU away (the guest cannot see it), so there it is scaled by the share the host gave."""
+    cpu, ticks = loop.get("cpu_us"), loop.get("ticks") or 0
+    if cpu is None or not ticks:
+        return None
+    return cpu / ticks * (min(1.0, share) if share is not None else 1.0)
+
+
 def busy_share(before: tuple[int, int], after: tuple[int, int]) -> float | None:
     """The share of every CPU the machine spent busy between two ``cpu_busy()`` readings."""
     d = after[1] - before[1]
@@ -69,7 +104,7 @@ def busy_share(before: tuple[int, int], after: tuple[int, int]) -> float | None:
 
 
 def diagnose(ctl: dict, plant: dict, seam_path: str | None, limits: dict[str, float],
-             busy: float | None = None) -> str:
+             busy: float | None = None, share: float | None = None) -> str:
     overrun_us = 1000.0 * limits.get("overrun_max_cycles", 2.0)
     lines = []
     host_bad: list[str] = []
@@ -85,12 +120,13 @@ def diagnose(ctl: dict, plant: dict, seam_path: str | None, limits: dict[str, fl
             host_bad.append(f"the {who} loop was held {late / 1000:.0f} ms")
         ticks, missed = loop.get("ticks") or 0, loop.get("missed_periods") or 0
         cpu = loop.get("cpu_us")
-        per_tick = cpu / ticks if cpu is not None and ticks else None
-        if per_tick is not None:
+        per_tick = own_cpu_per_tick(loop, share)
+        if per_tick is not None and cpu is not None:
             # the loop's own work: its process's CPU per tick against the 1 ms period. Above CPU_SHARE_MAX of
             # it the tick does not fit whatever the host does (the controller's defect); below, periods it
             # missed were the host's (the CPU went to other processes: in UML, every node shares one CPU)
-            lines.append(f"{who} loop: {per_tick:.0f} us of CPU per tick ({cpu / 1e6:.2f} s over {ticks} ticks; "
+            lines.append(f"{who} loop: {per_tick:.0f} us of CPU per tick ({cpu / 1e6:.2f} s over {ticks} ticks"
+                         f"{'' if share is None else f', scaled by the host share {share:.2f}'}; "
                          f"the test needs <= {CPU_SHARE_MAX * PERIOD_US:.0f} us of the {PERIOD_US} us period)")
             if per_tick > CPU_SHARE_MAX * PERIOD_US:
                 (own_bad if who == "controller" else host_bad).append(
@@ -118,6 +154,10 @@ def diagnose(ctl: dict, plant: dict, seam_path: str | None, limits: dict[str, fl
     head = f"first SAFE at t={ff[0]:.2f} s on {ff[1]}" if ff else "no SAFE"
     if busy is not None:
         lines.append(f"the machine the loops ran on was {100 * busy:.0f} % busy over the run (every CPU it has)")
+    if share is not None:
+        lines.append(f"the host gave the user-mode Linux guest {100 * share:.0f} % of its CPU over the run")
+        if share < HOST_SHARE_MIN:
+            host_bad.append(f"the host gave the guest only {100 * share:.0f} % of the CPU it is pinned to")
     if own_bad:
         verdict = "CONTROLLER: its own work does not fit the deadlines (" + "; ".join(own_bad) + ")"
     elif host_bad:

@@ -25,7 +25,15 @@ import time
 
 import pytest
 from conftest import VCAN_RT
-from rt_diagnosis import CPU_SHARE_MAX, PERIOD_US, busy_share, cpu_busy
+from rt_diagnosis import (
+    CPU_SHARE_MAX,
+    PERIOD_US,
+    busy_share,
+    cpu_busy,
+    host_cpu,
+    host_share,
+    own_cpu_per_tick,
+)
 
 from firmware.calibration import save
 from hal import protocol as P
@@ -126,7 +134,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
     save(cal_path, cal, comment="lab nominal set, loose timing for the two-process test", machine=LAB_MACHINE)
     link = str(tmp_path / "imu")
     stats_path = tmp_path / "ctl.json"
-    busy0 = cpu_busy()
+    busy0, host0 = cpu_busy(), host_cpu()
     # The IMU over loopback TCP, not the pty: a pty hands the bytes to the reader from a kernel worker
     # (flush_to_ldisc, an ordinary-priority kworker), which a busy box holds back by hundreds of ms: the
     # controller then sees IMU_STALE with nothing wrong in either process (the cause of the busy-box
@@ -159,6 +167,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
         extra.send_signal(signal.SIGINT)
     assert ctl.poll() is None, f"boomctl exited early (rc {ctl.returncode}):\n{ctl.communicate()}"
     busy = busy_share(busy0, cpu_busy())  # the machine's load over the run (all of it, the test's own nodes too)
+    share = host_share(host0, host_cpu())  # inside UML: the share of its host CPU the guest got
     ctl.send_signal(signal.SIGTERM)  # the operator's stop: safe state, then exit
     c_out, c_err = ctl.communicate(timeout=30)
     # 3: the run ended in SAFE; _check says whether the host or the controller failed
@@ -171,6 +180,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
     doc = json.loads(stats_path.read_text())
     assert doc == _last_json(c_out)
     doc["machine_busy"] = busy  # the test's, for _Info
+    doc["uml_host_share"] = share
     p_doc = _last_json(p_out)
     want = f"fifo:{rt}" if rt else "default"
     assert doc["sched"] == p_doc["sched"] == want, (doc["sched"], p_doc["sched"])
@@ -185,8 +195,7 @@ def _closed_loop(start, can_config: str, tmp_path, during=None, rt: int = 0) -> 
 
 
 class _Info:
-    """The failure message: the run's figures and whether the host or the controller failed (rt_diagnosis);
-    built only when an assertion fails."""
+    """The failure message: the run's figures and whether the host or the controller failed (rt_diagnosis)."""
 
     def __init__(self, ctl: dict, plant: dict, seam: str | None) -> None:
         self.ctl, self.plant, self.seam = ctl, plant, seam
@@ -194,7 +203,7 @@ class _Info:
     def __str__(self) -> str:
         from rt_diagnosis import diagnose
         ctl = self.ctl
-        return (f"\n{diagnose(ctl, self.plant, self.seam, LOOSE, ctl.get('machine_busy'))}"
+        return (f"\n{diagnose(ctl, self.plant, self.seam, LOOSE, ctl.get('machine_busy'), ctl.get('uml_host_share'))}"
                 f"\ncontroller: {json.dumps({k: ctl[k] for k in ctl if k != 'hal'})}\nplant: {json.dumps(self.plant)}")
 
     __repr__ = __str__  # pytest shows an assertion message with repr
@@ -204,7 +213,8 @@ class _Info:
 
 
 def _check(ctl: dict, plant: dict, log: str, seam: str | None = None) -> None:
-    info = _Info(ctl, plant, seam)
+    # a str, built now (a fraction of a second): pytest shows an object's repr cut at 240 characters
+    info = str(_Info(ctl, plant, seam))
     assert ctl["stopped_by_signal"], info
     assert ctl["went_active"] and ctl["armed"], info
     assert ctl["modes_ms"].get("ACTIVE", 0) >= 3000, info
@@ -223,8 +233,7 @@ def _check(ctl: dict, plant: dict, log: str, seam: str | None = None) -> None:
     assert b["max"] - b["min"] > 0.5 * A_DEG, info  # the boom really moved (peak-to-peak)
     # the controller's own work fits its period (its CPU time per tick, whatever the host did around it): on
     # its own CPU, the target, it would keep every deadline
-    lp = ctl["loop"]
-    assert lp["cpu_us"] <= CPU_SHARE_MAX * PERIOD_US * lp["ticks"], info
+    assert own_cpu_per_tick(ctl["loop"], ctl.get("uml_host_share")) <= CPU_SHARE_MAX * PERIOD_US, info
 
 
 @pytest.mark.sil

@@ -117,6 +117,8 @@ fi
 R=$(mktemp -d "${TMPDIR:-/tmp}/uml-run.XXXXXX") || die "mktemp failed"
 chmod 755 "$R"
 printf '%s\0' "$@" >"$R/argv0"
+# the host CPU the guest got (see the sampler below), for the real-time tests inside: a file on hostfs
+export UML_HOST_CPU_FILE="$R/host_cpu"
 env -0 >"$R/env0"
 printf '%s' "$PWD" >"$R/cwd"
 {
@@ -176,6 +178,22 @@ LD_PRELOAD=$shim TMPDIR=$MEMDIR "${prio[@]}" "${pin[@]}" timeout -k 10 $((TMO + 
   umid=u uml_dir="$R" con=null ssl=null con0=null,fd:4 con1=null,fd:5 con2=null,fd:6 \
   4>>"$R/kernel.log" 5>"$R/out" 6>"$R/err" </dev/null >>"$R/kernel.log" 2>&1 &
 grp=$!
+# Every 0.5 s: "<host CPU s> <wall s>" of the whole guest (every host process under UML's, cumulative since
+# boot). Inside the guest a process's CPU time counts the host's preemption too (the guest cannot see it),
+# so a test reads this to tell a guest the host starved from a tick that does not fit (tests/rt_diagnosis.py).
+(
+  tick=$(getconf CLK_TCK)
+  while kill -0 "$grp" 2>/dev/null; do
+    awk -v root="$grp" -v tick="$tick" -v t0="$t0" -v now="$EPOCHREALTIME" '
+      FNR == 1 { split($0, a, ") "); split(a[2], f, " "); pid = FILENAME; sub("/proc/", "", pid); sub("/stat", "", pid)
+                 ppid[pid] = f[2]; cpu[pid] = f[12] + f[13] + f[14] + f[15] }
+      END { keep[root] = 1; do { more = 0; for (p in ppid) if (!(p in keep) && (ppid[p] in keep)) { keep[p] = 1; more = 1 } } while (more)
+            s = 0; for (p in keep) s += cpu[p]; printf "%.2f %.3f\n", s / tick, now - t0 }' /proc/[0-9]*/stat 2>/dev/null \
+      >"$R/host_cpu.tmp" && mv -f "$R/host_cpu.tmp" "$R/host_cpu"
+    sleep 0.5
+  done
+) &
+sampler=$!
 interrupted=
 trap 'interrupted=1; kill -TERM -- -$grp 2>/dev/null' INT TERM HUP
 while :; do
@@ -184,7 +202,8 @@ while :; do
 done
 trap - INT TERM HUP
 kill -KILL -- -"$grp" 2>/dev/null  # UML's helper processes can outlive it
-wait "$cat_out" "$cat_err" 2>/dev/null
+kill "$sampler" 2>/dev/null
+wait "$cat_out" "$cat_err" "$sampler" 2>/dev/null
 t1=$EPOCHREALTIME
 
 keep=${UML_KEEP:-0}
