@@ -127,7 +127,8 @@ fixedpoint: setup
 
 # issue 14's proof at full length: the whole fault matrix closed loop with each core (same reactions), both
 # scenarios' full compare with each core (Me, mu, sigma within 1 %), every fault run's inputs through both
-# cores. About 3.5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms. Then the whole
+# cores. About 3.5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms. The paper's table
+# claims and the +-30 % parameter-error run (tests/test_sil.py, about 160 CPU s) run here, not in make test. Then the whole
 # controller frame for frame (issue 24): every law's nominal run and every fault run replayed whole by both
 # controllers (host_tools/dev/replay_equiv.py, boom-bench replay --whole).
 equiv: setup
@@ -136,6 +137,8 @@ equiv: setup
 	for s in lab field; do for c in py c; do \
 	  $(VENV)/bin/boom-sim compare --scenario $$s --controllers nrcdc,flc,rfc,vfpi,flci,rfci --core $$c \
 	    --json out/compare_$${s}_$$c.json > /dev/null; rc=$$?; [ $$rc -le 1 ] || exit $$rc; done; done
+	OPENBOOM_EQUIV_PROOFS=1 $(VPY) -m pytest -q -n $${JOBS:-2} --dist loadgroup -p no:cacheprovider tests/test_sil.py \
+	    -k "claims or parameter_error"
 	$(VPY) -m host_tools.dev.core_equiv --reactions out/faults_py.json out/faults_c.json \
 	    --metrics out/compare_lab_py.json out/compare_lab_c.json \
 	    --metrics out/compare_field_py.json out/compare_field_c.json --faults out/equiv --json out/equiv.json

@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
 from host_tools.sim import compare as cmp
 from host_tools.sim.cli import main as boom_sim
 from sim_target import lockstep as L
+
+# The paper's table claims over the full-length compare (4 lab runs of 16 pi s, 4 field runs of 60 s) and the
+# +-30 % parameter-error run: about 160 CPU s, a quarter of make test. `make equiv` (CI, fatal) runs them,
+# unchanged, with OPENBOOM_EQUIV_PROOFS=1; make test keeps the short-run rankings of test_control_quality.
+EQUIV_PROOF = pytest.mark.skipif(os.environ.get("OPENBOOM_EQUIV_PROOFS") != "1",
+                                 reason="make equiv runs this (CI, fatal): the full-length compare's claims")
 
 pytestmark = pytest.mark.sil
 
@@ -77,6 +84,7 @@ def test_compare_cli_rejects_bad_input(argv, words, capsys):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("compare_shared")  # its lab NRCDC run is test_control_quality's too (compare_runs)
+@EQUIV_PROOF
 def test_lab_table2_claims(compare_runs):
     # against the fair baselines NRCDC is not first on the lab bench (issue 13 notes; tests/test_control_quality
     # holds the strict xfail); what stands: it beats the loose baselines by 2x and the paper's own figure
@@ -91,6 +99,7 @@ def test_lab_table2_claims(compare_runs):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("compare_shared")  # its runs' first 30 s are test_control_quality's field runs
+@EQUIV_PROOF
 def test_field_table3_table4_claims(compare_runs):
     doc = compare_runs("field", ("nrcdc", "flc", "vfpi", "rigid"), seed=1)
     c = doc["controllers"]
@@ -113,6 +122,7 @@ def test_compare_pool_matches_serial_and_leaves_nothing_behind():
 
 
 @pytest.mark.slow
+@EQUIV_PROOF
 def test_field_with_30_percent_parameter_error_nobody_hammers_the_valve():
     # about the data sheet; one seed here, `make robust` sweeps ten. Before issue 13 NRCDC won such seeds by
     # saturating the valve 37-41 % of the time; now no run saturates and NRCDC is within 10 % of the best
