@@ -120,7 +120,7 @@ VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
 # once instead of both computing it; and the longest work is queued first, so the two workers finish
 # together instead of one running a 3-minute group alone at the end. Ranks by CPU time (OPENBOOM_CPU_DURATIONS,
 # session 9): identify_machines ~95 s, faults ~80, control_quality's compare_shared group ~78, identify_sil ~76,
-# identify ~52 (the first three fork pools of 2), then the rest.
+# identify ~52 (the identification modules fork pools of 2), then the rest.
 FIRST = ("test_identify_machines.py", "test_faults.py", "test_control_quality.py", "test_identify_sil.py",
          "test_identify.py", "test_sil.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
          "test_core_alloc.py", "test_two_process.py")
