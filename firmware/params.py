@@ -226,7 +226,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P("late_share_max", "-", 0.05, 0.001, 0.5, "lateness monitor: share of late ticks (over late_window_us) "
        "above which INSTABILITY"),
     _P("late_window_us", "us", 1_000_000.0, 100_000.0, 1e7, "lateness monitor: averaging window of the share"),
-    # --- cross-checks (issue 23 items 8, 9; docs/safety.md 4.8) -------------------------------------------
+    # --- cross-checks (issue 23 items 8, 9; docs/safety.md 4.9) -------------------------------------------
     _P("xchk_tip_tol_m", "m", 0.3, 0.05, 2.0, "tip cross-check: the lie one ultrasonic must show before CROSSCHECK "
        "(each tip's ground height relative to the joint P, s sin(beta) -/+ the reading, against its memory: a "
        "change on one side only; the same change on both (heave, main lift, canopy) or an opposite one (ground "

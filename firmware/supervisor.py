@@ -451,7 +451,7 @@ class Supervisor:
         self.late_share = 0.0
         self.late_flag = False
         self.peak_late_share = 0.0  # diagnostics
-        # cross-checks (issue 23 items 8, 9; docs/safety.md 4.8)
+        # cross-checks (issue 23 items 8, 9; docs/safety.md 4.9)
         self.xt_tol = p["xchk_tip_tol_m"]
         self.xt_a = H_S / p["xchk_tip_tau_s"]
         self.xt_f = H_S / XT_LPF_S

@@ -1,4 +1,4 @@
-"""Issue 23 items 8, 9: the cross-checks (docs/safety.md 4.8), both cores, on synthetic samples through the tick.
+"""Issue 23 items 8, 9: the cross-checks (docs/safety.md 4.9), both cores, on synthetic samples through the tick.
 
 The IMU cross-check: the EKF roll's change against the integrated gyro; quiet while both see the same swing,
 CROSSCHECK (critical: SAFE) on a frozen roll, a frozen gyro, a scale error, a gyro bias, a roll drift. The tip

@@ -279,7 +279,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->late_share = 0.0f;
     s->late_flag = false;
     s->peak_late_share = 0.0f;
-    /* cross-checks (issue 23 items 8, 9; docs/safety.md 4.8) */
+    /* cross-checks (issue 23 items 8, 9; docs/safety.md 4.9) */
     s->xt_tol = p->xchk_tip_tol_m;
     s->xt_a = OB_H_S / p->xchk_tip_tau_s;
     s->xt_f = OB_H_S / OB_XT_LPF_S;

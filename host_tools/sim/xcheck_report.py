@@ -3,7 +3,8 @@
     boom-sim faults --only <the cross-check cases> --plant field --core py --json out/faults_xchk_field_py.json
     python -m host_tools.sim.xcheck_report --nominal --write docs/safety.md out/faults_xchk_*.json
 
-Each file is one machine and core, named ``faults_xchk_<machine>_<core>.json``; a row per cross-check case
+Each file is one machine and core, named ``faults_xchk_<machine>_<core>[.<rerun>].json`` (a rerun's cases replace
+the same cases of the plain file); a row per cross-check case
 (``XCHECK_CASES``): the matrix's reaction (SAFE after the fault became detectable, host_tools/sim/fault_cases.py
 XT_LIE_MIN_M for the tips, the injection for the IMU) and the lowest true tip after the injection. With
 ``--nominal`` (about 6 min) the false-trip margins too: fault-free lockstep runs (``NOMINAL``: every shipped
@@ -37,16 +38,17 @@ _MIN_TIP = re.compile(r"\(([-0-9.]+) m after the injection")
 
 def _label(path: str) -> str:
     b = os.path.basename(path)
-    m = re.match(r"faults_xchk_(.+)_(py|c)\.json$", b)
+    m = re.match(r"faults_xchk_(.+?)_(py|c)(\.[^.]+)?\.json$", b)
     return f"{m.group(1)} {m.group(2)}" if m else b
 
 
 def table(paths: list[str]) -> str:
-    cols = []
-    for p in paths:
+    by: dict[str, dict] = {}  # files of one label merge, later ones win (a case rerun on its own)
+    for p in sorted(paths, key=lambda q: (len(q), q)):
         with open(p, encoding="utf-8") as fh:
-            cases = {c["name"]: c for c in json.load(fh)["cases"]}
-        cols.append((_label(p), cases))
+            by.setdefault(_label(p), {}).update({c["name"]: c for c in json.load(fh)["cases"]})
+    order = {"field": 0, "field24": 1, "lab": 2, "compact15": 3}
+    cols = sorted(by.items(), key=lambda kv: (order.get(kv[0].split()[0], 9), kv[0]))
     out = ["| case | " + " | ".join(lab for lab, _ in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for n in XCHECK_CASES:
         cells = []
