@@ -231,8 +231,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "(each tip's ground height relative to the joint P, s sin(beta) -/+ the reading, against its memory: a "
        "change on one side only; the same change on both (heave, main lift, canopy) or an opposite one (ground "
        "slope; d need only confirm a third of a lie's share). The paddy field's heave takes the nominal runs to 0.20 m"),
-    _P("xchk_tip_tau_s", "s", 30.0, 2.0, 600.0, "tip cross-check: memory of the tips' ground heights (a lie "
-       "growing slower than about tol / tau hides in it)"),
+    _P("xchk_tip_tau_s", "s", 120.0, 2.0, 600.0, "tip cross-check: memory of the tips' ground heights (a lie "
+       "growing slower than about (tol + 0.2 m) / tau, 4 mm/s, hides in it)"),
     _P("xchk_imu_tol_rad", "rad", 0.010, 0.001, 0.2, "IMU cross-check: |roll change - integrated gyro| (leaky, "
        "xchk_imu_tau_s) before CROSSCHECK: a frozen roll or gyro, a scale error, a roll or gyro drift"),
     _P("xchk_imu_tau_s", "s", 5.0, 0.5, 60.0, "IMU cross-check: leak of the roll-gyro residual (a gyro bias b "
