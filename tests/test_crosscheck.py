@@ -34,7 +34,7 @@ def _feed(c, now_us: int, roll: float, rate: float, tip_l: float, tip_r: float) 
         getattr(inp, name).update(v, now_us)
 
 
-def _run(c, t0_s: float, t1_s: float, imu=None, tips=None) -> float | None:
+def _run(c, t0_s: float, t1_s: float, imu=None, tips=None, stop: bool = True) -> float | None:
     """Tick from t0 to t1; the pendulum swings (roll, rate), the tips see it at HALF_SPAN_M (a level ground
     0.8 m down); ``imu(t, roll, rate)`` and ``tips(t, hl, hr)`` make the faults. Returns the first time
     CROSSCHECK is red, or None."""
@@ -51,7 +51,7 @@ def _run(c, t0_s: float, t1_s: float, imu=None, tips=None) -> float | None:
             hl, hr = tips(t, hl, hr)
         _feed(c, now, roll, rate, hl, hr)
         c.tick(now)
-        if c.sup.faults & Fault.CROSSCHECK:
+        if c.sup.faults & Fault.CROSSCHECK and stop:
             return t
     return None
 
@@ -194,3 +194,25 @@ def test_sil_c_core_a_gyro_bias_step_is_a_crosscheck():
     assert active is not None and active < 1000, active
     assert safe_at is not None and 1.0 < safe_at < 1.6 and latched & Fault.CROSSCHECK, (safe_at, Fault(latched))
     assert not latched & Fault.PLAUSIBILITY_RATE, Fault(latched)
+
+
+@pytest.mark.parametrize("core", ["py", "c"])
+def test_a_tip_lie_found_stays_red_in_safe_and_refuses_reset(core):
+    # the lie is found in STANDBY (terrain reference), a stroke dropout latches SAFE; in SAFE the main lift moves
+    # both tips by the controller's own command, so nothing can show the lie gone: even with the readings back
+    # to the truth the fault stays red and a RESET is refused
+    c = _core(core)
+    c.set_reference("terrain")
+    _run(c, 0.001, 4.0, tips=_lie("right", 0.5, 1.0), stop=False)
+    assert c.sup.faults & Fault.CROSSCHECK and c.mode == Mode.STANDBY
+    for k in range(4000, 4040):  # the stroke silent for 40 ms: STROKE_STALE, critical
+        now = k * 1000
+        inp = c.inputs
+        for name, v in (("imu_roll_rad", -A_RAD), ("imu_rate_rad_s", 0.0), ("tip_left_m", 0.8), ("tip_right_m", 0.8),
+                        ("p_a_pa", 3.5e6), ("p_b_pa", 5.0e6), ("valve_spool", 0.0)):
+            getattr(inp, name).update(v + 1e-6 * (k % 7), now)
+        c.tick(now)
+    assert c.mode == Mode.SAFE
+    _run(c, 4.04, 5.0)  # every signal back and true (the swing, level ground)
+    assert c.sup.faults & Fault.CROSSCHECK and not c.sup.faults & Fault.STROKE_STALE
+    assert not c.reset() and c.sup.refuse == RefuseReason.FAULT_PRESENT
