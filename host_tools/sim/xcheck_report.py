@@ -48,7 +48,7 @@ def table(paths: list[str]) -> str:
         with open(p, encoding="utf-8") as fh:
             by.setdefault(_label(p), {}).update({c["name"]: c for c in json.load(fh)["cases"]})
     order = {"field": 0, "field24": 1, "lab": 2, "compact15": 3}
-    cols = sorted(by.items(), key=lambda kv: (order.get(kv[0].split()[0], 9), kv[0]))
+    cols = sorted(by.items(), key=lambda kv: (order.get(kv[0].split()[0], 9), not kv[0].endswith(" py"), kv[0]))
     out = ["| case | " + " | ".join(lab for lab, _ in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for n in XCHECK_CASES:
         cells = []
