@@ -48,7 +48,7 @@ def test_readme_table_is_written_from_the_compare_and_heldout_documents():
     assert "**0.070**" in text and "0.050 (oscillating)" in text and "| flci | 0.70x |" in text
     held = {"plant": "field", "scenario": "field", "excitations": ["field"], "seeds": list(range(1, 21)),
             "summary": {"nrcdc": {"median_ratio": 0.8, "worst_ratio": 1.2, "failed_runs": 0, "runs": 20}}}
-    assert "| field | field | 1-20 | nrcdc | 0.80x | 1.20x | 0/20 |" in R.heldout_rows([held])
+    assert "| field | field | 1-20 | nrcdc | 0.80x | 1.20x | 0/20 | - |" in R.heldout_rows([held])
 
 
 def test_heldout_summary_median_worst_and_failed_runs_and_a_merge_of_split_seeds():

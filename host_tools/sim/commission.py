@@ -187,6 +187,8 @@ def heldout(scenario: str, laws: Sequence[str], gains: dict[str, dict], seeds: S
 
 def _cell_detail(m: dict) -> dict:
     out = {k: m.get(k) for k in ("sat_pct", "osc_hz", "u_dom_hz", "mu_deg", "sigma_deg")}
+    modes = m.get("modes") or {}
+    out["active_ticks"] = int(modes.get("ACTIVE", 0) + modes.get("DEGRADED", 0))
     tips = m.get("tips") or {}
     for side in ("left", "right"):
         if side in tips:
@@ -215,10 +217,12 @@ def summarize(cells: Sequence[dict], laws: Sequence[str], excitations: Sequence[
         for exc in excitations:
             re = [c["ratio"][law] for c in cells if c["excitation"] == exc and c["strongest_fair"] and law in c["ratio"]]
             if re:
-                per_exc[exc] = {"median": statistics.median(re), "worst": max(re)}
+                per_exc[exc] = {"median": statistics.median(re), "worst": max(re), "compared": len(re)}
+        # a cell where no fair baseline passed has no ratio (e.g. the supervised test stroke refused to arm,
+        # the same for every law): counted as not compared, and still as a failed run of each law
         summary[law] = {"median_ratio": statistics.median(r) if r else None, "worst_ratio": max(r) if r else None,
                         "failed_runs": sum(1 for c in cells if c["verdict"][law] != "ok"), "runs": len(cells),
-                        "per_excitation": per_exc}
+                        "compared": len(r), "per_excitation": per_exc}
     return summary
 
 
@@ -227,12 +231,14 @@ def heldout_table(doc: dict) -> str:
              f"{doc['seeds'][-1]} ({len(doc['seeds'])}), excitations {', '.join(doc['excitations'])}, "
              f"{doc['duration_s']:.0f} s, --param-error {doc['param_error']} (commissioned on seeds "
              f"{doc['commission_seeds']})",
-             f"{'law':8s} {'median':>7s} {'worst':>7s} {'failed':>7s}   Me / strongest fair baseline per run"]
+             f"{'law':8s} {'median':>7s} {'worst':>7s} {'failed':>7s} {'compared':>8s}   Me / strongest fair baseline "
+             "per run"]
     for law, s in doc["summary"].items():
         med = "-" if s["median_ratio"] is None else f"{s['median_ratio']:.2f}"
         worst = "-" if s["worst_ratio"] is None else f"{s['worst_ratio']:.2f}"
         per = ", ".join(f"{e} {v['median']:.2f}/{v['worst']:.2f}" for e, v in s["per_excitation"].items())
-        lines.append(f"{law:8s} {med:>7s} {worst:>7s} {s['failed_runs']:>3d}/{s['runs']:<3d}   {per}")
+        lines.append(f"{law:8s} {med:>7s} {worst:>7s} {s['failed_runs']:>3d}/{s['runs']:<3d} "
+                     f"{s.get('compared', '-'):>8}   {per}")
     return "\n".join(lines)
 
 

@@ -46,19 +46,22 @@ def make_sim_table(docs: dict[str, dict]) -> str:
 
 def heldout_rows(docs: list[dict]) -> str:
     """Per machine, excitation and law: the median and worst Me ratio to each run's strongest fair baseline."""
-    lines = ["| machine | excitations | seeds | law | median ratio | worst ratio | failed runs |", "|---|---|---|---|---|---|---|"]
+    lines = ["| machine | excitations | seeds | law | median ratio | worst ratio | failed runs | compared |",
+             "|---|---|---|---|---|---|---|---|"]
     for d in docs:
         for law, s in d["summary"].items():
-            rows = [(", ".join(d["excitations"]), s["median_ratio"], s["worst_ratio"], s["failed_runs"], s["runs"])]
+            rows = [(", ".join(d["excitations"]), s["median_ratio"], s["worst_ratio"], s["failed_runs"], s["runs"],
+                     s.get("compared", "-"))]
             if len(d["excitations"]) > 1:  # each excitation on its own row as well
                 for exc, v in s.get("per_excitation", {}).items():
                     cells = [c for c in d["cells"] if c["excitation"] == exc]
-                    rows.append((exc, v["median"], v["worst"], sum(c["verdict"][law] != "ok" for c in cells), len(cells)))
-            for exc, med, worst, failed, runs in rows:
+                    rows.append((exc, v["median"], v["worst"], sum(c["verdict"][law] != "ok" for c in cells), len(cells),
+                                 v.get("compared", "-")))
+            for exc, med, worst, failed, runs, compared in rows:
                 med_s = "-" if med is None else f"{med:.2f}x"
                 worst_s = "-" if worst is None else f"{worst:.2f}x"
                 lines.append(f"| {d['plant'] or d['scenario']} | {exc} | {_seed_span(d['seeds'])} | {law} | {med_s} | "
-                             f"{worst_s} | {failed}/{runs} |")
+                             f"{worst_s} | {failed}/{runs} | {compared} |")
     return "\n".join(lines)
 
 
