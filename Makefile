@@ -12,7 +12,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
 .PHONY: setup test test-vcan sim bench lint vcan soak robust faults ident-sweep clean arm equiv ranges \
-        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all
+        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all faults-doc
 
 setup: $(STAMP)
 
@@ -141,7 +141,8 @@ fixedpoint: setup
 
 # issue 14's proof at full length: the whole fault matrix closed loop with each core (same reactions), both
 # scenarios' full compare with each core (Me, mu, sigma within 1 %), every fault run's inputs through both
-# cores. About 3.5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms. Then the whole
+# cores. About 3.5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms. The paper's table
+# claims and the +-30 % parameter-error run (tests/test_sil.py, about 160 CPU s) run here, not in make test. Then the whole
 # controller frame for frame (issue 24): every law's nominal run and every fault run replayed whole by both
 # controllers (host_tools/dev/replay_equiv.py, boom-bench replay --whole).
 equiv: setup
@@ -150,6 +151,8 @@ equiv: setup
 	for s in lab field; do for c in py c; do \
 	  $(VENV)/bin/boom-sim compare --scenario $$s --controllers nrcdc,flc,rfc,vfpi,flci,rfci --core $$c \
 	    --json out/compare_$${s}_$$c.json > /dev/null; rc=$$?; [ $$rc -le 1 ] || exit $$rc; done; done
+	OPENBOOM_EQUIV_PROOFS=1 $(VPY) -m pytest -q -n $${JOBS:-2} --dist loadgroup -p no:cacheprovider tests/test_sil.py \
+	    -k "claims or parameter_error"
 	$(VPY) -m host_tools.dev.core_equiv --reactions out/faults_py.json out/faults_c.json \
 	    --metrics out/compare_lab_py.json out/compare_lab_c.json \
 	    --metrics out/compare_field_py.json out/compare_field_c.json --faults out/equiv --json out/equiv.json
@@ -177,15 +180,19 @@ faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
 
 # Issue 23 item 11: the whole fault matrix on every shipped machine with both cores, each case judged to 8 s
-# after SAFE; cases whose detection is not on main yet run and are reported as pending, not counted. One
-# out/faults_<machine>_<core>.json and .txt each; fails when any judged case fails. CI runs it (.ci/run).
-FAULT_PLANTS ?= lab field field24 compact15
+# after SAFE; cases whose detection is not on main yet run and are reported as pending, not counted. One flat
+# pool of every (machine, core, case), longest first, on the campaign runner's LocalCluster (JOBS workers,
+# default the CPUs): out/faults_<machine>_<core>.json and .txt each, out/faults_all.json (the summary and the
+# CPU time); fails when any judged case fails. CI runs it (.ci/run); `make faults-doc` puts the detection
+# times per class into docs/safety.md from those files.
+FAULT_PLANTS ?= lab,field,field24,compact15
+FAULT_CORES ?= py,c
 faults-all: setup
-	@mkdir -p out; rc=0; for p in $(FAULT_PLANTS); do for c in py c; do \
-	  $(VENV)/bin/boom-sim faults --plant $$p --core $$c --json out/faults_$${p}_$$c.json \
-	    > out/faults_$${p}_$$c.txt 2> out/faults_$${p}_$$c.err || rc=1; \
-	  echo "faults $$p $$c: $$(grep -E 'cases passed|pending,' out/faults_$${p}_$$c.txt | tr '\n' ' ')"; \
-	done; done; exit $$rc
+	$(VPY) -m host_tools.sim.faults_all --plants $(FAULT_PLANTS) --cores $(FAULT_CORES) --out out -q \
+	  $(if $(JOBS),--jobs $(JOBS))
+
+faults-doc: setup
+	$(VPY) -m host_tools.sim.faults_doc --dir out --write docs/safety.md
 
 soak: setup
 	$(VPY) -m host_tools.sim.soak --duration $$(( $${MINUTES:-30} * 60 )) --json out/soak.json
