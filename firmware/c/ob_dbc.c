@@ -44,8 +44,6 @@ static int64_t ob_dbc_f2raw(float v, uint64_t q, uint64_t p, int64_t k, int64_t 
     uint64_t m;
     int32_t e;
     uint64_t i = 0u;
-    int up = 0;
-    int tie = 0;
     int neg;
     int64_t r;
     b.f = v;
@@ -63,6 +61,8 @@ static int64_t ob_dbc_f2raw(float v, uint64_t q, uint64_t p, int64_t k, int64_t 
     }
     m *= q;
     if (m != 0u) {
+        int up = 0;
+        int tie = 0;
         if (e >= 0) {
             uint64_t n;
             uint64_t rem;

@@ -1,4 +1,6 @@
 /* AUTOSAR E2E Profile 11 nibble mode and E2E_SMCheck (see ob_e2e.h; the Python twin is hal/e2e.py). */
+#include <stddef.h>
+
 #include "ob_e2e.h"
 
 /* CRC-8 poly 0x1D, entry i = the CRC of octet i from 0 (hal.e2e.CRC8_TABLE) */
@@ -100,11 +102,11 @@ int ob_e2e_rx_init(ob_e2e_rx_t *r, uint16_t data_id, const ob_e2e_config_t *cfg)
 {
     int rc = 0;
     r->data_id = data_id;
-    if (cfg != 0 && ob_e2e_config_ok(cfg)) {
+    if (cfg != NULL && ob_e2e_config_ok(cfg)) {
         r->cfg = *cfg;
     } else {
         ob_e2e_config_default(&r->cfg);
-        rc = cfg == 0 ? 0 : -1;
+        rc = cfg == NULL ? 0 : -1;
     }
     r->n.frames = 0u;
     r->n.ok = 0u;
@@ -137,7 +139,6 @@ uint16_t ob_e2e_check(ob_e2e_rx_t *r, const uint16_t *octets, uint16_t dlc)
 {
     uint16_t b1;
     uint16_t ctr;
-    uint16_t delta;
     uint16_t st;
     if (dlc < 2u) {
         r->status = OB_E2E_ERROR;
@@ -154,8 +155,8 @@ uint16_t ob_e2e_check(ob_e2e_rx_t *r, const uint16_t *octets, uint16_t dlc)
         st = OB_E2E_OK; /* the first valid frame synchronises the receiver */
         r->synced = 1u;
     } else {
-        delta = ctr >= r->last_counter ? (uint16_t)(ctr - r->last_counter)
-                                       : (uint16_t)(ctr + OB_E2E_COUNTER_MAX + 1u - r->last_counter);
+        uint16_t delta = ctr >= r->last_counter ? (uint16_t)(ctr - r->last_counter)
+                                                : (uint16_t)(ctr + OB_E2E_COUNTER_MAX + 1u - r->last_counter);
         if (delta == 0u) {
             st = OB_E2E_REPEATED;
         } else if (delta == 1u) {

@@ -139,7 +139,10 @@ static void echo_push(ob_echo_t *w, float v, uint32_t count)
                 j = i;
             }
         }
+        /* j >= 0: m < nk <= fill, so an unused index remains on every pass (cppcheck assumes none) */
+        /* cppcheck-suppress negativeIndex */
         used[j] = true;
+        /* cppcheck-suppress negativeIndex */
         acc += w->buf[j];
     }
     w->near = acc / (float)nk;

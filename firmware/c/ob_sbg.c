@@ -1,4 +1,6 @@
 /* sbgECom stream parser and records (see ob_sbg.h; the Python twin is hal/sbg.py). */
+#include <stddef.h>
+
 #include "ob_sbg.h"
 
 #define OB_SBG_SYNC1 0xFFu
@@ -53,7 +55,7 @@ uint16_t ob_sbg_crc16(uint16_t crc, const uint16_t *bytes, uint16_t n)
 int ob_sbg_parser_init(ob_sbg_parser_t *p, uint16_t *buf, uint16_t cap, uint16_t max_payload)
 {
     uint16_t maxp = max_payload < OB_SBG_MAX_PAYLOAD ? max_payload : (uint16_t)OB_SBG_MAX_PAYLOAD;
-    if (buf == 0 || (uint32_t)cap < (uint32_t)maxp + OB_SBG_OVERHEAD) {
+    if (buf == NULL || (uint32_t)cap < (uint32_t)maxp + OB_SBG_OVERHEAD) {
         return -1;
     }
     p->buf = buf;
@@ -314,6 +316,7 @@ uint16_t ob_sbg_decode(const ob_sbg_frame_t *f, ob_sbg_record_t *r)
 {
     const uint16_t *b = f->payload;
     uint16_t n = f->length;
+    /* cppcheck-suppress variableScope ; the loop index of four cases of the switch below, declared once */
     uint16_t k;
     r->kind = OB_SBG_REC_UNKNOWN;
     r->msg = f->msg;
