@@ -48,8 +48,9 @@ TRACE_MAIN = os.path.join(PLATFORM_DIR, "trace", "app_trace_main.c")
 APP_LAWS = tuple(x for x in LAWS if x != "excite")  # the bench law's session arms in-process, not by frames
 APT = pil.APT
 LOOP_OPS = ("note_overrun", "note_lateness")  # the loop's notes: the C application measures lateness itself
-RX_BUDGET = 32
-PERIOD_US = 1000  # frames a tick reads before the poll stops (hal's budget; replay_whole's rule)
+RX_BUDGET = 32  # frames a tick reads before the poll stops (hal's budget; replay_whole's rule)
+PERIOD_US = 1000
+RECOVERY_TICKS = 10  # the ticks after a stall that still work off its backlog (measured: 2 after 50 ms)
 # the fault-matrix cases whose LogDirs also run through the whole application: one or more per class of
 # input (sensor frames, IMU bytes, E2E, the operator, the valve, the bus, the loop's timing), from ACTIVE
 # and from the other modes
@@ -333,13 +334,15 @@ def run_cases(cases: list[pil.PilCase], work: str, src_dir: str = C_DIR, jobs: i
     ok = bool(res) and all(r["identical"] and not r["claim_failures"] for r in res)
     out = {"ok": ok, "cases": res, "m4_cost": pil.cost(per)}
     out["m4_cost"]["assumption"] = out["m4_cost"]["assumption"].replace("ob_core_tick", "ob_loop_tick")
-    # a tick after a stall of the loop (its time more than a period after the last) works off the backlog of
-    # frames and IMU bytes that queued meanwhile: its cost is a recovery's, so reported apart
+    # a tick after a stall of the loop (its time more than a period after the last) and the RECOVERY_TICKS
+    # after it work off the backlog of frames and IMU bytes that queued meanwhile (the receive budget spreads
+    # it): their cost is a recovery's, so reported apart from the ticks on schedule
     on_time = []
     worst = (0, "", 0, 0)
     for (c, rows), now in zip(per, nows):
-        gap = np.diff(now, prepend=now[:1] - PERIOD_US)
-        on_time.append((c, rows[gap <= PERIOD_US]))
+        late = np.diff(now, prepend=now[:1] - PERIOD_US) > PERIOD_US
+        rec = np.convolve(late.astype(np.int64), np.ones(RECOVERY_TICKS + 1, dtype=np.int64))[:len(late)] > 0
+        on_time.append((c, rows[~rec]))
         if len(rows):
             k = int(np.argmax(rows[:, 2]))
             if rows[k, 2] > worst[0]:
