@@ -124,6 +124,8 @@ VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
 FIRST = ("test_identify_machines.py", "test_faults.py", "test_control_quality.py", "test_identify_sil.py",
          "test_identify.py", "test_sil.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
          "test_core_alloc.py", "test_two_process.py")
+# lab NRCDC at 16 pi s, whose first 10 pi s are test_lab_first_ranked's NRCDC run (one run, not two: 7 CPU s)
+LONG_SPAN_FIRST = ("test_lab_nrcdc_no_worse_than_the_best_fair_baseline",)
 GROUPED = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py")
 
 
@@ -133,7 +135,9 @@ def pytest_collection_modifyitems(config, items):
         name = item.path.name
         if name in GROUPED:
             item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
-    items.sort(key=lambda it: rank.get(it.path.name, len(FIRST)))  # stable: file order kept within a rank
+    # stable: file order kept within a rank, but a compare_runs test asking a longer span of a scenario runs
+    # before one asking a shorter span of the same controllers (the long run serves both: SPANS, also_s)
+    items.sort(key=lambda it: (rank.get(it.path.name, len(FIRST)), it.originalname not in LONG_SPAN_FIRST))
     if have_vcan0():
         return
     skip = pytest.mark.skip(reason="no SocketCAN vcan0 here: `make test-vcan` runs these inside user-mode Linux "
