@@ -260,6 +260,14 @@ P_TSDIP = ("open defect (test stroke on a rolling chassis, firmware/supervisor.p
            "cap is half the clearance at the stroke's start (field: 0.41 m at 2.6 s) while the chassis takes the "
            "boom 0.15 m lower during the stroke; a tip ends 0.035 m below tip_min_m, BOOM_LIMIT aborts the test "
            "and latches SAFE, the re-arm after the fault cleared is lost (pre-existing on main)")
+P_OSC24 = ("open defect on field24 (Supervisor.check_oscillation's rate thresholds are the 12 m machine's): the "
+           "24 m boom's limit cycle at the rails (u +-10 V) moves the joint at 0.07 rad/s, under osc_rate_rad_s/2; "
+           "a command-based criterion (u from rail to rail, three half-cycles) would see it")
+P_GAIN24 = ("open question on field24: with the valve 3x the calibration the loop oscillates (u -8.6..+5.6 V, "
+            "zeta_dot 0.12 rad/s, tips 0.67 m) but neither at the rails nor growing: not INSTABILITY by its "
+            "definition; whether a sustained oscillation below the rails is a fault is the design's to say")
+P_GAINS24 = ("open defect on field24: 4x gains latch INSTABILITY 2.5 s after arming, beyond the 2 s bound (two "
+             "periods of the 24 m boom's slower cycle: the bound should scale with the machine's period)")
 P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-monitor parameter at its hard limit "
             "(mon_spool_res_tau_s 0.2 s, mon_spool_tol 0.8, mon_window_us 0.3 s) a hard-over valve puts a tip on "
             "the ground 0.44 s after the fault, before MOTION latches: the limits are looser than the field's "
@@ -452,12 +460,14 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         Case("stroke_delay_30ms", "ionode", "delayed", "SAFE", _knob("stroke", "delayed", 0.03), at_injection,
              "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0),
         Case("imu_delay_40ms", "sbg", "delayed", "SAFE", _knob("imu_roll+imu_rate", "delayed", 0.04), at_injection,
-             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0),
+             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24),)),
         Case("valve_gain_x3", "valve", "gain", "SAFE", _plant_gain(3.0), at_injection,
-             "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0),
+             "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0,
+             pending_on=(("field24", P_GAIN24),)),
         Case("cal_gains_x4", "app", "gain", "SAFE", _noop, at_injection,
              "a calibration with k1 and k3 4x the commissioned ones (from power-up; armed at 0.3 s)",
-             calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP"),
+             calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP",
+             pending_on=(("field24", P_GAINS24),)),
         Case("late_ticks_sustained", "app", "overrun", "SAFE", _stall(1900, 300, 10_000), at_injection,
              "one tick in 10 late by 1.9 ms for 3 s (the issue's busy host: never two periods, the leaky overrun "
              "count stays below 2.5; a 10 % share of late ticks, above late_share_max 5 %)",

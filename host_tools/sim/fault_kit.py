@@ -486,6 +486,8 @@ class Case:
     # the detection this case needs is not on main yet: the judge runs it and reports it separately
     # (``"pending": true`` and this reason in the JSON), never counted as passing nor as failing the matrix
     pending: str | None = None
+    # pending on some machines only: ((machine, reason), ...) for an open defect found on that machine
+    pending_on: tuple[tuple[str, str], ...] = ()
     clear_after_s: float | None = None  # the fault lasts this long (default CLEAR_AFTER_S; with clear or reset)
     calibration: Callable[[dict], None] | None = None  # edits the run's calibration (a user's file)
     duration_s: float | None = None  # the run at least this long (a slow fault; default DURATION_S)

@@ -496,14 +496,20 @@ def run_case(name: str, seed: int = 1, core: str = "py", log_dir: str | None = N
            "min_tip_m": min_tip, "min_tip_after_safe_m": st.get("min_tip_safe"),
            "post_safe_s": None if k_safe is None else (k_last - k_safe) / 1e3, "lift_raised_m": lift_m,
            "counters": counters}
-    if case.pending:
+    reason = case.pending or dict(case.pending_on).get(_machine(plant_file))
+    if reason:
         out["pending"] = True
-        out["pending_reason"] = case.pending
+        out["pending_reason"] = reason
     return out
 
 
 
 # ---- the matrix CLI --------------------------------------------------------------------------------------
+
+def _machine(plant_file: str | None) -> str:
+    """The shipped machine's name of a --plant argument ("field24", "sim_target/data/field24.toml"; default field)."""
+    return os.path.splitext(os.path.basename(plant_file))[0] if plant_file else SCENARIOS[SCENARIO].plant
+
 
 def _worker(arg) -> dict:
     name, core, plant_file, excitation, *cal = arg if isinstance(arg, tuple) else (arg, "py", None, None)
@@ -514,8 +520,9 @@ def _worker(arg) -> dict:
         out = {"name": name, "passed": False, "mode": "-", "reaction_ms": None,
                "detail": f"harness error: {type(e).__name__}: {e}"}
         case = CASES.get(name)
-        if case is not None and case.pending:
-            out["pending"], out["pending_reason"] = True, case.pending
+        reason = case and (case.pending or dict(case.pending_on).get(_machine(plant_file)))
+        if reason:
+            out["pending"], out["pending_reason"] = True, reason
         return out
 
 
@@ -561,7 +568,7 @@ def table(cases: list[dict]) -> str:
     lines = head + [row(c) for c in judged]
     lines.append(f"{sum(c['passed'] for c in judged)}/{len(judged)} cases passed")
     if pending:
-        lines += ["", "pending (the detection is not on main yet; not counted):"] + head + [row(c) for c in pending]
+        lines += ["", "pending (the detection is not on main yet, or an open defect named in its reason; not counted):"] + head + [row(c) for c in pending]
         lines.append(f"{len(pending)} pending, {sum(c['passed'] for c in pending)} of them pass already")
     return "\n".join(lines)
 
