@@ -52,7 +52,7 @@ def test_pil_tour_bit_identical_exercised_and_mutants_caught(tour, tmp_path):
     c = r["cases"][0]
     assert r["ok"], pil.summary(r)
     assert set(c["exercised"]["modes"]) == set(pil._TOUR_MODES)
-    assert c["exercised"]["active_command_ticks"] >= 1200
+    assert c["exercised"]["active_command_ticks"] >= pil.TOUR_ACTIVE
     assert r["m4_core"]["data"] == 0 and r["m4_core"]["bss"] == 0  # no static data on the target either
     assert 0 < r["m4_core"]["tick_stack_bytes"] < 1024
     assert r["m4_cost"]["by_law"]["vfpi"]["worst_insn"] > 0

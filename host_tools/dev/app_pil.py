@@ -246,7 +246,9 @@ def frame_claims(out: AppOut, c: pil.Claims) -> tuple[dict, list[str]]:
     schedule sends one every 2 ms: at least a third of the claimed ACTIVE ticks), and the words' claims."""
     from hal import protocol as P
     from host_tools.bench.replay_whole import _raw
-    got, bad = pil.check_claims(out.rows, c)
+    # the latched word as the fault word: the application's own frame timing may reach SAFE before a
+    # fault that the seam replay latched, so a latched claim becomes "seen in the fault word"
+    got, bad = pil.check_claims(out.rows, dataclasses.replace(c, faults=c.faults | c.latched, latched=0))
     imode = pil.field_names().index("telemetry.mode")
     vid = P.VALVE_CMD.frame_id
     n = 0
@@ -258,7 +260,7 @@ def frame_claims(out: AppOut, c: pil.Claims) -> tuple[dict, list[str]]:
     got["active_valve_cmd_frames"] = n
     got["frames_sent"] = sum(len(f) for f in out.frames)
     got["watchdog_kicks"] = int(sum(out.kick))
-    need = max(1, c.active_ticks // 3)
+    need = c.active_ticks // 3
     if n < need:
         bad.append(f"{n} VALVE_CMD frames with Enable and a non-zero setpoint sent in ACTIVE, claimed >= {need}")
     if not got["watchdog_kicks"]:

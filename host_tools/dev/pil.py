@@ -399,8 +399,10 @@ def check_claims(rows: np.ndarray, c: Claims) -> tuple[dict, list[str]]:
            "faults_seen": f"0x{seen:08x}", "latched": f"0x{latched:08x}",
            "mode_ticks": {m.name: int((mode == m).sum()) for m in Mode}}
     bad = []
-    if active_cmd < max(1, c.active_ticks):
+    if active_cmd < c.active_ticks:  # 0: a case designed never to command (it must show its modes, faults)
         bad.append(f"{active_cmd} ACTIVE ticks with a non-zero enabled command, claimed >= {c.active_ticks}")
+    if not c.active_ticks and not (c.modes and (c.faults or c.latched)):
+        bad.append("claims nothing: no ACTIVE ticks, no fault (a case must claim what it exercises)")
     for m in c.modes:
         if m not in visited:
             bad.append(f"mode {m} never visited (visited {', '.join(visited) or 'none'})")
@@ -413,6 +415,10 @@ def check_claims(rows: np.ndarray, c: Claims) -> tuple[dict, list[str]]:
 
 TOUR_S = 3.5
 TOUR_RESET_MS = 3200
+# ACTIVE from the test stroke's end (0.77 s) to pressure A's loss (1.7 s): 930 ticks; NRCDC, FLC and VFPI with
+# its feed-forward return to ACTIVE after the settling time, RFC and VFPI without it go SAFE from DEGRADED
+TOUR_ACTIVE = 800
+TOUR_SAFE_FROM_DEGRADED = ("rfc", "rfci")
 _TOUR_MODES = ("INIT", "STANDBY", "TEST", "ACTIVE", "DEGRADED", "SAFE")
 
 
@@ -444,9 +450,12 @@ def record_tour(d: str, law: str, scenario: str = "lab", overrides: dict | None 
             if k in at:
                 rig.ops.set_reference(at[k][0], **at[k][1])
             rig.step()
+    # RFC goes SAFE from DEGRADED (no pressures, no fallback): the stroke's silence then comes in SAFE, seen
+    # in the fault word but not the trip that latched
+    latched = 0 if law in TOUR_SAFE_FROM_DEGRADED else int(Fault.STROKE_STALE)
     return PilCase(name or f"tour_{scenario}_{law}", law, d, claims or Claims(
-        active_ticks=1200, modes=_TOUR_MODES,
-        faults=int(Fault.IMU_STALE | Fault.DEVICE | Fault.STROKE_STALE), latched=int(Fault.STROKE_STALE)))
+        active_ticks=TOUR_ACTIVE, modes=_TOUR_MODES,
+        faults=int(Fault.IMU_STALE | Fault.DEVICE | Fault.STROKE_STALE), latched=latched))
 
 
 _STEP_CHIRP = ((800, "step", {"amplitude_rad": 0.03}), (1900, "chirp", {"amplitude_rad": 0.03, "f0_hz": 0.2,
@@ -469,7 +478,7 @@ VARIANTS = (
     ("rfc_paper_form", "rfc", {"baseline_f32_mode": 0.0}, ()),
     # without its feed-forward VFPI lags the chirp beyond the tracking bound
     ("vfpi_no_pendulum_ff", "vfpi", {"vfpi_pendulum_ff": 0.0}, _STEP_CHIRP,
-     Claims(1200, _ALL, _TOUR_SEEN, int(Fault.TRACKING))),
+     Claims(TOUR_ACTIVE, _ALL, _TOUR_SEEN, int(Fault.TRACKING))),
 )
 
 
@@ -499,24 +508,33 @@ TEST_STROKE_S = 0.6  # the first ARM's test stroke (about 0.47 s in TEST) before
 
 
 def matrix_claims(name: str, log_path: str) -> Claims:
-    """A fault-matrix case: ACTIVE from the arm until the injection, its designed mode reached, and (SAFE,
-    DEGRADED) a fault bit that the recording (Python) core had in its fault word there in the word too.
-    Exception cases: their SAFE comes from the app's handler (note_exception), not from the inputs."""
+    """A fault-matrix case: what its recording (the Python core, closed loop) shows it was designed to do,
+    held against the C core's trace: the ACTIVE ticks with a non-zero command before the injection (90 % of
+    the recording's, at most the design's: from the arm to the injection less the test stroke; none for a
+    case that never arms: from STANDBY, at power-up, a first ARM whose test stroke fails), STANDBY and ACTIVE
+    where the recording visited them, its designed mode, and (SAFE, DEGRADED) a fault bit that the recording
+    had in its fault word there. Exception cases: their SAFE comes from the app's handler (note_exception),
+    not from the inputs."""
     from host_tools.sim import faults
     case = faults.CASES[name]
-    modes = ["STANDBY", "ACTIVE"]
+    log = seamlog.read(log_path)
+    i_mode, i_f = seamlog.TICK_FIELDS.index("mode"), seamlog.TICK_FIELDS.index("faults")
+    i_u, i_en = seamlog.TICK_FIELDS.index("u_v"), seamlog.TICK_FIELDS.index("enable")
+    seen = {Mode(v[i_mode]).name for kind, v in log.items if kind == "tick"}
+    active = sum(1 for kind, v in log.items if kind == "tick" and v[0] < faults.T_INJ_S * 1e6
+                 and v[i_mode] == Mode.ACTIVE and v[i_en] and v[i_u] != 0.0)
+    design = int((faults.T_INJ_S - 0.6 - TEST_STROKE_S) * 1000)
+    modes = [m.name for m in Mode if m.name in seen]  # every mode the recording visited
     bits = 0
     if not case.exception and case.expect != "ACTIVE":
-        if case.expect not in modes:
-            modes.append(case.expect)
-        log = seamlog.read(log_path)
-        i_mode, i_f = seamlog.TICK_FIELDS.index("mode"), seamlog.TICK_FIELDS.index("faults")
+        # the designed mode (BLOCKED: an ARM refused, any mode) and, at power-up, from the first tick
+        want = case.expect if case.expect in Mode.__members__ else None
+        t0 = 0 if case.start == "INIT" else faults.T_INJ_S * 1e6
         for kind, v in log.items:
-            if kind == "tick" and v[0] >= faults.T_INJ_S * 1e6 and Mode(v[i_mode]).name == case.expect and v[i_f]:
+            if kind == "tick" and v[0] >= t0 and v[i_f] and (want is None or Mode(v[i_mode]).name == want):
                 bits = v[i_f] & -v[i_f]  # its lowest bit
                 break
-    return Claims(active_ticks=int((faults.T_INJ_S - 0.6 - TEST_STROKE_S) * 1000), modes=tuple(modes),
-                  faults=int(bits))
+    return Claims(active_ticks=min(design, int(0.9 * active)), modes=tuple(modes), faults=int(bits))
 
 
 def _record_matrix_one(arg: tuple[str, str]) -> str:
