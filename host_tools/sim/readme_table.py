@@ -93,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--field", default="out/field.json")
     ap.add_argument("--heldout", action="append", default=[], metavar="JSON")
     ap.add_argument("--seeds", action="store_true", help="with --heldout only: the per-seed tables, no make sim table")
+    ap.add_argument("--heldout-only", action="store_true", help="the held-out rows only (no make sim table)")
     a = ap.parse_args(argv)
+    if a.heldout_only:
+        print(heldout_rows([json.load(open(p)) for p in a.heldout]))
+        return 0
     if a.seeds:
         for p in a.heldout:
             d = json.load(open(p))
