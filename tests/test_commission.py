@@ -62,3 +62,21 @@ def test_heldout_summary_median_worst_and_failed_runs_and_a_merge_of_split_seeds
     s = m["summary"]["nrcdc"]
     assert m["seeds"] == [1, 2, 11] and s["runs"] == 3 and s["failed_runs"] == 1
     assert s["median_ratio"] == pytest.approx(1.0) and s["worst_ratio"] == pytest.approx(1.5)
+
+
+def test_heldout_rows_per_excitation_and_the_per_seed_table():
+    from host_tools.sim import readme_table as R
+
+    def cell(seed, exc, nr, fl, ok=True):
+        return {"seed": seed, "excitation": exc, "Me_deg": {"nrcdc": nr, "flci": fl},
+                "verdict": {"nrcdc": "ok", "flci": "ok" if ok else "safe"}, "strongest_fair": "flci" if ok else None,
+                "ratio": {"nrcdc": nr / fl, "flci": 1.0} if ok else {}}
+    cells = [cell(1, "field", 0.1, 0.2), cell(2, "field", 0.3, 0.2), cell(1, "chirp", 0.2, 0.1, ok=False)]
+    doc = {"plant": "field24", "scenario": "field", "seeds": [1, 2], "excitations": ["field", "chirp"], "cells": cells,
+           "summary": C.summarize(cells, ["nrcdc", "flci"], ["field", "chirp"])}
+    rows = R.heldout_rows([doc])
+    assert "| field24 | field, chirp | 1-2 | nrcdc | 1.00x | 1.50x | 0/3 | 2 |" in rows     # the chirp cell not compared
+    assert "| field24 | field | 1-2 | nrcdc | 1.00x | 1.50x | 0/2 | 2 |" in rows
+    table = R.heldout_seed_table(doc, "field")
+    assert "| nrcdc | 0.100 | 0.300 |" in table and "| nrcdc / strongest fair | 0.50 | 1.50 |" in table
+    assert "| flci | 0.100! |" in R.heldout_seed_table(doc, "chirp")
