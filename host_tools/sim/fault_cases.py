@@ -266,6 +266,9 @@ P_OSC24 = ("open defect on field24 (Supervisor.check_oscillation's rate threshol
 P_GAIN24 = ("open question on field24: with the valve 3x the calibration the loop oscillates (u -8.6..+5.6 V, "
             "zeta_dot 0.12 rad/s, tips 0.67 m) but neither at the rails nor growing: not INSTABILITY by its "
             "definition; whether a sustained oscillation below the rails is a fault is the design's to say")
+P_GAIN15 = ("open question on compact15: with the valve 3x the calibration the loop oscillates (u +-4.4 V, "
+            "zeta_dot 0.08 rad/s, tips 0.56 m) below the rails and not growing: not INSTABILITY by its definition "
+            "(as P_GAIN24)")
 P_GAINS24 = ("open defect on field24: 4x gains latch INSTABILITY 2.5 s after arming, beyond the 2 s bound (two "
              "periods of the 24 m boom's slower cycle: the bound should scale with the machine's period)")
 P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-monitor parameter at its hard limit "
@@ -463,7 +466,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
              "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24),)),
         Case("valve_gain_x3", "valve", "gain", "SAFE", _plant_gain(3.0), at_injection,
              "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0,
-             pending_on=(("field24", P_GAIN24),)),
+             pending_on=(("field24", P_GAIN24), ("compact15", P_GAIN15))),
         Case("cal_gains_x4", "app", "gain", "SAFE", _noop, at_injection,
              "a calibration with k1 and k3 4x the commissioned ones (from power-up; armed at 0.3 s)",
              calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP",
