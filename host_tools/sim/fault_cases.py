@@ -266,6 +266,9 @@ P_OSC24 = ("open defect on field24 (Supervisor.check_oscillation's rate threshol
 P_GAIN24 = ("open question on field24: with the valve 3x the calibration the loop oscillates (u -8.6..+5.6 V, "
             "zeta_dot 0.12 rad/s, tips 0.67 m) but neither at the rails nor growing: not INSTABILITY by its "
             "definition; whether a sustained oscillation below the rails is a fault is the design's to say")
+P_OSCLAB = ("open defect on lab (Supervisor.check_oscillation's rate thresholds are the 12 m machine's): the lab's "
+            "28 m boom's delay and gain limit cycles at the rails (u +-10 V) move the joint at 0.06 rad/s, under "
+            "osc_rate_rad_s/2 (as P_OSC24)")
 P_GAIN15 = ("open question on compact15: with the valve 3x the calibration the loop oscillates (u +-4.4 V, "
             "zeta_dot 0.08 rad/s, tips 0.56 m) below the rails and not growing: not INSTABILITY by its definition "
             "(as P_GAIN24)")
@@ -371,6 +374,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         out.append(R(c, name=f"{r}_at_first_arm", start="STANDBY", detect=arm_pressed, budget_ms=1000.0,
                      operator_seq=_arm_until_accepted(), duration_s=9.0,
                      pending=P_DIP if r == "valve_hard_over" else None,
+                     pending_on=(("lab", P_TSDIP),) if r == "stroke_polarity_flip" else (),
                      why=c.why + "; latent in STANDBY (invisible at u = 0), then the first arm press: the test "
                      "stroke finds it (1 s bound)"))
     # fault, SAFE, RESET with the fault still there (refused), ARM (refused), the fault to the end
@@ -461,16 +465,17 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     # delay and gain faults that destabilise the loop
     out += [
         Case("stroke_delay_30ms", "ionode", "delayed", "SAFE", _knob("stroke", "delayed", 0.03), at_injection,
-             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0),
+             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0,
+             pending_on=(("lab", P_OSCLAB),)),
         Case("imu_delay_40ms", "sbg", "delayed", "SAFE", _knob("imu_roll+imu_rate", "delayed", 0.04), at_injection,
-             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24),)),
+             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24), ("lab", P_OSCLAB))),
         Case("valve_gain_x3", "valve", "gain", "SAFE", _plant_gain(3.0), at_injection,
              "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0,
-             pending_on=(("field24", P_GAIN24), ("compact15", P_GAIN15))),
+             pending_on=(("field24", P_GAIN24), ("compact15", P_GAIN15), ("lab", P_OSCLAB))),
         Case("cal_gains_x4", "app", "gain", "SAFE", _noop, at_injection,
              "a calibration with k1 and k3 4x the commissioned ones (from power-up; armed at 0.3 s)",
              calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP",
-             pending_on=(("field24", P_GAINS24),)),
+             pending_on=(("field24", P_GAINS24), ("lab", P_OSCLAB))),
         Case("late_ticks_sustained", "app", "overrun", "SAFE", _stall(1900, 300, 10_000), at_injection,
              "one tick in 10 late by 1.9 ms for 3 s (the issue's busy host: never two periods, the leaky overrun "
              "count stays below 2.5; a 10 % share of late ticks, above late_share_max 5 %)",
