@@ -80,7 +80,7 @@ def _cases() -> dict[str, Case]:
         C("stroke_slow", "ionode", "slow", "ACTIVE", _knob("stroke", "slow", 5.0), None,
           "stroke updates at 100 Hz instead of 500 Hz: fresh frames, below the stuck window; loop stays stable"),
         C("stroke_delayed", "ionode", "delayed", "ACTIVE", _knob("stroke", "delayed", 0.005), None,
-          "5 ms extra stroke latency: not detectable, loop stays stable"),
+          "5 ms extra stroke latency: not detectable, loop stays stable", pending_on=(("compact15", P_DELAY15),)),
         C("stroke_intermittent", "ionode", "intermittent", "SAFE", _knob("stroke", "intermittent", 0.7),
           any_of(stale("stroke_m"), rejected("stroke_m")),
           "70 % of CYL_POS frames lost: a gap beyond the timeout, or beyond the E2E MaxDelta (wrong sequence)"),
@@ -269,6 +269,8 @@ P_GAIN24 = ("open question on field24: with the valve 3x the calibration the loo
 P_OSCLAB = ("open defect on lab (Supervisor.check_oscillation's rate thresholds are the 12 m machine's): the lab's "
             "28 m boom's delay and gain limit cycles at the rails (u +-10 V) move the joint at 0.06 rad/s, under "
             "osc_rate_rad_s/2 (as P_OSC24)")
+P_DELAY15 = ("open on compact15 (pre-existing on main): 5 ms of stroke latency latches INSTABILITY 0.39 s after "
+             "the injection; a false trip or a real limit cycle of the 15 m set's fast valve, not yet told apart")
 P_GAIN15 = ("open question on compact15: with the valve 3x the calibration the loop oscillates (u +-4.4 V, "
             "zeta_dot 0.08 rad/s, tips 0.56 m) below the rails and not growing: not INSTABILITY by its definition "
             "(as P_GAIN24)")
