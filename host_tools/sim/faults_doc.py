@@ -46,7 +46,8 @@ def block(runs: dict[tuple[str, str], list[dict]]) -> str:
     if not runs:
         return "(no matrix JSON found: run `make faults-all`)"
     lines = ["Generated from the matrix's JSON (`make faults-all`; " + ", ".join(f"{p}/{c}" for p, c in runs)
-             + "). Pending cases (their detection is another engineer's, not yet on main) run and are listed, "
+             + "; a machine with fewer runs than the table's cases ran a subset). Pending cases (a detection not "
+             "yet on main, or an open defect named in its reason, docs/safety.md section 6) run and are listed, "
              "never counted.", "",
              "| machine / core | run | judged | passed | pending | failing |", "|---|---:|---:|---:|---:|---|"]
     for (p, c), cases in runs.items():
