@@ -17,6 +17,35 @@ class BusConfigError(ValueError):
     pass
 
 
+_new = object.__new__
+
+
+class Frame(can.Message):
+    """A ``can.Message`` whose deep copy is a plain slot copy. python-can's virtual bus deep-copies every
+    frame once per receiving handle (``Message.__deepcopy__`` goes through the validating constructor: about
+    three times the cost); the copy here is equal field for field (a mutable payload is copied, an
+    immutable one shared), so a receiver sees the same frame. Every frame the project sends is one."""
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo) -> Frame:
+        c = _new(Frame)
+        c.timestamp = self.timestamp
+        c.arbitration_id = self.arbitration_id
+        c.is_extended_id = self.is_extended_id
+        c.is_remote_frame = self.is_remote_frame
+        c.is_error_frame = self.is_error_frame
+        c.channel = self.channel
+        c.dlc = self.dlc
+        d = self.data
+        c.data = d if type(d) is bytes else bytearray(d)
+        c.is_fd = self.is_fd
+        c.is_rx = self.is_rx
+        c.bitrate_switch = self.bitrate_switch
+        c.error_state_indicator = self.error_state_indicator
+        return c
+
+
 def _value(text: str):
     low = text.lower()
     if low in ("true", "yes", "on"):

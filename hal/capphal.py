@@ -16,6 +16,7 @@ import ctypes
 import can
 
 from firmware.capp import CAN_EFF, CAN_ERR, CAN_RTR, RX_BUDGET, CApp
+from hal.bus import Frame
 from hal.candriver import DriverStats
 from hal.sbg import READ_MIN, SbgStats
 
@@ -138,7 +139,7 @@ class CAppHal:
         the application formed the frames from them already)."""
         failed = False
         for fid, data in self.app.tx():
-            msg = can.Message(arbitration_id=fid & 0x1FFFFFFF, is_extended_id=bool(fid & CAN_EFF), data=data)
+            msg = Frame(arbitration_id=fid & 0x1FFFFFFF, is_extended_id=bool(fid & CAN_EFF), data=data)
             try:
                 self.bus.send(msg, timeout=0)
             except (can.CanError, OSError, ValueError):

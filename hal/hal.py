@@ -27,6 +27,7 @@ import can
 
 from firmware.records import Inputs, ValveCommand
 from hal import protocol as P
+from hal.bus import Frame
 from hal.candriver import DriverStats
 from hal.e2e import E2ESender, E2ESmState
 from hal.ionode import IoNodeDriver
@@ -117,17 +118,17 @@ class Hal:
         self._status_period = P.CTRL_STATUS.cycle_us
         self._dtc_period = P.DTC.cycle_us
         self._status_sender = E2ESender(P.CTRL_STATUS.data_id)
-        self._status_msg = can.Message(arbitration_id=P.CTRL_STATUS.frame_id, is_extended_id=False,
+        self._status_msg = Frame(arbitration_id=P.CTRL_STATUS.frame_id, is_extended_id=False,
                                        data=bytearray(P.CTRL_STATUS.length))
         self._status_vals = [0] * len(P.CTRL_STATUS.names)
         self._status2_sender = E2ESender(_C2.data_id)
-        self._status2_msg = can.Message(arbitration_id=_C2.frame_id, is_extended_id=False, data=bytearray(_C2.length))
+        self._status2_msg = Frame(arbitration_id=_C2.frame_id, is_extended_id=False, data=bytearray(_C2.length))
         self._status2_vals = [0] * len(_C2.names)
         self._status2_us = -STATUS2_EVENT_US
         self._nonce_sent = -1
         # the E2E receivers summarised in CTRL_STATUS2 (bit order of its E2eNotValid)
         self._e2e_rx = (self.ionode.cyl, self.ionode.press, self.valve.status, self.operator.cmd)
-        self._dtc_msg = can.Message(arbitration_id=P.DTC.frame_id, is_extended_id=False,
+        self._dtc_msg = Frame(arbitration_id=P.DTC.frame_id, is_extended_id=False,
                                     data=bytearray(P.DTC.length))
         self._dtc_vals: list[float] = [0, 0, 0, 0, 0.0]
         self._dtc_reported = 0

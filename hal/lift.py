@@ -14,6 +14,7 @@ import can
 
 from firmware.records import LiftRequest
 from hal import protocol as P
+from hal.bus import Frame
 from hal.e2e import E2ESender
 
 LIFT_REQ = P.CODECS["LIFT_REQ"]
@@ -24,7 +25,7 @@ _REQ_HI = int(LIFT_REQ.hi[_I_REQ])
 class LiftDriver:
     def __init__(self) -> None:
         self._sender = E2ESender(LIFT_REQ.data_id)
-        self.msg = can.Message(arbitration_id=LIFT_REQ.frame_id, is_extended_id=False,
+        self.msg = Frame(arbitration_id=LIFT_REQ.frame_id, is_extended_id=False,
                                data=bytearray(LIFT_REQ.length))
         self._values = [0] * len(LIFT_REQ.names)
         self.sent = 0

@@ -25,6 +25,7 @@ import can
 
 from firmware.records import OP_HEIGHT_FIXED, OP_NONE, OP_RESET, Inputs, SampleStatus
 from hal import protocol as P
+from hal.bus import Frame
 from hal.candriver import CanDriver
 from hal.e2e import E2EChecker, E2ESender
 
@@ -89,7 +90,7 @@ class CabTerminal:
     def frame(self, request: int) -> can.Message:
         data = _C.encode([0, 0, 0, int(request), self.height_mode, self.nonce])
         self.sender.protect(data)
-        return can.Message(arbitration_id=_C.frame_id, is_extended_id=False, data=data)
+        return Frame(arbitration_id=_C.frame_id, is_extended_id=False, data=data)
 
     def send(self, request: int) -> bool:
         try:

@@ -31,6 +31,7 @@ import can
 
 from firmware.records import Inputs, SampleStatus, ValveCommand
 from hal import protocol as P
+from hal.bus import Frame
 from hal.candriver import CanDriver, accept
 from hal.e2e import E2ESender
 
@@ -60,7 +61,7 @@ class ValveDriver(CanDriver):
         self.fault_bits = 0
         self.status = self._add_rx(_ST, self._on_status, (inputs.valve_spool,))
         self._sender = E2ESender(P.VALVE_CMD.data_id)
-        self._msg = can.Message(arbitration_id=P.VALVE_CMD.frame_id, is_extended_id=False,
+        self._msg = Frame(arbitration_id=P.VALVE_CMD.frame_id, is_extended_id=False,
                                 data=bytearray(P.VALVE_CMD.length))
         self._values = [0, 0, 0, 0.0, 0, 0]
         # the last ECHO_RECENT counters and enables sent (a ring), and the verdicts of the last status frames

@@ -16,6 +16,7 @@ import random
 import can
 
 from hal import protocol as P
+from hal.bus import Frame
 from hal.e2e import E2ESender
 
 SEND, DROP, GARBAGE = 0, 1, 2
@@ -62,11 +63,11 @@ class CanEmulator:
     def _flush_errors(self) -> None:
         while self._error_frames > 0:
             self._error_frames -= 1
-            self._raw_send(can.Message(arbitration_id=P.CAN_ERR_CRTL, is_error_frame=True, is_extended_id=False,
+            self._raw_send(Frame(arbitration_id=P.CAN_ERR_CRTL, is_error_frame=True, is_extended_id=False,
                                        data=bytes(8)))
         if self._bus_off:
             self._bus_off = False
-            self._raw_send(can.Message(arbitration_id=P.CAN_ERR_BUSOFF, is_error_frame=True, is_extended_id=False,
+            self._raw_send(Frame(arbitration_id=P.CAN_ERR_BUSOFF, is_error_frame=True, is_extended_id=False,
                                        data=bytes(8)))
 
     def _raw_send(self, msg: can.Message) -> None:
@@ -116,7 +117,7 @@ class CanEmulator:
         if action == GARBAGE:
             data = bytearray(self.rng.getrandbits(8) for _ in range(codec.length))
             self.garbled += 1
-        msg = can.Message(arbitration_id=codec.frame_id, is_extended_id=False, data=data)
+        msg = Frame(arbitration_id=codec.frame_id, is_extended_id=False, data=data)
         msg.data = bytes(data)  # immutable payload: the virtual bus's per-receiver deepcopy skips copying it
         self._raw_send(msg)
 

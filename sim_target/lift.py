@@ -15,7 +15,9 @@ parallelogram ram on the tractor's circuit taking ~6 s over a 1.2 m range, the o
 catalogue times; 150 ms for a 12 V on/off lift valve and the first oil into the ram.
 
 By hand: ``emu = LiftEmulator(open_bus("interface=virtual,channel=sil"), plant)``; each ms
-``emu.step(now_us)``. The emulator drains its bus object: give it its own handle on the channel.
+``emu.step(now_us)``. The emulator drains its bus object: give it its own handle on the channel. Or
+``LiftEmulator(None, plant, clock_us=...)`` and hand it the frames another reader drains, ``emu.on_frame(data)``
+(the lockstep plant side: the valve emulator's drain; one handle fewer on the bus, every frame one copy fewer).
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ DELAY_US = 150_000
 TIMEOUT_US = 100_000
 LOST_RAISE_US = 4_000_000
 _I_REQ = LIFT_REQ.index("Request")
+LIFT_REQ_ID = LIFT_REQ.frame_id
 
 
 class LiftEmulator:
-    def __init__(self, bus: can.BusABC, plant) -> None:
+    def __init__(self, bus: can.BusABC | None, plant, clock_us=None) -> None:
         self.bus = bus
+        self.clock_us = clock_us  # with bus None: the time on_frame stamps a good frame with
         self.plant = plant
         self.request = int(LiftRequest.NONE)
         self.last_ok_us = -1
@@ -60,9 +64,13 @@ class LiftEmulator:
         self.request = int(LIFT_REQ.decode(data)[_I_REQ])
         self.last_ok_us = now_us
 
+    def on_frame(self, data) -> None:
+        """A LIFT_REQ frame (not error, not extended) from another reader of the bus, in this millisecond."""
+        self._on_req(data, self.clock_us())
+
     def step(self, now_us: int) -> None:
         bus = self.bus
-        while True:
+        while bus is not None:
             try:
                 msg = bus.recv(0)
             except (can.CanError, OSError):

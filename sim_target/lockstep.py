@@ -42,7 +42,7 @@ from hal.hal import Hal
 from sim_target.excitation import make_excitation
 from sim_target.faults import FaultKnob
 from sim_target.ionode import IoNodeEmulator
-from sim_target.lift import LiftEmulator
+from sim_target.lift import LIFT_REQ_ID, LiftEmulator
 from sim_target.metrics import (
     field_yardsticks,
     oscillation,
@@ -168,7 +168,7 @@ class PlantSide:
     def __init__(self, bus, imu_fd: int, scenario: Scenario, seed: int, controller: str = "nrcdc",
                  plant_file: str | None = None, faults: dict[str, FaultKnob] | None = None,
                  still: bool = False, pump_off: bool = False, excitation: str | None = None,
-                 sensor_options: dict | None = None, cab: bool = True, lift_bus=None) -> None:
+                 sensor_options: dict | None = None, cab: bool = True, lift_bus=None, lift_listen: bool = False) -> None:
         self.ps = load_plant(plant_file or scenario.plant)
         p = self.ps.truth
         lift = (sensor_options or {}).get("canopy_m", 0.0)
@@ -190,12 +190,18 @@ class PlantSide:
         if cab:  # the terminal reads the controller's nonce from the frames the valve's reader drains
             self.valve.listeners[P.CTRL_STATUS2.frame_id] = self.operator.on_status2
         self.emulators = (self.valve, self.ionode, self.ultrasonic, self.sbg) + ((self.operator,) if cab else ())
-        # the sprayer's main lift (LIFT_REQ), on its own handle of the bus (the valve emulator drains its own)
-        self.lift = LiftEmulator(lift_bus, self.plant) if lift_bus is not None else None
+        # the sprayer's main lift (LIFT_REQ): on its own handle of the bus (lift_bus), or (lift_listen) fed by the
+        # valve emulator's drain of this one, in the same millisecond (a handle fewer: each frame one copy fewer)
+        self.now_us = 0
+        self.lift = None
+        if lift_bus is not None:
+            self.lift = LiftEmulator(lift_bus, self.plant)
+        elif lift_listen:
+            self.lift = LiftEmulator(None, self.plant, clock_us=lambda: self.now_us)
+            self.valve.listeners[LIFT_REQ_ID] = self.lift.on_frame
         if self.lift is not None:
             self.emulators += (self.lift,)
         self.nodes: list = []  # further nodes on the bus (a babbling node), stepped after the emulators
-        self.now_us = 0
         self.watchdog = SilWatchdog(self.valve, lambda: self.now_us)
         self.blocked = controller in REFERENCES
         for name, knob in (faults or {}).items():
@@ -292,15 +298,13 @@ class Rig:
             self._closers.append(self.bus_plant.shutdown)
             self.bus_ctrl = open_bus(f"interface=virtual,channel={channel}")
             self._closers.append(self.bus_ctrl.shutdown)
-            self.bus_lift = open_bus(f"interface=virtual,channel={channel}")
-            self._closers.append(self.bus_lift.shutdown)
             self.pty = Pty()
             self._closers.append(self.pty.close)
             self.serial = serial.Serial(self.pty.path, baudrate=115200, timeout=0)
             self._closers.insert(0, self.serial.close)
             self.side = PlantSide(self.bus_plant, self.pty.master, self.scenario, cfg.seed, cfg.controller,
                                   cfg.plant_file, cfg.faults, cfg.still, cfg.pump_off, cfg.excitation,
-                                  cfg.plant_options, lift_bus=self.bus_lift)
+                                  cfg.plant_options, lift_listen=True)
             if cfg.controller in LAW_VARIANTS:
                 law = LAW_VARIANTS[cfg.controller][0]
             else:
