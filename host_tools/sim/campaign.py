@@ -57,6 +57,9 @@ class Kind:
     default_figures: tuple[str, ...]
     run: Callable[[dict], dict]
     doc: str = ""
+    # what its cells import: loaded by the runner before a LocalCluster forks its workers, so no worker
+    # imports them again (_client)
+    modules: tuple[str, ...] = ()
 
 
 def _one_of(names: Callable[[], Iterable[str]]) -> Callable[[object], str | None]:
@@ -220,16 +223,17 @@ KINDS: dict[str, Kind] = {
         "duration_s": Param(float, 0.0, lambda v: None if float(v) >= 0 else "seconds >= 0 (0: the scenario's)"),
         **_MACHINE_PARAMS}, COMPARE_FIGURES,
         ("Me_deg", "sat_pct", "limit_cycle", "oscillating", "verdict", "active_ticks", "safe_ticks"), run_compare,
-        "one law's lockstep SIL run (boom-sim compare)"),
+        "one law's lockstep SIL run (boom-sim compare)", ("host_tools.sim.compare", "sim_target.lockstep")),
     "faults": Kind("faults", {"case": Param(str, "", _one_of(_cases), choices=_cases), **_MACHINE_PARAMS},
                    {"passed": "bool", "mode": "str", "reaction_ms": "float", "expect": "str", "device": "str",
                     "min_tip_m": "float", "detail": "str"},
                    ("passed", "mode", "reaction_ms", "expect", "min_tip_m", "detail"), run_fault,
-                   "one closed-loop fault-matrix case (boom-sim faults)"),
+                   "one closed-loop fault-matrix case (boom-sim faults)", ("host_tools.sim.faults",)),
     "identify": Kind("identify", {"machine": Param(str, "lab", _one_of(_machines), choices=_machines),
                                   "seed": _SEED},
                      _ident_figures(), tuple(_ident_figures()), run_identify,
-                     "bench identification of one machine and seed, and NRCDC on its result (make ident-sweep)"),
+                     "bench identification of one machine and seed, and NRCDC on its result (make ident-sweep)",
+                     ("host_tools.bench.ident_sweep",)),
 }
 # the spec's axis names for the user's words: ``laws`` is ``law``, ``cases`` and ``fault`` are ``case``, ...
 ALIASES = {"laws": "law", "controller": "law", "controllers": "law", "seeds": "seed", "cases": "case",
@@ -632,9 +636,21 @@ class Progress:
             print(f"campaign {self.name}: {text}", file=sys.stderr, flush=True)
 
 
-def _client(scheduler: str | None, workers: int | None):
+def _start_method() -> str | None:
+    """How a LocalCluster starts its workers: fork where the platform has it. A forked worker starts in
+    well under a second with every module the runner loaded (the cells' own, the excitation profiles it
+    memoised); spawn (Dask's default) starts a fresh interpreter per worker that imports distributed and
+    then the cells' modules again: about 4 s of start and 1.5 s of close per campaign on this 2-core box,
+    and a resource-tracker process that outlives the cluster. The workers open their own buses and pty."""
+    import multiprocessing as mp
+    return "fork" if "fork" in mp.get_all_start_methods() else None
+
+
+def _client(scheduler: str | None, workers: int | None, modules: tuple[str, ...] = ()):
+    import importlib
     import logging
 
+    import dask
     from distributed import Client, LocalCluster
     for name in ("distributed", "bokeh", "tornado"):  # their INFO chatter drowns the progress lines
         if logging.getLogger(name).getEffectiveLevel() < logging.WARNING:
@@ -650,20 +666,25 @@ def _client(scheduler: str | None, workers: int | None):
         dash: str | None = ":0"
     except ImportError:
         dash = None
-    cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
-                           processes=True, dashboard_address=dash,
-                           silence_logs=logging.CRITICAL)  # shutdown races log ERRORs; a cell's error is its row
+    for m in modules:  # before the fork: the workers inherit them
+        importlib.import_module(m)
+    method = _start_method()
+    with dask.config.set({"distributed.worker.multiprocessing-method": method} if method else {}):
+        cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
+                               processes=True, dashboard_address=dash,
+                               silence_logs=logging.CRITICAL)  # shutdown races log ERRORs; a cell's error is its row
     return Client(cluster), cluster
 
 
 def dask_unordered(fn: Callable, items: list, workers: int = 2):
     """Yield ``(index, fn(item))`` as each finishes, on a LocalCluster of ``workers`` processes: for a tool's
-    own fan-out that keeps no table (``boom-sim faults``, ``python -m host_tools.bench.ident_sweep``); a
-    campaign is the way for anything to keep or resume."""
+    own fan-out that keeps no table (``boom-sim compare``, ``boom-sim faults``, ``python -m
+    host_tools.bench.ident_sweep``); a campaign is the way for anything to keep or resume. ``fn``'s module is
+    loaded before the workers start (``_client``)."""
     if not items:
         return
     from distributed import as_completed
-    client, cluster = _client(None, max(1, min(workers, len(items))))
+    client, cluster = _client(None, max(1, min(workers, len(items))), (fn.__module__,))
     try:
         futs = client.map(fn, items, pure=False)
         index = {f.key: i for i, f in enumerate(futs)}
@@ -697,7 +718,7 @@ def run(spec: Spec, out_dir: str, scheduler: str | None = None, workers: int | N
     failed = 0
     if todo:
         from distributed import as_completed
-        client, cluster = _client(scheduler, workers)
+        client, cluster = _client(scheduler, workers, spec.kind.modules)
         try:
             if client.dashboard_link and (cluster is None or cluster.scheduler.http_server is not None):
                 bar.say(f"dashboard {client.dashboard_link}")
