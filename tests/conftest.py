@@ -49,6 +49,16 @@ def _children() -> set[int]:
     return live
 
 
+def _process_lifetime_threads() -> set[int]:
+    """Threads of a library's process-wide pool, started on its first use and by design never stopped (so
+    started inside whichever test uses the library first, not that test's to stop): distributed's offload
+    executor (``distributed.utils._offload_executor``, one thread; a LocalCluster's in-process scheduler
+    materialises every task graph on it). Everything a Client or LocalCluster starts itself is still checked."""
+    import sys
+    ex = getattr(sys.modules.get("distributed.utils"), "_offload_executor", None)
+    return {t.ident for t in getattr(ex, "_threads", ())}
+
+
 @pytest.fixture(autouse=True)
 def no_leaks():
     """Fail a test that leaves a python-can bus open, a thread running or a child process alive."""
@@ -58,7 +68,9 @@ def no_leaks():
     yield
     deadline = time.monotonic() + 2.0
     while True:
-        leaked_threads = [t for t in threading.enumerate() if t.ident not in threads0 and t.is_alive()]
+        lifetime = _process_lifetime_threads()
+        leaked_threads = [t for t in threading.enumerate()
+                          if t.ident not in threads0 and t.ident not in lifetime and t.is_alive()]
         leaked_kids = _children() - kids0
         if (not leaked_threads and not leaked_kids) or time.monotonic() > deadline:
             break

@@ -186,7 +186,7 @@ def test_a_pending_case_is_reported_apart(tmp_path, capsys):
 
 def test_cli_json_contract(tmp_path, capsys):
     path = tmp_path / "faults.json"
-    rc = F.main(argparse.Namespace(json=str(path), only="loop_stall_3ms,e2e_lost_once", jobs=1))
+    rc = F.main(argparse.Namespace(json=str(path), only="loop_stall_3ms,e2e_lost_once", jobs=2))  # the CLI default: a LocalCluster
     assert rc == 0
     doc = json.loads(path.read_text())
     assert [c["name"] for c in doc["cases"]] == ["loop_stall_3ms", "e2e_lost_once"]

@@ -105,7 +105,7 @@ def test_field_table3_table4_claims(compare_runs):
 
 
 def test_compare_pool_matches_serial_and_leaves_nothing_behind():
-    # the leak fixture fails this test if the process pool leaves a process behind
+    # the leak fixture fails this test if the LocalCluster leaves a process or a thread behind
     a = cmp.compare("lab", ("nrcdc", "passive"), duration_s=1.5, seed=2, jobs=1, progress=False)
     b = cmp.compare("lab", ("nrcdc", "passive"), duration_s=1.5, seed=2, jobs=2, progress=False)
     assert json.dumps(a) == json.dumps(b)

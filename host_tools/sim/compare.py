@@ -1,13 +1,14 @@
 """`boom-sim compare`: the paper's controller comparison (Tables 2-4) in lockstep SIL through the real drivers.
 
 Each controller is one lockstep run (``sim_target.lockstep.run``): plant, device emulators, HAL drivers and
-the firmware core on simulated time. Runs are independent, so they go to a small process pool; the same
-seed gives byte-identical JSON whatever the pool size (results are sorted by the requested order).
+the firmware core on simulated time. Runs are independent, so with ``jobs`` > 1 they go to a LocalCluster
+(the campaign runner's ``dask_unordered``); the same seed gives byte-identical JSON whatever the number of
+workers (results are sorted by the requested order). A campaign spec of kind ``compare`` is the way to
+cross seeds, machines and errors, keep the table and resume.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -33,11 +34,8 @@ KIND = {"nrcdc": "NRCDC (observers, f32 fix)", "flc": "fair: f32 fix, own gains 
 
 
 def _worker(args: tuple) -> tuple[str, dict, dict]:
-    cfg, queue, also_s = args
-    def progress(frac: float) -> None:
-        if queue is not None:
-            queue.put((cfg.controller, frac))
-    res = lockstep.run(cfg, progress=progress, also_s=also_s)
+    cfg, also_s = args
+    res = lockstep.run(cfg, also_s=also_s)
     return cfg.controller, res.summary(), {d: r.summary() for d, r in res.also.items()}
 
 
@@ -116,30 +114,13 @@ def compare(scenario: str, controllers: Sequence[str] = CONTROLLERS, duration_s:
             also[cfg.controller] = {d: r.summary() for d, r in res.also.items()}
             bar.update(cfg.controller, 1.0, force=True)
     else:
-        # fork, not spawn: spawn starts a resource-tracker process that outlives the pool. Workers open
-        # their own buses and pty after the fork, so nothing is shared.
-        ctx = mp.get_context("fork")
-        lockstep.memoize_excitation(cfgs[0])   # one profile for every controller: computed once, shared
-        mgr = ctx.Manager() if progress else None
-        try:
-            queue = mgr.Queue() if mgr is not None else None
-            with ctx.Pool(jobs) as pool:
-                pending = pool.imap_unordered(_worker, [(c, queue, also_s) for c in cfgs])
-                remaining = len(cfgs)
-                while remaining:
-                    while queue is not None and not queue.empty():
-                        name, frac = queue.get_nowait()
-                        bar.update(name, frac)
-                    try:
-                        name, summary, also[name] = pending.next(timeout=0.2)
-                    except mp.TimeoutError:
-                        continue
-                    results[name] = summary
-                    bar.update(name, 1.0, force=True)
-                    remaining -= 1
-        finally:
-            if mgr is not None:
-                mgr.shutdown()
+        from host_tools.sim.campaign import dask_unordered
+        # one profile for every controller: computed once here, inherited by the forked workers
+        lockstep.memoize_excitation(cfgs[0])
+        for _, (name, summary, al) in dask_unordered(_worker, [(c, also_s) for c in cfgs], workers=jobs):
+            results[name] = summary
+            also[name] = al
+            bar.update(name, 1.0, force=True)
     bar.close()
     doc = assemble(scenario, seed, duration, param_error, [(c, results[c]) for c in controllers],
                    truth_error=truth_error)

@@ -43,7 +43,6 @@ JSON (design.md contract): ``{"cases": [{"name", "passed", "mode", "reaction_ms"
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -480,21 +479,13 @@ def run_matrix(names: list[str], jobs: int | None = None, progress: Callable[[in
             out[n] = _worker((n, core, plant_file, excitation, calibration))
             if progress:
                 progress(i, len(names), out[n])
-    else:
-        ctx = mp.get_context("spawn")
-        pool = ctx.Pool(jobs)
-        try:
-            jobs_ = [(n, core, plant_file, excitation, calibration) for n in names]
-            for i, r in enumerate(pool.imap_unordered(_worker, jobs_), 1):
-                out[r["name"]] = r
-                if progress:
-                    progress(i, len(names), r)
-            pool.close()
-        except BaseException:
-            pool.terminate()
-            raise
-        finally:
-            pool.join()
+    else:  # on a LocalCluster (the campaign runner's; a campaign spec of kind faults keeps a table)
+        from host_tools.sim.campaign import dask_unordered
+        jobs_ = [(n, core, plant_file, excitation, calibration) for n in names]
+        for i, (_, r) in enumerate(dask_unordered(_worker, jobs_, workers=jobs), 1):
+            out[r["name"]] = r
+            if progress:
+                progress(i, len(names), r)
     return [out[n] for n in names]
 
 
