@@ -24,7 +24,7 @@ BIN = Path(sys.executable).parent
 SPEC = """kind = "compare"
 [fixed]
 scenario = "lab"
-duration_s = 2.0
+duration_s = 3.0  # 2 s: the window (1-2 s) ends before the laws part (every cell the same Me since the test stroke)
 [axes]
 law = ["nrcdc", "flc"]
 seed = [1, 2]
