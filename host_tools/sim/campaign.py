@@ -646,6 +646,14 @@ def _start_method() -> str | None:
     return "fork" if "fork" in mp.get_all_start_methods() else None
 
 
+def _has_dashboard() -> bool:
+    try:
+        import bokeh  # noqa: F401  (Dask's dashboard needs it)
+    except ImportError:
+        return False
+    return True
+
+
 def _client(scheduler: str | None, workers: int | None, modules: tuple[str, ...] = ()):
     import importlib
     import logging
@@ -661,17 +669,14 @@ def _client(scheduler: str | None, workers: int | None, modules: tuple[str, ...]
         except (OSError, TimeoutError) as exc:
             raise SpecError(f"--scheduler {scheduler}: cannot reach it ({exc}); start `dask scheduler` there, "
                             "or leave --scheduler out for a LocalCluster") from None
-    try:
-        import bokeh  # noqa: F401  (Dask's dashboard needs it)
-        dash: str | None = ":0"
-    except ImportError:
-        dash = None
     for m in modules:  # before the fork: the workers inherit them
         importlib.import_module(m)
     method = _start_method()
     with dask.config.set({"distributed.worker.multiprocessing-method": method} if method else {}):
         cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
-                               processes=True, dashboard_address=dash,
+                               # the scheduler's HTTP server (and the dashboard, with bokeh) on a free port:
+                               # None would take 8787, warn and move when another cluster holds it
+                               processes=True, dashboard_address=":0",
                                silence_logs=logging.CRITICAL)  # shutdown races log ERRORs; a cell's error is its row
     return Client(cluster), cluster
 
@@ -720,7 +725,7 @@ def run(spec: Spec, out_dir: str, scheduler: str | None = None, workers: int | N
         from distributed import as_completed
         client, cluster = _client(scheduler, workers, spec.kind.modules)
         try:
-            if client.dashboard_link and (cluster is None or cluster.scheduler.http_server is not None):
+            if client.dashboard_link and (cluster is None or _has_dashboard()):
                 bar.say(f"dashboard {client.dashboard_link}")
             nw = len(client.scheduler_info().get("workers", {}))
             bar.say(f"{len(todo)} cells on {nw} worker(s) ({scheduler or 'LocalCluster'})")
