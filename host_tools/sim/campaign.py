@@ -646,6 +646,20 @@ def _start_method() -> str | None:
     return "fork" if "fork" in mp.get_all_start_methods() else None
 
 
+# A LocalCluster's housekeeping for cells that are minutes of single-threaded CPU and keep no data on the
+# workers: no statistical profiler sampling the cell's stack every 10 ms, no work stealing, the event-loop,
+# memory and system monitors at 1-5 s instead of 20-500 ms, no memory target, spill, pause or terminate
+# (nothing is stored).
+# Measured on boom-sim compare (4 field runs of 8 s, 2 workers, this box at load 12): 9.7 CPU s with Dask's
+# defaults, 9.3 with these but memory pause/terminate on, 8.0-8.3 with these, 8.4-8.8 with the multiprocessing
+# pool they replace, 6.7 in one process (one run each, so +/- about 0.5 s).
+_LOCAL_QUIET = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                "distributed.worker.memory.monitor-interval": "1s", "distributed.scheduler.work-stealing": False,
+                "distributed.admin.system-monitor.interval": "5s", "distributed.admin.system-monitor.gil.enabled": False,
+                "distributed.worker.memory.target": False, "distributed.worker.memory.spill": False,
+                "distributed.worker.memory.pause": False, "distributed.worker.memory.terminate": False}
+
+
 def _has_dashboard() -> bool:
     try:
         import bokeh  # noqa: F401  (Dask's dashboard needs it)
@@ -671,8 +685,11 @@ def _client(scheduler: str | None, workers: int | None, modules: tuple[str, ...]
                             "or leave --scheduler out for a LocalCluster") from None
     for m in modules:  # before the fork: the workers inherit them
         importlib.import_module(m)
+    cfg = dict(_LOCAL_QUIET)
     method = _start_method()
-    with dask.config.set({"distributed.worker.multiprocessing-method": method} if method else {}):
+    if method:
+        cfg["distributed.worker.multiprocessing-method"] = method
+    with dask.config.set(cfg):
         cluster = LocalCluster(n_workers=workers or min(2, os.cpu_count() or 1), threads_per_worker=1,
                                # the scheduler's HTTP server (and the dashboard, with bokeh) on a free port:
                                # None would take 8787, warn and move when another cluster holds it
