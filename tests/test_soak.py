@@ -24,7 +24,8 @@ def test_soak_short_functional(tmp_path):
     assert doc["modes_ms"].get("ACTIVE", 0) > 5000 and "SAFE" not in doc["modes_ms"], (doc["modes_ms"],
                                                                                        doc["transitions"], lp)
     seq = [t["mode"] for t in doc["transitions"] if t["mode"] != "INIT"]  # INIT may end inside the first tick
-    assert seq[:2] == ["STANDBY", "ACTIVE"] and "SAFE" not in seq, doc["transitions"]
+    # the first ARM runs the supervised test stroke (TEST) before ACTIVE (issue 23)
+    assert seq[:3] == ["STANDBY", "TEST", "ACTIVE"] and "SAFE" not in seq, doc["transitions"]
     assert doc["mode_at_end"] == "STANDBY"  # SIGTERM took the controller to its safe state
     for name in ("boomctl", "serve"):
         r = doc["rss_kb"][name]

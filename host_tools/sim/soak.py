@@ -158,7 +158,10 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
     else:
         cal = nominal_calibration(load_plant(scenario).nominal)
         cal.update(LOOSE)
-        save(cal_path, cal, comment="soak: nominal set, loose timing (shared box, websocket relay)")
+        # named: boomctl --arm presses once the I/O node's NODE_INFO named the machine, and an unnamed
+        # calibration is refused there (MACHINE_MISMATCH)
+        save(cal_path, cal, comment="soak: nominal set, loose timing (shared box, websocket relay)",
+             machine=load_plant(scenario).machine)
     port = free_port()
     can_cfg = f"interface=remote,channel=ws://127.0.0.1:{port}/"
     link = os.path.join(workdir, "imu")
@@ -179,7 +182,11 @@ def soak(seconds: float, workdir: str, sample_every_s: float = 5.0, scenario: st
         server = start("can_remote", [*chrt, PY, "-m", "can_remote", "--interface", "virtual", "--channel",
                                       f"soak-{port}", "-H", "127.0.0.1", "-p", str(port)])
         _wait(lambda: _port_open(port), server, "can_remote server")
+        # the chassis still: the controller starts a second or more after the plant, and the first ARM's test
+        # stroke then judged a boom swinging with the lab roll at whatever phase it met (INVERTED_STROKE or
+        # HARD_OVER, SAFE): a soak measures the loops' endurance, on a parked machine as the operator arms it
         argv = [PY, "-m", "host_tools.sim.cli", "serve", "--can", can_cfg, "--scenario", scenario,
+                "--excitation", "none",
                 "--seed", "1", "--pty-link", link, "--valve-timeout-ms", "200", "--spin-us", "0",
                 "--rt-priority", str(rt_priority)]
         if imu == "tcp":
