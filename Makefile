@@ -12,7 +12,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
 .PHONY: setup test test-vcan sim bench lint vcan soak robust faults ident-sweep clean arm equiv ranges \
-        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all
+        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all states
 
 setup: $(STAMP)
 
@@ -146,6 +146,12 @@ equiv: setup
 replay-equiv: setup
 	$(VPY) -m host_tools.dev.replay_equiv --nominal out/replay --seconds $${REPLAY_SECONDS:-10} --faults out/equiv \
 	    --json out/replay_equiv.json
+
+# the C core's internal states against the Python core's (issue 25 item 4): every law on lab and field, recorded
+# through STANDBY, the test stroke, ACTIVE, a pressure loss (DEGRADED) and a stroke loss (SAFE), replayed through
+# both cores; the largest divergence per state (host_tools/dev/state_equiv.py). About 8 min on one core.
+states: setup
+	$(VPY) -m host_tools.dev.state_equiv --record out/states --seconds $${STATES_SECONDS:-8} --json out/states.json
 
 # docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
 ranges: setup

@@ -20,6 +20,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -112,8 +113,73 @@ class CParams(ctypes.Structure):
     _fields_ = [(s.name, ctypes.c_float) for s in CONTROLLER_PARAMS]
 
 
+_SCALARS = {"float": ctypes.c_float, "bool": ctypes.c_bool, "int16_t": ctypes.c_int16, "int32_t": ctypes.c_int32,
+            "uint16_t": ctypes.c_uint16, "uint32_t": ctypes.c_uint32}
+_RECORDS = {"ob_params_t": CParams, "ob_inputs_t": CInputs, "ob_command_t": CCommand, "ob_telemetry_t": CTelemetry}
+
+
+def _parse_structs(text: str) -> dict[str, type]:
+    """ctypes mirrors of every ``typedef struct { ... } name_t;`` in a header (ob_core.h), built from the
+    header itself: the one copy of the layout stays the C, and ``lib()`` checks the mirrors against
+    ob_binding.c's sizeof/offsetof table. Knows the scalars of style section 12, arrays sized by a number or a
+    #define, the record structs (from firmware.records) and the structs defined before."""
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    text = re.sub(r"//[^\n]*", " ", text)
+    consts = {m[1]: int(m[2].rstrip("uU")) for m in re.finditer(r"#define\s+(\w+)\s+\(?(\d+[uU]?)\)?\s", text)}
+    types: dict[str, type] = dict(_SCALARS, **_RECORDS)
+    out: dict[str, type] = {}
+    for m in re.finditer(r"typedef\s+struct\s*\{(.*?)\}\s*(\w+)\s*;", text, flags=re.S):
+        fields: list = []
+        for decl in m[1].split(";"):
+            decl = decl.strip()
+            if not decl:
+                continue
+            tname, rest = decl.split(None, 1)
+            if tname not in types:
+                raise CCoreError(f"ob_core.h: struct {m[2]} member type {tname!r} unknown to firmware/ccore.py")
+            for name in rest.split(","):
+                am = re.fullmatch(r"\s*(\w+)\s*(?:\[\s*(\w+)\s*\])?\s*", name)
+                if am is None:
+                    raise CCoreError(f"ob_core.h: struct {m[2]} declarator {name.strip()!r} not understood")
+                ct = types[tname]
+                if am[2]:
+                    ct = ct * (int(am[2]) if am[2].isdigit() else consts[am[2]])
+                fields.append((am[1], ct))
+        cls = type(m[2], (ctypes.Structure,), {"_fields_": fields})
+        types[m[2]] = out[m[2]] = cls
+    return out
+
+
+def _check_layout(L: ctypes.CDLL, structs: dict[str, type]) -> None:
+    what = ctypes.c_char_p()
+    i = 0
+    core = structs["ob_core_t"]
+    while True:
+        v = L.ob_b_layout(i, ctypes.byref(what))
+        if not what.value:
+            break
+        kind, name = what.value.decode().split(" ")
+        got = (ctypes.sizeof(structs[name]) if kind == "sizeof" else
+               getattr(core, name.split(".", 1)[1]).offset)
+        if got != v:
+            raise CCoreError(f"ctypes mirror of ob_core.h: {kind} {name} is {got}, the C says {v} "
+                             "(firmware/ccore.py _parse_structs does not read ob_core.h as the compiler does)")
+        i += 1
+    if i == 0:
+        raise CCoreError("ob_b_layout gave no entries: the library predates firmware/ccore.py")
+
+
 _lib = None
+_state_type: type | None = None
 _lock = threading.Lock()
+
+
+def core_state_type() -> type:
+    """The ctypes mirror of ob_core_t (every internal state of the C core), parsed from ob_core.h and checked
+    against the compiled library's layout table (ob_binding.c ob_b_layout)."""
+    lib()
+    assert _state_type is not None
+    return _state_type
 
 
 INSTALL_DIR = os.path.join(C_DIR, "build")  # where the install (setup.py) puts the library
@@ -189,7 +255,7 @@ def library_path() -> str:
 
 
 def lib() -> ctypes.CDLL:
-    global _lib
+    global _lib, _state_type
     with _lock:
         if _lib is None:
             L = ctypes.CDLL(library_path())
@@ -205,6 +271,7 @@ def lib() -> ctypes.CDLL:
                 "ob_b_sup": (ctypes.c_double, [P, ctypes.c_int16]),
                 "ob_b_apply": (ctypes.c_int32, [P, ctypes.c_uint16, ctypes.c_uint16, ctypes.c_uint32]),
                 "ob_b_est": (ctypes.c_float, [P, ctypes.c_int16]),
+                "ob_b_layout": (ctypes.c_uint32, [ctypes.c_int16, ctypes.POINTER(ctypes.c_char_p)]),
                 "ob_core_note_exception": (None, [P, ctypes.c_uint32]),
                 "ob_core_watchdog_ok": (ctypes.c_bool, [P]),
                 "ob_core_set_machine": (None, [P, ctypes.c_uint32]), "ob_core_waive_test_stroke": (None, [P]),
@@ -233,6 +300,10 @@ def lib() -> ctypes.CDLL:
                                      f"struct ({L.ob_b_sizeof(i)}): regenerate the headers")
             if L.ob_b_sizeof(4) != CInputs.link.offset or L.ob_b_sizeof(5) != CTelemetry.tick_count.offset:
                 raise CCoreError("ctypes field offsets differ from the C structs: regenerate the headers")
+            with open(os.path.join(C_DIR, "ob_core.h")) as fh:
+                structs = _parse_structs(fh.read())
+            _check_layout(L, structs)
+            _state_type = structs["ob_core_t"]
             _lib = L
         return _lib
 
@@ -371,6 +442,13 @@ class CCore:
         self.p = p
         self._refcheck = Reference(p)
         return bool(self._lib.ob_core_set_params(self._ptr, ctypes.byref(cp)))
+
+    @property
+    def state(self):
+        """A live view of the whole C core struct (``core_state_type()``): ``state.est.zeta``, ``state.obs.z4``,
+        ``state.adapt.a4``, ``state.sup.osc_amp``...: host_tools/dev/state_equiv.py compares them with the
+        Python core's attributes of the same names."""
+        return core_state_type().from_address(self._ptr.value)
 
     @property
     def gain_min_eig(self) -> float:

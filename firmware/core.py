@@ -321,6 +321,7 @@ class Core:
         obs = self.obs
         sup.u_prev = self.u_prev
         sup.check_inputs(inp, now_us)
+        est.f32_inputs = self.float32
         est.update(inp)
         if sup.waiting:
             est.primed = False  # the filters start again from the first real samples, not the records' defaults

@@ -77,27 +77,41 @@ class SVF2:
     Backward-Euler step (unconditionally stable at any w h); yields the filtered value and its derivative.
     """
 
-    __slots__ = ("w2h", "den", "h", "y", "yd")
+    __slots__ = ("w2h", "den", "h", "e", "yd", "u_last")
+
+    # The state is the tracking error e = u - y (small) and yd, not y itself (as ob_svf2_t): the same filter,
+    # but binary32 keeps the derivative's precision where y + h yd on a large y rounds the increment away
+    # (the float32 mode then rounds where the C core rounds)
 
     def __init__(self, w: float, h: float = H_S) -> None:
         self.h = h
         self.w2h = w * w * h
         self.den = 1.0 + 2.0 * w * h + w * w * h * h
-        self.y = 0.0
+        self.e = 0.0
         self.yd = 0.0
+        self.u_last = 0.0
+
+    @property
+    def y(self) -> float:
+        return self.u_last - self.e
 
     def reset(self, y: float) -> None:
-        self.y = y
+        self.u_last = y
+        self.e = 0.0
         self.yd = 0.0
 
     def step(self, u: float) -> None:
-        yd = (self.yd + self.w2h * (u - self.y)) / self.den
+        """yd = (yd + w2h (u - y)) / den; y += h yd, with e = u - y before and after the step."""
+        e = self.e + (u - self.u_last)
+        yd = (self.yd + self.w2h * e) / self.den
+        self.u_last = u
         self.yd = yd
-        self.y += self.h * yd
+        self.e = e - self.h * yd
 
     def round32(self) -> None:
-        self.y = f32(self.y)
+        self.e = f32(self.e)
         self.yd = f32(self.yd)
+        self.u_last = f32(self.u_last)
 
 
 class EchoWindow:
@@ -184,9 +198,12 @@ class Estimator:
         "primed", "gyro_bias",
         # crop mode (canopy_mode 1): the echo windows of the tips, and the clearance the tip check uses
         "echo_l", "echo_r", "clear_l", "clear_r", "crop", "half_span",
+        # float32 fidelity (Core float32 mode): the filters' inputs rounded to binary32, as the C core's are
+        "f32_inputs",
     )
 
     def __init__(self, p: dict[str, float]) -> None:
+        self.f32_inputs = False
         self.svf_l2 = SVF2(p["svf_rad_s"])
         self.svf_roll = SVF2(40.0)  # roll derivative for the gyro plausibility check
         self.svf_gyro = SVF2(40.0)  # the same 2nd-order low-pass on the gyro: equal phase lag
@@ -267,14 +284,19 @@ class Estimator:
         th = sat(inp.imu_roll_rad.value - self.imu_off, lim.th)
         thd = sat(inp.imu_rate_rad_s.value - self.gyro_off, lim.rate)
         if not self.primed:
-            self.svf_l2.reset(self.lk.l2_m(stroke))
+            # filters x_L = l2 - l20 (small: binary32 keeps its increments), the same derivative as l2's (ob_estimation.c)
+            self.svf_l2.reset(stroke - self.lk.stroke_at_l20_m)
             self.svf_roll.reset(th)
             self.svf_gyro.reset(thd)
             self.gyro_bias = 0.0
             self.primed = True
         self.kinematics(stroke)
         svf = self.svf_l2
-        svf.step(self.l2)
+        if self.f32_inputs:  # the SVF2 carries u_last: a double input against a binary32 u_last drifts its e
+            self.x_l = f32(self.x_l)
+            th = f32(th)
+            thd = f32(thd)
+        svf.step(self.x_l)
         g1 = self.g1
         # eq. 2 inverted: zeta_dot = x_L_dot / g1, x_L_dot from the SVF (model_notes #20)
         zd = sat(svf.yd / g1, lim.zd)

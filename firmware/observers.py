@@ -7,7 +7,10 @@ FTDO (Levant, non-recursive form of the corrected eq. 18), e0 = z0 - y2, e3 = z3
   z3' = -a4 |e3|^(1/2) sgn e3 + z4 + m3,  z4' = -a5 sgn e3
 z1 -> D1, z2 -> D1', z4 -> D2. Discretised at h = 1 ms either
   implicit (backward Euler, model_notes 3.2): exact monotone solve, cubic by Newton from above with a
-  fixed iteration count, quadratic in closed form; or
+  fixed iteration count, quadratic in closed form, in the error form: the state is e(k) = z(k) - y(k)
+  (z0 = y2 + e0, z3 = y3 + e3), E = e(k-1) + (y(k-1) - y(k)) + h (m + z) (+ h^2 z2), e(k) = sg s^3
+  (sg s^2) from the solve; the same update, but binary32 then resolves E as finely as the double
+  core does inside the set-valued zone |E| <= h^3 a3 (h^2 a5); or
   explicit Euler (what the paper implies; numerically chatters at 1 ms, kept to show it).
 ESO alternative: linear, D1 triple pole w1 and D2 double pole w2, explicit Euler (w h << 1).
 Order per tick (model_notes 3.4): correct(y(k)) with the stored m(k-1), then the law, then store(m(k)).
@@ -34,13 +37,18 @@ class Observers:
     """D1, D1' and D2 estimates (d1, d1dot, d2) from y2 = x2 and y3 = x3 measurements."""
 
     __slots__ = ("kind", "a1", "a2", "a3", "a4", "a5", "b1", "n_iter", "w1", "w2", "d1_max", "d2_max",
-                 "y2_lim", "y3_lim", "z2_lim", "z0", "z1", "z2", "z3", "z4", "m2", "m3", "d1", "d1dot", "d2", "enabled")
+                 "y2_lim", "y3_lim", "z2_lim", "z0", "z1", "z2", "z3", "z4", "m2", "m3", "d1", "d1dot", "d2", "enabled",
+                 "e0", "e3", "y2_last", "y3_last")
 
     def __init__(self, p: dict[str, float], enabled: bool = True) -> None:
         self.enabled = enabled
         self.z0 = self.z1 = self.z2 = self.z3 = self.z4 = 0.0
         self.m2 = self.m3 = 0.0
         self.d1 = self.d1dot = self.d2 = 0.0
+        # the implicit FTDO carries its errors e0 = z0 - y2, e3 = z3 - y3 and the last y2, y3 (z0 = y2 + e0):
+        # in binary32 a z0 ~ y2 resolves E no finer than ulp(y2), coarser than the set-valued zone h^3 a3, and
+        # the sign decisions (each a permanent +-2 h a3 on z2, +-2 h a5 on z4) then follow the rounding
+        self.e0 = self.e3 = self.y2_last = self.y3_last = 0.0
         self.configure(p)
 
     def configure(self, p: dict[str, float]) -> None:
@@ -70,9 +78,14 @@ class Observers:
         self.y3_lim = lim.x3 + e3 * e3
         self.z2_lim = 10.0 * self.a3
 
+    def _at(self, y2: float, y3: float) -> None:
+        """The output states at the measurements: errors zero."""
+        self.z0 = self.y2_last = y2
+        self.z3 = self.y3_last = y3
+        self.e0 = self.e3 = 0.0
+
     def reset(self, y2: float, y3: float) -> None:
-        self.z0 = y2
-        self.z3 = y3
+        self._at(y2, y3)
         self.z1 = self.z2 = self.z4 = 0.0
         self.m2 = self.m3 = 0.0
         self.d1 = self.d1dot = self.d2 = 0.0
@@ -80,8 +93,7 @@ class Observers:
     def reprime(self, y2: float, y3: float) -> None:
         """Pressures back after a loss (issue 12 item 7): the observers were held while x3 was frozen or
         bad; restart their output states from the measurements, keep the disturbance estimates."""
-        self.z0 = y2
-        self.z3 = y3
+        self._at(y2, y3)
 
     def prime(self, y2: float, y3: float, m2: float, m3: float) -> None:
         """Bumpless start (not in the paper): seed the estimates with the quasi-static disturbances.
@@ -90,8 +102,7 @@ class Observers:
         D2 = -m3. Starting from zero instead, the slew-limited FTDO (|D1'| <= a3) needs seconds to find the
         gravity/mount offset, and the law pushes the valve to saturation meanwhile.
         """
-        self.z0 = y2
-        self.z3 = y3
+        self._at(y2, y3)
         self.z1 = self.d1 = max(-self.d1_max, min(self.d1_max, -m2))
         self.z4 = self.d2 = max(-self.d2_max, min(self.d2_max, -m3))
         self.z2 = self.d1dot = 0.0
@@ -109,8 +120,17 @@ class Observers:
             self._eso(y2, y3)
         elif k == OBS_FTDO_EXPLICIT:
             self._explicit(y2, y3)
-        self.z0 = sat(self.z0, self.y2_lim)
-        self.z3 = sat(self.z3, self.y3_lim)
+        if k != OBS_FTDO_IMPLICIT:  # the explicit forms carry z0, z3: their errors follow
+            self.e0 = self.z0 - y2
+            self.e3 = self.z3 - y3
+        if abs(self.z0) > self.y2_lim:
+            self.z0 = sat(self.z0, self.y2_lim)
+            self.e0 = self.z0 - y2
+        if abs(self.z3) > self.y3_lim:
+            self.z3 = sat(self.z3, self.y3_lim)
+            self.e3 = self.z3 - y3
+        self.y2_last = y2
+        self.y3_last = y3
         self.z2 = sat(self.z2, self.z2_lim)
         d1 = self.z1
         dm = self.d1_max
@@ -139,14 +159,16 @@ class Observers:
         a1 = self.a1
         b1 = self.b1
         a3 = self.a3
-        # D1 observer: e = E - h^3 a3 sg - h^2 b1 |e|^(1/3) sg - h a1 |e|^(2/3) sg
-        big_e = self.z0 + h * self.m2 + h * self.z1 + h * h * self.z2 - y2
+        # D1 observer: e = E - h^3 a3 sg - h^2 b1 |e|^(1/3) sg - h a1 |e|^(2/3) sg, with
+        # E = z0(k-1) + h m2 + h z1 + h^2 z2 - y2(k) in the error form e0 + (y2(k-1) - y2(k)) + ...
+        big_e = self.e0 + (self.y2_last - y2) + h * self.m2 + h * self.z1 + h * h * self.z2
         ae = abs(big_e)
         h3a3 = h * h * h * a3
         if ae <= h3a3:  # e = 0: the sign is set-valued, sg = E / (h^3 a3) in [-1, 1]
             sg = big_e / h3a3
             p13 = 0.0
             p23 = 0.0
+            s = 0.0
         else:
             sg = 1.0 if big_e > 0.0 else -1.0
             c = ae - h3a3
@@ -171,18 +193,20 @@ class Observers:
             p23 = s * s * sg
         z2 = self.z2 - h * a3 * sg
         z1 = self.z1 + h * (-b1 * p13 + z2)
-        self.z0 = self.z0 + h * (-a1 * p23 + z1 + self.m2)
+        self.e0 = p23 * s  # e(k) = sg s^3: z0(k) - y2(k) of the update z0 += h (-a1 p23 + z1 + m2)
+        self.z0 = y2 + self.e0
         self.z1 = z1
         self.z2 = z2
         # D2 observer: e = E - h^2 a5 sg - h a4 |e|^(1/2) sg, closed form
         a4 = self.a4
         a5 = self.a5
-        big_e = self.z3 + h * self.m3 + h * self.z4 - y3
+        big_e = self.e3 + (self.y3_last - y3) + h * self.m3 + h * self.z4
         ae = abs(big_e)
         h2a5 = h * h * a5
         if ae <= h2a5:
             sg = big_e / h2a5
             p12 = 0.0
+            s = 0.0
         else:
             sg = 1.0 if big_e > 0.0 else -1.0
             c = ae - h2a5
@@ -190,7 +214,8 @@ class Observers:
             s = 2.0 * c / (aa + math.sqrt(aa * aa + 4.0 * c))
             p12 = s * sg
         z4 = self.z4 - h * a5 * sg
-        self.z3 = self.z3 + h * (-a4 * p12 + z4 + self.m3)
+        self.e3 = p12 * s  # e(k) = sg s^2: z3(k) - y3(k) of the update z3 += h (-a4 p12 + z4 + m3)
+        self.z3 = y3 + self.e3
         self.z4 = z4
 
     def _explicit(self, y2: float, y3: float) -> None:
@@ -233,6 +258,10 @@ class Observers:
         self.z4 = f32(self.z4)
         self.m2 = f32(self.m2)
         self.m3 = f32(self.m3)
+        self.e0 = f32(self.e0)
+        self.e3 = f32(self.e3)
+        self.y2_last = f32(self.y2_last)
+        self.y3_last = f32(self.y3_last)
 
 
 def _sgn(x: float) -> float:

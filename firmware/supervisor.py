@@ -60,6 +60,7 @@ F_FOREIGN = int(Fault.FOREIGN_SENDER)
 F_VALVE_ECHO = int(Fault.VALVE_ECHO)
 STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
 #                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
+STUCK_MOVE_MARGIN = 1e-4  # ob_supervisor.c OB_STUCK_MOVE_MARGIN: the stuck check's move threshold, relative margin
 TS_STILL_RAD_S = 0.003  # the test stroke's gap lasts until |zeta_dot| is below this (at most 3 ts_gap_us)
 TS_ZD0_MAX = 0.05  # rad/s: the coasting rate the test stroke extrapolates is clamped to this
 TS_X3_WINDOW_US = 50_000  # the test stroke judges x3's sign (the pressures) over a pulse's first 50 ms
@@ -394,7 +395,9 @@ class Supervisor:
         self.peak_track_err = 0.0
         self.sk_ref = self.sk_lo = self.sk_hi = 0.0  # the stuck check's anchor: spool there, model range since
         self.sk_since = -1
-        self.sk_move = p["mon_stuck_move"]
+        # with a 0.01 % margin: the reported spool is DBC-quantized, so a move of exactly mon_stuck_move happens, and
+        # binary32 and binary64 would decide it differently (host_tools/dev/state_equiv.py found it)
+        self.sk_move = p["mon_stuck_move"] * (1.0 + STUCK_MOVE_MARGIN)
         self.sk_swing = p["mon_stuck_swing"]
         self.sk_time = int(p["mon_stuck_us"])
         self.peak_stuck_swing = 0.0  # diagnostics: the largest two-way swing judged (docs/safety.md margins)

@@ -185,7 +185,7 @@ def test_install_step_builds_the_library(tmp_path, monkeypatch):
 # ---- replay equivalence on recorded runs, closed loop -------------------------------------------------
 
 def _check(log, wrap=False):
-    r, bad = core_equiv.check(log, wrap)
+    r, bad = core_equiv.check(log, wrap, f32_mode=True)
     assert not bad, {k: v for k, v in r.items() if k != "outputs"}
     return r
 
@@ -212,11 +212,12 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
         cfg = lockstep.RunConfig(scenario, law, duration_s=dur, core=core,
                                  log_dir=str(tmp_path / core) if core == "py" else None, test_stroke=False)
         runs[core] = lockstep.run(cfg).summary()["metrics"]
-    # field NRCDC, an open defect: since this round's merges (E2E state machine start-up, the whole C app in the
-    # loop) the two closed loops part by 4.7 % on Me and 8 % on sigma over 5 s (1.5 % at 10 s) while the replay
-    # below still agrees input for input; not yet explained (the D2 regime switch above, or the C app's input
-    # path: the closing note of the eighth session). make equiv's full-length compare is the 1 % proof.
-    rel = 0.10 if (scenario, law) == ("field", "nrcdc") else 0.01
+    # field NRCDC over 5 s: one realisation of a loop that amplifies any binary32 difference (explained with
+    # host_tools/dev/state_equiv.py): both controllers are handed identical inputs for the first 729 ticks, where
+    # u already differs by 1.7e-5 V (binary32 arithmetic), and the closed loop grows that 300-fold in 0.5 s; the
+    # double core with x3 moved by 1e-7 relative alone parts by 0.35 % on sigma, the float32-mode Python core by
+    # 5.8 % on Me, the C by 3.4 % (measured). make equiv's 60 s compare: 1.07 %.
+    rel = 0.05 if (scenario, law) == ("field", "nrcdc") else 0.01
     for key in ("Me_deg", "mu_deg", "sigma_deg"):
         assert runs["c"][key] == pytest.approx(runs["py"][key], rel=rel), (key, runs)
     assert runs["c"]["modes"] == runs["py"]["modes"]
@@ -228,12 +229,13 @@ def test_lockstep_c_core_equivalent(tmp_path, scenario, law):
         # every rounding by 1 / (theta4 f31) ~ 3.4 V per unit of N while N chatters across 0, and the seam's
         # stroke (1 um DBC LSB, not binary32) rounded by 3.7e-9 m already moves the double reference by
         # 2.7e-3 V there; hence _check's per-log bound, twice that measured sensitivity
-        # lab RFC (its own (15, 4, 160) gains) is the exception: 9.98e-5 V with the raw gyro in beta_dot, 1.09e-4 V
-        # since beta_dot has the bias-corrected gyro (issue 13: a second binary32 rounding on the rate, through
-        # RFC's k3 = 160)
-        # field NRCDC since this round's merges: 1.12e-4 V (the open closed-loop divergence above)
-        aim = 1.2e-4 if (scenario, law) in (("lab", "rfc"), ("field", "nrcdc")) else 1e-4
-        assert r["max_du_c_vs_py32_v"] <= aim, r["max_du_c_vs_py32_v"]
+        # (lab RFC with its own (15, 4, 160) gains: 1.09e-4 V since beta_dot has the bias-corrected gyro, issue 13:
+        # a second binary32 rounding on the rate, through RFC's k3 = 160), and where binary32 arithmetic itself moves
+        # the design further (the float32-mode Python core, rounded where the C rounds, against the double one on
+        # the same binary32 seam: field NRCDC, whose adaptation integrates the D2 observer's float32-sized
+        # differences, 3.58e-4 V, the C 3.55e-4 V, measured), twice that
+        aim = max(1e-4, 2.0 * r["max_du_f32_mode_v"])
+        assert r["max_du_c_vs_py32_v"] <= aim, (r["max_du_c_vs_py32_v"], r["max_du_f32_mode_v"])
         if law in ("rfc", "vfpi"):
             # against the double core too, unless binary32 inputs alone move the double core further (lab RFC
             # with the (35, 4, 41) gains of issue 12 item 8: 1.50e-4 V from the inputs since beta_dot has the

@@ -22,5 +22,6 @@ def test_float32_closed_loop_within_5_percent(law):
         rows = run_closed_loop(core, Plant1(), 9.0)
         me[fp32] = me_deg(rows, 9.0 - 6.28)
         if fp32:
-            assert f32(core.obs.z1) == core.obs.z1 and f32(core.est.svf_l2.y) == core.est.svf_l2.y
+            assert f32(core.obs.z1) == core.obs.z1 and f32(core.est.svf_l2.e) == core.est.svf_l2.e
+            assert f32(core.obs.e3) == core.obs.e3 and f32(core.est.svf_l2.u_last) == core.est.svf_l2.u_last
     assert me[True] == pytest.approx(me[False], rel=0.05), me

@@ -19,6 +19,12 @@ def obs(kind, **kw):
     return Observers(p)
 
 
+def seed(o, z0, z1, z2, z3, z4):
+    """Observer states as if the last measurements were y2 = y3 = 0 (the implicit FTDO carries e = z - y)."""
+    o.z0, o.z1, o.z2, o.z3, o.z4 = z0, z1, z2, z3, z4
+    o.e0, o.e3, o.y2_last, o.y3_last = z0, z3, 0.0, 0.0
+
+
 def phi(e, a):
     return abs(e) ** a * (1.0 if e > 0 else -1.0 if e < 0 else 0.0)
 
@@ -26,7 +32,7 @@ def phi(e, a):
 @pytest.mark.parametrize("y2, y3", [(0.3, 2.0), (-0.01, -0.05), (1e-9, 1e-9), (5.0, -40.0)])
 def test_implicit_step_satisfies_backward_euler(y2, y3):
     o = obs(OBS_FTDO_IMPLICIT, ftdo_l1=10.0, ftdo_l2=200.0)
-    o.z0, o.z1, o.z2, o.z3, o.z4 = 0.01, 0.02, -0.03, 0.1, 0.5
+    seed(o, 0.01, 0.02, -0.03, 0.1, 0.5)
     o.store(0.004, -0.2)
     prev = (o.z0, o.z1, o.z2, o.z3, o.z4)
     o.correct(y2, y3)
@@ -53,7 +59,7 @@ def test_newton_fixed_six_iterations_match_twelve_over_random_residuals():
         res = []
         for n in (6.0, 12.0):
             o = obs(OBS_FTDO_IMPLICIT, ftdo_l1=l1, ftdo_newton_iter=n)
-            o.z0 = z0
+            seed(o, z0, 0.0, 0.0, 0.0, 0.0)
             o.correct(0.0, 0.0)
             res.append(o.z0)
         assert res[0] == pytest.approx(res[1], rel=1e-9, abs=1e-15)

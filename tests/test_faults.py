@@ -46,11 +46,6 @@ TESTED = ["stroke_off", "stroke_polarity_flip", "press_a_off", "tips_both_off", 
 WRAP = ("stroke_off", "press_a_off", "stroke_polarity_flip")
 
 
-# open defect (C/Py drift in ACTIVE over a long run): tips_both_off stays ACTIVE for 11 s on the field set and
-# C parts from the double core steadily, 4e-3 V at 5.3 s, 1.73e-2 V at 11 s (0.00289 V bound), modes identical
-DRIFT_FACTOR = {"tips_both_off": 64.0}
-
-
 # the Python core's closed-loop reactions by case, kept for test_c_core_closed_loop_same_reaction (this module is
 # one xdist group, tests/conftest.py; a run logs nothing into its result, so the logged run is the same run)
 _PY_REACTION: dict[str, tuple] = {}
@@ -68,8 +63,9 @@ def test_fault_case(name, tmp_path):
     # double 4.15e-4 V, inputs alone 1.73e-4, C vs the double core on the same binary32 inputs 3.6e-4); 8x since
     # every run arms through the test stroke (issue 23) and NRCDC starts from the boom it moved (-6.9 V at
     # ACTIVE entry): valve_spool_frozen_pe30_s1 C vs double 2.23e-3 V, inputs alone 3.05e-4, modes identical
-    eq, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), wrap=name in WRAP,
-                               factor=DRIFT_FACTOR.get(name, 8.0))
+    # (tips_both_off, 11 s ACTIVE on the field set, drifted to 1.73e-2 V while the implicit FTDO carried z0, z3
+    # rather than their errors: 6.9e-4 V since, host_tools/dev/state_equiv.py)
+    eq, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), wrap=name in WRAP, factor=8.0)
     assert not bad, bad
     case = F.CASES[name]
     assert r["mode"] == case.expect

@@ -27,6 +27,7 @@ int32_t ob_b_apply(ob_core_t *c, uint16_t mode, uint16_t event, uint32_t now_us)
 float ob_b_est(const ob_core_t *c, int16_t what);
 void ob_b_tick_n(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, float *u_out);
 void ob_b_tick_times(ob_core_t *c, const ob_inputs_t *inputs, uint32_t n, uint32_t now0_us, uint32_t *ns_out);
+uint32_t ob_b_layout(int16_t i, const char **what);
 
 uint32_t ob_b_sizeof_core(void)
 {
@@ -51,6 +52,35 @@ uint32_t ob_b_sizeof(int16_t which)
     default:
         return 0;
     }
+}
+
+/* the layout of every struct in ob_core.h, for the ctypes mirror firmware/ccore.py parses from that header
+ * (core_state_type): the size of each typedef and the offset of each part of ob_core_t. Entry i: its value,
+ * *what its name ("sizeof T" or "offsetof ob_core_t.m"); *what NULL past the end */
+#define OB_SZ(t) {"sizeof " #t, (uint32_t)sizeof(t)}
+#define OB_OFF(m) {"offsetof ob_core_t." #m, (uint32_t)offsetof(ob_core_t, m)}
+typedef struct {
+    const char *what;
+    uint32_t value;
+} ob_b_layout_t;
+static const ob_b_layout_t OB_B_LAYOUT[] = {
+    OB_SZ(ob_linkage_t), OB_SZ(ob_svf2_t), OB_SZ(ob_echo_t), OB_SZ(ob_limits_t), OB_SZ(ob_estimator_t),
+    OB_SZ(ob_prefilter3_t), OB_SZ(ob_reference_t), OB_SZ(ob_observers_t), OB_SZ(ob_adapt_t), OB_SZ(ob_excite_t),
+    OB_SZ(ob_law_t), OB_SZ(ob_stuck_t), OB_SZ(ob_ratemon_t), OB_SZ(ob_fresh_t), OB_SZ(ob_supervisor_t),
+    OB_SZ(ob_nonce_t), OB_SZ(ob_core_t),
+    OB_OFF(p), OB_OFF(inputs), OB_OFF(command), OB_OFF(telemetry), OB_OFF(u_prev), OB_OFF(est), OB_OFF(ref),
+    OB_OFF(obs), OB_OFF(adapt), OB_OFF(sup), OB_OFF(law), OB_OFF(fallback), OB_OFF(tick_count), OB_OFF(nonce),
+    OB_OFF(op_refuse),
+};
+
+uint32_t ob_b_layout(int16_t i, const char **what)
+{
+    if (i < 0 || (size_t)i >= sizeof(OB_B_LAYOUT) / sizeof(OB_B_LAYOUT[0])) {
+        *what = NULL;
+        return 0;
+    }
+    *what = OB_B_LAYOUT[i].what;
+    return OB_B_LAYOUT[i].value;
 }
 
 ob_inputs_t *ob_b_inputs(ob_core_t *c)

@@ -23,6 +23,7 @@
 #define OB_G1_MIN_M 1e-3f    /* floor of g1 (estimation.py G1_MIN_M) */
 #define OB_STROKE_TOL_M 0.005f  /* supervisor.py STROKE_TOL_M: beyond 0 .. stroke_max_m by this: BOOM_LIMIT */
 #define OB_EXC_HOLD_TICKS 100u  /* supervisor.py EXC_HOLD_TICKS: TICK_EXCEPTION red this many clean ticks */
+#define OB_STUCK_MOVE_MARGIN 1e-4f /* supervisor.py STUCK_MOVE_MARGIN: the stuck check's move threshold, relative */
 #define OB_TS_STILL_RAD_S 0.003f  /* supervisor.py TS_STILL_RAD_S: the test stroke's gap ends when the joint is still */
 #define OB_TS_ZD0_MAX 0.05f /* supervisor.py TS_ZD0_MAX: the coasting rate the test stroke extrapolates, clamped */
 #define OB_TS_X3_WINDOW_US 50000u /* supervisor.py TS_X3_WINDOW_US: x3's sign judged over a pulse's first 50 ms */
@@ -124,6 +125,9 @@ typedef struct {
     float y2_lim, y3_lim, z2_lim; /* designed ranges of z0, z3, z2 (observers.py configure) */
     float z0, z1, z2, z3, z4, m2, m3, d1, d1dot, d2;
     bool enabled;
+    /* the implicit FTDO carries its errors e0 = z0 - y2, e3 = z3 - y3 and the last y2, y3 (z0 = y2 + e0):
+     * binary32 z0 ~ y2 would resolve E no finer than ulp(y2), coarser than the set-valued zone h^3 a3 */
+    float e0, e3, y2_last, y3_last;
 } ob_observers_t;
 
 /* ---- adapt.py -------------------------------------------------------------------------------- */

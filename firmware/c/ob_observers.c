@@ -12,6 +12,7 @@ void ob_observers_init(ob_observers_t *o, const ob_params_t *p, bool enabled)
     o->z0 = o->z1 = o->z2 = o->z3 = o->z4 = 0.0f;
     o->m2 = o->m3 = 0.0f;
     o->d1 = o->d1dot = o->d2 = 0.0f;
+    o->e0 = o->e3 = o->y2_last = o->y3_last = 0.0f;
     ob_observers_configure(o, p);
 }
 
@@ -48,10 +49,17 @@ void ob_observers_configure(ob_observers_t *o, const ob_params_t *p)
     }
 }
 
+/* the output states at the measurements: errors zero (observers.py _at) */
+static void observers_at(ob_observers_t *o, float y2, float y3)
+{
+    o->z0 = o->y2_last = y2;
+    o->z3 = o->y3_last = y3;
+    o->e0 = o->e3 = 0.0f;
+}
+
 void ob_observers_reset(ob_observers_t *o, float y2, float y3)
 {
-    o->z0 = y2;
-    o->z3 = y3;
+    observers_at(o, y2, y3);
     o->z1 = o->z2 = o->z4 = 0.0f;
     o->m2 = o->m3 = 0.0f;
     o->d1 = o->d1dot = o->d2 = 0.0f;
@@ -61,14 +69,12 @@ void ob_observers_reset(ob_observers_t *o, float y2, float y3)
  * measurements, the disturbance estimates are kept */
 void ob_observers_reprime(ob_observers_t *o, float y2, float y3)
 {
-    o->z0 = y2;
-    o->z3 = y3;
+    observers_at(o, y2, y3);
 }
 
 void ob_observers_prime(ob_observers_t *o, float y2, float y3, float m2, float m3)
 {
-    o->z0 = y2;
-    o->z3 = y3;
+    observers_at(o, y2, y3);
     o->z1 = o->d1 = ob_satf(-m2, o->d1_max);
     o->z4 = o->d2 = ob_satf(-m3, o->d2_max);
     o->z2 = o->d1dot = 0.0f;
@@ -82,7 +88,9 @@ static void observers_implicit(ob_observers_t *o, float y2, float y3)
     float a1 = o->a1;
     float b1 = o->b1;
     float a3 = o->a3;
-    float big_e = o->z0 + h * o->m2 + h * o->z1 + h * h * o->z2 - y2;
+    /* E = z0(k-1) + h m2 + h z1 + h^2 z2 - y2(k) in the error form: e0 + (y2(k-1) - y2(k)) + ... */
+    float s;
+    float big_e = o->e0 + (o->y2_last - y2) + h * o->m2 + h * o->z1 + h * h * o->z2;
     float ae = ob_fabsf(big_e);
     float h3a3 = h * h * h * a3; /* a3 >= 1.1e-6 by the parameter ranges */
     float sg;
@@ -99,11 +107,11 @@ static void observers_implicit(ob_observers_t *o, float y2, float y3)
         sg = big_e / h3a3;
         p13 = 0.0f;
         p23 = 0.0f;
+        s = 0.0f;
     } else {
         float c = ae - h3a3;
         float ca = h * a1;
         float cb = h * h * b1;
-        float s;
         float s2;
         float s3;
         int16_t i;
@@ -130,28 +138,30 @@ static void observers_implicit(ob_observers_t *o, float y2, float y3)
     }
     z2 = o->z2 - h * a3 * sg;
     z1 = o->z1 + h * (-b1 * p13 + z2);
-    o->z0 = o->z0 + h * (-a1 * p23 + z1 + o->m2);
+    o->e0 = p23 * s; /* e(k) = sg s^3: z0(k) - y2(k) of the update z0 += h (-a1 p23 + z1 + m2) */
+    o->z0 = y2 + o->e0;
     o->z1 = z1;
     o->z2 = z2;
     /* D2 observer, closed form */
     a4 = o->a4;
     a5 = o->a5;
-    big_e = o->z3 + h * o->m3 + h * o->z4 - y3;
+    big_e = o->e3 + (o->y3_last - y3) + h * o->m3 + h * o->z4;
     ae = ob_fabsf(big_e);
     h2a5 = h * h * a5;
     if (ae <= h2a5) {
         sg = big_e / h2a5;
         p12 = 0.0f;
+        s = 0.0f;
     } else {
         float c = ae - h2a5;
         float aa = h * a4;
-        float s;
         sg = big_e > 0.0f ? 1.0f : -1.0f;
         s = 2.0f * c / (aa + ob_sqrtf(aa * aa + 4.0f * c));
         p12 = s * sg;
     }
     z4 = o->z4 - h * a5 * sg;
-    o->z3 = o->z3 + h * (-a4 * p12 + z4 + o->m3);
+    o->e3 = p12 * s; /* e(k) = sg s^2: z3(k) - y3(k) of the update z3 += h (-a4 p12 + z4 + m3) */
+    o->z3 = y3 + o->e3;
     o->z4 = z4;
 }
 
@@ -212,8 +222,20 @@ void ob_observers_correct(ob_observers_t *o, float y2, float y3)
     } else if (o->kind == OB_OBS_FTDO_EXPLICIT) {
         observers_explicit(o, y2, y3);
     }
-    o->z0 = ob_satf(o->z0, o->y2_lim);
-    o->z3 = ob_satf(o->z3, o->y3_lim);
+    if (o->kind != OB_OBS_FTDO_IMPLICIT) { /* the explicit forms carry z0, z3: their errors follow */
+        o->e0 = o->z0 - y2;
+        o->e3 = o->z3 - y3;
+    }
+    if (ob_fabsf(o->z0) > o->y2_lim) {
+        o->z0 = ob_satf(o->z0, o->y2_lim);
+        o->e0 = o->z0 - y2;
+    }
+    if (ob_fabsf(o->z3) > o->y3_lim) {
+        o->z3 = ob_satf(o->z3, o->y3_lim);
+        o->e3 = o->z3 - y3;
+    }
+    o->y2_last = y2;
+    o->y3_last = y3;
     o->z2 = ob_satf(o->z2, o->z2_lim);
     d1 = o->z1 = ob_satf(o->z1, o->d1_max);
     d2 = o->z4 = ob_satf(o->z4, o->d2_max);

@@ -232,7 +232,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->sk_ref = s->sk_lo = s->sk_hi = 0.0f;
     s->sk_on = false;
     s->sk_since = 0;
-    s->sk_move = p->mon_stuck_move;
+    s->sk_move = p->mon_stuck_move * (1.0f + OB_STUCK_MOVE_MARGIN); /* supervisor.py: a quantized move of exactly it */
     s->sk_swing = p->mon_stuck_swing;
     s->sk_time = (uint32_t)p->mon_stuck_us;
     s->peak_stuck_swing = 0.0f;

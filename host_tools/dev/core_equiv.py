@@ -35,11 +35,16 @@ def _round_inputs(inputs) -> None:
         s.value = f32(s.value)
 
 
-def equivalence(log: seamlog.SeamLog, keep: int = 5, factor: float = 2.0) -> dict:
+def equivalence(log: seamlog.SeamLog, keep: int = 5, factor: float = 2.0, f32_mode: bool = False) -> dict:
+    """``f32_mode``: a fourth core, ``Core(float32=True)`` on the binary32 seam (rounded where the C rounds its
+    states, host_tools/dev/state_equiv.py): ``max_du_f32_mode_v`` is binary32's own effect on the design,
+    max |u_f32(k) - u_py32(k)|."""
     h32 = dict(log.header)
     h32["params"] = {k: f32(v) for k, v in log.header["params"].items()}
     cores = {"py": make_core(log.header, "py"), "py32": make_core(h32, "py"), "c": make_core(log.header, "c")}
-    d_c = d_32 = d_c32 = 0.0
+    if f32_mode:
+        cores["f32"] = make_core({**h32, "float32": True}, "py")
+    d_c = d_32 = d_c32 = d_f32 = 0.0
     state_mism = 0
     first: list[dict] = []
     ticks = 0
@@ -70,6 +75,8 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5, factor: float = 2.0) -> dic
         d_c = max(d_c, dc)
         d_32 = max(d_32, d32)
         d_c32 = max(d_c32, abs(out["c"][0] - out["py32"][0]))
+        if f32_mode:
+            d_f32 = max(d_f32, abs(out["f32"][0] - out["py32"][0]))
         # mode, enable and faults against the reference fed the same binary32 inputs (py32): a monitor at its
         # threshold may flip on the inputs' own rounding (the runaway cases at +-30 %: py and py32 part there
         # by whole ticks, C and py32 never), which is not the C core's doing
@@ -79,7 +86,8 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5, factor: float = 2.0) -> dic
                 first.append({"tick": ticks, "now_us": v[0], "py": out["py"], "py32": out["py32"], "c": out["c"]})
     bound = max(FLOOR_V, factor * d_32)
     return {"source": log.source, "law": log.header["law"], "ticks": ticks, "state_mismatches": state_mism,
-            "first_mismatches": first, "max_du_c_v": d_c, "max_du_f32_inputs_v": d_32, "max_du_c_vs_py32_v": d_c32, "bound_v": bound,
+            "first_mismatches": first, "max_du_c_v": d_c, "max_du_f32_inputs_v": d_32, "max_du_c_vs_py32_v": d_c32,
+            **({"max_du_f32_mode_v": d_f32} if f32_mode else {}), "bound_v": bound,
             "ok": ticks > 0 and state_mism == 0 and d_c <= bound, "outputs": outputs}
 
 
@@ -216,12 +224,13 @@ def run_shifted(log: seamlog.SeamLog, core: str, offset_us: int) -> list[tuple]:
 WRAP_OFFSET_US = (1 << 32) - 5_000_000
 
 
-def check(log: seamlog.SeamLog, wrap: bool = False, factor: float = 2.0) -> tuple[dict, list[str]]:
+def check(log: seamlog.SeamLog, wrap: bool = False, factor: float = 2.0,
+          f32_mode: bool = False) -> tuple[dict, list[str]]:
     """``equivalence`` judged: (its result, what is wrong). Wrong: fewer than 1 000 ticks, any tick whose
     enable, mode or fault flags differ, a valve command further than the bound; with ``wrap``, a core
     that gives other bits when the same run starts 5 s before the clock wraps. ``factor``: the bound's
     multiple of what binary32 inputs alone move the double core (module doc)."""
-    r = equivalence(log, factor=factor)
+    r = equivalence(log, factor=factor, f32_mode=f32_mode)
     bad = []
     if r["ticks"] <= 1000:
         bad.append(f"only {r['ticks']} ticks")
