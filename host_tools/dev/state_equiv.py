@@ -62,7 +62,9 @@ WHILE = {"sup.ts_zs": "sup.ts_started"}
 # C states that are not states of the law the core runs, kept in one struct for every law (ob_law_t): the
 # Python law object has the slot but configures it only for the laws that use it
 UNUSED = {"law.integ_max": "only FLC-i/RFC-i/VFPI use it (laws.py configure; the C zeroes it for the others)",
-          "fallback.integ_max": "as law.integ_max"}
+          "fallback.integ_max": "as law.integ_max",
+          # compensation terms (Kahan): they hold what the binary32 sum rounded away, ~0 in the double core
+          "sup.xt_csc": "the rounding residue of sup.xt_cs", "sup.xt_dsc": "the rounding residue of sup.xt_ds"}
 # an integer state (a timer's start, a counter) may part for a few ticks where a float state crosses a threshold a
 # tick apart in the two cores (the stuck monitors' "commanded" at stuck_u); beyond this many ticks it diverges
 INT_TICKS = 5
