@@ -99,10 +99,12 @@ def _line(r: dict) -> str:
 
 
 METRICS_REL = 0.01
-# field NRCDC, an open defect of the eighth session: its C and Python closed loops part by 1.78 % over the
-# full 60 s compare (0.69 % before this round's merges) while every fault replay agrees input for input; held
-# at 2.5 % until it is explained (the D2 regime switch, or the whole C app's input path)
-METRICS_REL_CASE = {("field", "nrcdc"): 0.025}
+# field NRCDC: 1.07 % over the full 60 s compare (1.78 % while the implicit FTDO carried z0, z3 rather than their
+# errors, the ninth session). Explained (host_tools/dev/state_equiv.py, docs/porting.md "C states against Python
+# states"): both controllers get identical inputs until their commands part, the loop amplifies any binary32
+# difference (the double core with x3 moved by 1e-7 relative parts by 0.35 % on sigma in 5 s); not the C app's
+# input path
+METRICS_REL_CASE = {("field", "nrcdc"): 0.015}
 
 
 def same_metrics(py_json: str, c_json: str, rel: float = METRICS_REL) -> bool:
