@@ -120,6 +120,18 @@ _SCALARS = {"float": ctypes.c_float, "bool": ctypes.c_bool, "int16_t": ctypes.c_
 _RECORDS = {"ob_params_t": CParams, "ob_inputs_t": CInputs, "ob_command_t": CCommand, "ob_telemetry_t": CTelemetry}
 
 
+def _header_text(name: str, seen: set | None = None) -> str:
+    """A header with its project includes inlined in the preprocessor's order, each once (the structs of
+    ob_core_t live in the headers of their modules)."""
+    seen = set() if seen is None else seen
+    if name in seen:
+        return ""
+    seen.add(name)
+    with open(os.path.join(C_DIR, name)) as fh:
+        text = fh.read()
+    return re.sub(r'#include\s+"(ob_\w+\.h)"', lambda m: _header_text(m[1], seen), text)
+
+
 def _parse_structs(text: str) -> dict[str, type]:
     """ctypes mirrors of every ``typedef struct { ... } name_t;`` in a header (ob_core.h), built from the
     header itself: the one copy of the layout stays the C, and ``lib()`` checks the mirrors against
@@ -130,7 +142,8 @@ def _parse_structs(text: str) -> dict[str, type]:
     consts = {m[1]: int(m[2].rstrip("uU")) for m in re.finditer(r"#define\s+(\w+)\s+\(?(\d+[uU]?)\)?\s", text)}
     types: dict[str, type] = dict(_SCALARS, **_RECORDS)
     out: dict[str, type] = {}
-    for m in re.finditer(r"typedef\s+struct\s*\{(.*?)\}\s*(\w+)\s*;", text, flags=re.S):
+    skipped: dict[str, str] = {}
+    for m in re.finditer(r"typedef\s+struct\s*(?:\w+\s*)?\{(.*?)\}\s*(\w+)\s*;", text, flags=re.S):
         fields: list = []
         for decl in m[1].split(";"):
             decl = decl.strip()
@@ -138,7 +151,10 @@ def _parse_structs(text: str) -> dict[str, type]:
                 continue
             tname, rest = decl.split(None, 1)
             if tname not in types:
-                raise CCoreError(f"ob_core.h: struct {m[2]} member type {tname!r} unknown to firmware/ccore.py")
+                # not every header struct is state (ob_param_spec_t has pointers): skipped, named if used
+                why = f" ({tname} is {skipped[tname]})" if tname in skipped else ""
+                skipped[m[2]] = f"member type {tname!r} unknown to firmware/ccore.py{why}"
+                break
             for name in rest.split(","):
                 am = re.fullmatch(r"\s*(\w+)\s*(?:\[\s*(\w+)\s*\])?\s*", name)
                 if am is None:
@@ -147,8 +163,11 @@ def _parse_structs(text: str) -> dict[str, type]:
                 if am[2]:
                     ct = ct * (int(am[2]) if am[2].isdigit() else consts[am[2]])
                 fields.append((am[1], ct))
-        cls = type(m[2], (ctypes.Structure,), {"_fields_": fields})
-        types[m[2]] = out[m[2]] = cls
+        else:
+            cls = type(m[2], (ctypes.Structure,), {"_fields_": fields})
+            types[m[2]] = out[m[2]] = cls
+    if "ob_core_t" not in out:
+        raise CCoreError(f"ob_core.h: struct ob_core_t: {skipped.get('ob_core_t', 'not found')}")
     return out
 
 
@@ -302,8 +321,7 @@ def lib() -> ctypes.CDLL:
                                      f"struct ({L.ob_b_sizeof(i)}): regenerate the headers")
             if L.ob_b_sizeof(4) != CInputs.link.offset or L.ob_b_sizeof(5) != CTelemetry.tick_count.offset:
                 raise CCoreError("ctypes field offsets differ from the C structs: regenerate the headers")
-            with open(os.path.join(C_DIR, "ob_core.h")) as fh:
-                structs = _parse_structs(fh.read())
+            structs = _parse_structs(_header_text("ob_core.h"))
             _check_layout(L, structs)
             _state_type = structs["ob_core_t"]
             _lib = L
