@@ -130,10 +130,14 @@ VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
 # Scheduling for `make test` (pytest-xdist --dist loadgroup --no-loadscope-reorder): a module whose tests share
 # one expensive computation (a module-level cache of SIL runs) is one xdist group, so one worker computes it
 # once instead of both computing it; and the longest work is queued first, so the two workers finish
-# together instead of one running a 3-minute group alone at the end. Ranks from --durations on this box.
-FIRST = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py", "test_sil.py",
-         "test_control_quality.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
+# together instead of one running a 3-minute group alone at the end. Ranks by CPU time (OPENBOOM_CPU_DURATIONS,
+# session 9): identify_machines ~95 s, faults ~80, control_quality's compare_shared group ~78, identify_sil ~76,
+# identify ~52 (the identification modules fork pools of 2), then the rest.
+FIRST = ("test_identify_machines.py", "test_faults.py", "test_control_quality.py", "test_identify_sil.py",
+         "test_identify.py", "test_sil.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
          "test_core_alloc.py", "test_two_process.py")
+# lab NRCDC at 16 pi s, whose first 10 pi s are test_lab_first_ranked's NRCDC run (one run, not two: 7 CPU s)
+LONG_SPAN_FIRST = ("test_lab_nrcdc_no_worse_than_the_best_fair_baseline",)
 GROUPED = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py")
 
 
@@ -143,7 +147,9 @@ def pytest_collection_modifyitems(config, items):
         name = item.path.name
         if name in GROUPED:
             item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
-    items.sort(key=lambda it: rank.get(it.path.name, len(FIRST)))  # stable: file order kept within a rank
+    # stable: file order kept within a rank, but a compare_runs test asking a longer span of a scenario runs
+    # before one asking a shorter span of the same controllers (the long run serves both: SPANS, also_s)
+    items.sort(key=lambda it: (rank.get(it.path.name, len(FIRST)), it.originalname not in LONG_SPAN_FIRST))
     if have_vcan0():
         return
     skip = pytest.mark.skip(reason="no SocketCAN vcan0 here: `make test-vcan` runs these inside user-mode Linux "

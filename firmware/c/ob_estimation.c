@@ -1,5 +1,6 @@
 /* estimation.py: joint angle, rates, boom angle, x3, hydraulic terms, ground angle (eq. 1-3, 5, 9, 12, 13). */
-#include "ob_core.h"
+#include "ob_estimation.h"
+#include "ob_fmath.h"
 
 void ob_svf2_init(ob_svf2_t *s, float w)
 {
@@ -138,7 +139,10 @@ static void echo_push(ob_echo_t *w, float v, uint32_t count)
                 j = i;
             }
         }
+        /* j >= 0: m < nk <= fill, so an unused index remains on every pass (cppcheck assumes none) */
+        /* cppcheck-suppress negativeIndex */
         used[j] = true;
+        /* cppcheck-suppress negativeIndex */
         acc += w->buf[j];
     }
     w->near = acc / (float)nk;

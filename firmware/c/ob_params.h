@@ -287,9 +287,15 @@ typedef struct {
     {"late_share_max", "-", 0.05f, 0.001f, 0.5f, false, 0.2f, -1}, \
     {"late_window_us", "us", 1000000.0f, 100000.0f, 10000000.0f, false, 2000000.0f, -1}, \
     {"xchk_tip_tol_m", "m", 0.3f, 0.05f, 2.0f, false, 0.6f, -1}, \
-    {"xchk_tip_tau_s", "s", 30.0f, 2.0f, 600.0f, false, 10.0f, 1}, \
+    {"xchk_tip_tau_s", "s", 120.0f, 2.0f, 600.0f, false, 10.0f, 1}, \
     {"xchk_imu_tol_rad", "rad", 0.01f, 0.001f, 0.2f, false, 0.05f, -1}, \
     {"xchk_imu_tau_s", "s", 5.0f, 0.5f, 60.0f, false, 1.0f, 1}, \
 }
+
+/* ob_params.c (params.py's functions) */
+void ob_params_defaults(ob_params_t *p);
+int16_t ob_params_validate(const ob_params_t *p); /* index of the first invalid value, -1 if valid */
+int16_t ob_choice(float v);                       /* params.choice: the one decoding of a choice code */
+extern const ob_param_spec_t OB_PARAM_SPECS[OB_N_PARAMS];
 
 #endif
