@@ -20,6 +20,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -44,14 +45,16 @@ from firmware.records import (
 from firmware.reference import KINDS, Reference
 
 C_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "c")
-CORE_SOURCES = ("ob_fmath.c", "ob_linkage.c", "ob_estimation.c", "ob_reference.c", "ob_observers.c", "ob_adapt.c",
+CORE_SOURCES = ("ob_fmath.c", "ob_params.c", "ob_linkage.c", "ob_estimation.c", "ob_reference.c", "ob_observers.c", "ob_adapt.c",
                 "ob_laws.c", "ob_excitelaw.c", "ob_supervisor.c", "ob_nonce.c", "ob_core.c")
 # the protocol layer (issue 24): generated DBC codecs, E2E, sbgECom parser; bound by firmware/cproto.py
 PROTOCOL_SOURCES = ("ob_dbc.c", "ob_e2e.c", "ob_sbg.c")
 PROTOCOL_HEADERS = ("ob_dbc.h", "ob_e2e.h", "ob_sbg.h")
 BINDING_SOURCES: tuple[str, ...] = ("ob_binding.c", "ob_proto_binding.c")  # host library only (ctypes accessors)
 CORE_SOURCES += PROTOCOL_SOURCES
-HEADERS = ("ob_fmath.h", "ob_core.h", "ob_params.h", "ob_records.h", "ob_modes.h") + PROTOCOL_HEADERS
+HEADERS = ("ob_fmath.h", "ob_core.h", "ob_params.h", "ob_records.h", "ob_modes.h", "ob_linkage.h",
+           "ob_estimation.h", "ob_reference.h", "ob_observers.h", "ob_adapt.h", "ob_excitelaw.h", "ob_laws.h",
+           "ob_supervisor.h", "ob_nonce.h") + PROTOCOL_HEADERS
 # the application around the core (issue 24): the calibration image, the drivers, the HAL schedule and
 # the tick (ob_app.h); built into the same library, bound by firmware/capp.py
 APP_SOURCES = ("ob_calimage.c", "ob_candrv.c", "ob_valve.c", "ob_ionode.c", "ob_ultrasonic.c", "ob_operator.c",
@@ -112,8 +115,92 @@ class CParams(ctypes.Structure):
     _fields_ = [(s.name, ctypes.c_float) for s in CONTROLLER_PARAMS]
 
 
+_SCALARS = {"float": ctypes.c_float, "bool": ctypes.c_bool, "int16_t": ctypes.c_int16, "int32_t": ctypes.c_int32,
+            "uint16_t": ctypes.c_uint16, "uint32_t": ctypes.c_uint32}
+_RECORDS = {"ob_params_t": CParams, "ob_inputs_t": CInputs, "ob_command_t": CCommand, "ob_telemetry_t": CTelemetry}
+
+
+def _header_text(name: str, seen: set | None = None) -> str:
+    """A header with its project includes inlined in the preprocessor's order, each once (the structs of
+    ob_core_t live in the headers of their modules)."""
+    seen = set() if seen is None else seen
+    if name in seen:
+        return ""
+    seen.add(name)
+    with open(os.path.join(C_DIR, name)) as fh:
+        text = fh.read()
+    return re.sub(r'#include\s+"(ob_\w+\.h)"', lambda m: _header_text(m[1], seen), text)
+
+
+def _parse_structs(text: str) -> dict[str, type]:
+    """ctypes mirrors of every ``typedef struct { ... } name_t;`` in a header (ob_core.h), built from the
+    header itself: the one copy of the layout stays the C, and ``lib()`` checks the mirrors against
+    ob_binding.c's sizeof/offsetof table. Knows the scalars of style section 12, arrays sized by a number or a
+    #define, the record structs (from firmware.records) and the structs defined before."""
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    text = re.sub(r"//[^\n]*", " ", text)
+    consts = {m[1]: int(m[2].rstrip("uU")) for m in re.finditer(r"#define\s+(\w+)\s+\(?(\d+[uU]?)\)?\s", text)}
+    types: dict[str, type] = dict(_SCALARS, **_RECORDS)
+    out: dict[str, type] = {}
+    skipped: dict[str, str] = {}
+    for m in re.finditer(r"typedef\s+struct\s*(?:\w+\s*)?\{(.*?)\}\s*(\w+)\s*;", text, flags=re.S):
+        fields: list = []
+        for decl in m[1].split(";"):
+            decl = decl.strip()
+            if not decl:
+                continue
+            tname, rest = decl.split(None, 1)
+            if tname not in types:
+                # not every header struct is state (ob_param_spec_t has pointers): skipped, named if used
+                why = f" ({tname} is {skipped[tname]})" if tname in skipped else ""
+                skipped[m[2]] = f"member type {tname!r} unknown to firmware/ccore.py{why}"
+                break
+            for name in rest.split(","):
+                am = re.fullmatch(r"\s*(\w+)\s*(?:\[\s*(\w+)\s*\])?\s*", name)
+                if am is None:
+                    raise CCoreError(f"ob_core.h: struct {m[2]} declarator {name.strip()!r} not understood")
+                ct = types[tname]
+                if am[2]:
+                    ct = ct * (int(am[2]) if am[2].isdigit() else consts[am[2]])
+                fields.append((am[1], ct))
+        else:
+            cls = type(m[2], (ctypes.Structure,), {"_fields_": fields})
+            types[m[2]] = out[m[2]] = cls
+    if "ob_core_t" not in out:
+        raise CCoreError(f"ob_core.h: struct ob_core_t: {skipped.get('ob_core_t', 'not found')}")
+    return out
+
+
+def _check_layout(L: ctypes.CDLL, structs: dict[str, type]) -> None:
+    what = ctypes.c_char_p()
+    i = 0
+    core = structs["ob_core_t"]
+    while True:
+        v = L.ob_b_layout(i, ctypes.byref(what))
+        if not what.value:
+            break
+        kind, name = what.value.decode().split(" ")
+        got = (ctypes.sizeof(structs[name]) if kind == "sizeof" else
+               getattr(core, name.split(".", 1)[1]).offset)
+        if got != v:
+            raise CCoreError(f"ctypes mirror of ob_core.h: {kind} {name} is {got}, the C says {v} "
+                             "(firmware/ccore.py _parse_structs does not read ob_core.h as the compiler does)")
+        i += 1
+    if i == 0:
+        raise CCoreError("ob_b_layout gave no entries: the library predates firmware/ccore.py")
+
+
 _lib = None
+_state_type: type | None = None
 _lock = threading.Lock()
+
+
+def core_state_type() -> type:
+    """The ctypes mirror of ob_core_t (every internal state of the C core), parsed from ob_core.h and checked
+    against the compiled library's layout table (ob_binding.c ob_b_layout)."""
+    lib()
+    assert _state_type is not None
+    return _state_type
 
 
 INSTALL_DIR = os.path.join(C_DIR, "build")  # where the install (setup.py) puts the library
@@ -189,7 +276,7 @@ def library_path() -> str:
 
 
 def lib() -> ctypes.CDLL:
-    global _lib
+    global _lib, _state_type
     with _lock:
         if _lib is None:
             L = ctypes.CDLL(library_path())
@@ -205,6 +292,7 @@ def lib() -> ctypes.CDLL:
                 "ob_b_sup": (ctypes.c_double, [P, ctypes.c_int16]),
                 "ob_b_apply": (ctypes.c_int32, [P, ctypes.c_uint16, ctypes.c_uint16, ctypes.c_uint32]),
                 "ob_b_est": (ctypes.c_float, [P, ctypes.c_int16]),
+                "ob_b_layout": (ctypes.c_uint32, [ctypes.c_int16, ctypes.POINTER(ctypes.c_char_p)]),
                 "ob_core_note_exception": (None, [P, ctypes.c_uint32]),
                 "ob_core_watchdog_ok": (ctypes.c_bool, [P]),
                 "ob_core_set_machine": (None, [P, ctypes.c_uint32]), "ob_core_waive_test_stroke": (None, [P]),
@@ -233,6 +321,9 @@ def lib() -> ctypes.CDLL:
                                      f"struct ({L.ob_b_sizeof(i)}): regenerate the headers")
             if L.ob_b_sizeof(4) != CInputs.link.offset or L.ob_b_sizeof(5) != CTelemetry.tick_count.offset:
                 raise CCoreError("ctypes field offsets differ from the C structs: regenerate the headers")
+            structs = _parse_structs(_header_text("ob_core.h"))
+            _check_layout(L, structs)
+            _state_type = structs["ob_core_t"]
             _lib = L
         return _lib
 
@@ -371,6 +462,13 @@ class CCore:
         self.p = p
         self._refcheck = Reference(p)
         return bool(self._lib.ob_core_set_params(self._ptr, ctypes.byref(cp)))
+
+    @property
+    def state(self):
+        """A live view of the whole C core struct (``core_state_type()``): ``state.est.zeta``, ``state.obs.z4``,
+        ``state.adapt.a4``, ``state.sup.osc_amp``...: host_tools/dev/state_equiv.py compares them with the
+        Python core's attributes of the same names."""
+        return core_state_type().from_address(self._ptr.value)
 
     @property
     def gain_min_eig(self) -> float:

@@ -51,6 +51,16 @@ def _children() -> set[int]:
     return live
 
 
+def _process_lifetime_threads() -> set[int]:
+    """Threads of a library's process-wide pool, started on its first use and by design never stopped (so
+    started inside whichever test uses the library first, not that test's to stop): distributed's offload
+    executor (``distributed.utils._offload_executor``, one thread; a LocalCluster's in-process scheduler
+    materialises every task graph on it). Everything a Client or LocalCluster starts itself is still checked."""
+    import sys
+    ex = getattr(sys.modules.get("distributed.utils"), "_offload_executor", None)
+    return {t.ident for t in getattr(ex, "_threads", ())}
+
+
 @pytest.fixture(autouse=True)
 def no_leaks():
     """Fail a test that leaves a python-can bus open, a thread running or a child process alive."""
@@ -60,7 +70,9 @@ def no_leaks():
     yield
     deadline = time.monotonic() + 2.0
     while True:
-        leaked_threads = [t for t in threading.enumerate() if t.ident not in threads0 and t.is_alive()]
+        lifetime = _process_lifetime_threads()
+        leaked_threads = [t for t in threading.enumerate()
+                          if t.ident not in threads0 and t.ident not in lifetime and t.is_alive()]
         leaked_kids = _children() - kids0
         if (not leaked_threads and not leaked_kids) or time.monotonic() > deadline:
             break
@@ -118,10 +130,14 @@ VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
 # Scheduling for `make test` (pytest-xdist --dist loadgroup --no-loadscope-reorder): a module whose tests share
 # one expensive computation (a module-level cache of SIL runs) is one xdist group, so one worker computes it
 # once instead of both computing it; and the longest work is queued first, so the two workers finish
-# together instead of one running a 3-minute group alone at the end. Ranks from --durations on this box.
-FIRST = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py", "test_sil.py",
-         "test_control_quality.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
+# together instead of one running a 3-minute group alone at the end. Ranks by CPU time (OPENBOOM_CPU_DURATIONS,
+# session 9): identify_machines ~95 s, faults ~80, control_quality's compare_shared group ~78, identify_sil ~76,
+# identify ~52 (the identification modules fork pools of 2), then the rest.
+FIRST = ("test_identify_machines.py", "test_faults.py", "test_control_quality.py", "test_identify_sil.py",
+         "test_identify.py", "test_sil.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
          "test_core_alloc.py", "test_two_process.py")
+# lab NRCDC at 16 pi s, whose first 10 pi s are test_lab_first_ranked's NRCDC run (one run, not two: 7 CPU s)
+LONG_SPAN_FIRST = ("test_lab_nrcdc_no_worse_than_the_best_fair_baseline",)
 GROUPED = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py")
 
 
@@ -131,7 +147,9 @@ def pytest_collection_modifyitems(config, items):
         name = item.path.name
         if name in GROUPED:
             item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
-    items.sort(key=lambda it: rank.get(it.path.name, len(FIRST)))  # stable: file order kept within a rank
+    # stable: file order kept within a rank, but a compare_runs test asking a longer span of a scenario runs
+    # before one asking a shorter span of the same controllers (the long run serves both: SPANS, also_s)
+    items.sort(key=lambda it: (rank.get(it.path.name, len(FIRST)), it.originalname not in LONG_SPAN_FIRST))
     if have_vcan0():
         return
     skip = pytest.mark.skip(reason="no SocketCAN vcan0 here: `make test-vcan` runs these inside user-mode Linux "
