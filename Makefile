@@ -12,7 +12,7 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 
 .PHONY: setup test test-vcan sim bench lint vcan soak robust faults ident-sweep clean arm equiv ranges \
-        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all
+        doc-blocks dist-smoke ident-advice ident-sil campaign campaign-proof lib heldout replay-equiv divide fixedpoint faults-all faults-doc states
 
 setup: $(STAMP)
 
@@ -119,10 +119,11 @@ heldout: setup sim
 # processor in the loop: the C core on a Cortex-M4F under QEMU vs the host build, bit for bit
 # (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
 # (issue 25: every law through every mode, the bench law, every fault-matrix case; every output field; the
-# M4-only mutants must be caught)
+# M4-only mutants must be caught; --app: the whole C application, frames and bytes in, frames out, on every
+# law's tour and a set of fault-matrix cases, frame for frame: host_tools/dev/app_pil.py)
 arm: setup
 	rm -rf out/pil
-	$(VPY) -m host_tools.dev.pil --record out/pil/rec --work out/pil/work --mutants --compilers \
+	$(VPY) -m host_tools.dev.pil --record out/pil/rec --work out/pil/work --mutants --compilers --app \
 	    --coverage out/pil_coverage.txt --json out/pil.json
 	$(VPY) -m host_tools.dev.cstatic --json out/cstatic.json
 
@@ -140,7 +141,8 @@ fixedpoint: setup
 
 # issue 14's proof at full length: the whole fault matrix closed loop with each core (same reactions), both
 # scenarios' full compare with each core (Me, mu, sigma within 1 %), every fault run's inputs through both
-# cores. About 3.5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms. Then the whole
+# cores. About 3.5 min on 2 cores; CI runs it (.ci/run). make test runs the shortened forms. The paper's table
+# claims and the +-30 % parameter-error run (tests/test_sil.py, about 160 CPU s) run here, not in make test. Then the whole
 # controller frame for frame (issue 24): every law's nominal run and every fault run replayed whole by both
 # controllers (host_tools/dev/replay_equiv.py, boom-bench replay --whole).
 equiv: setup
@@ -149,6 +151,8 @@ equiv: setup
 	for s in lab field; do for c in py c; do \
 	  $(VENV)/bin/boom-sim compare --scenario $$s --controllers nrcdc,flc,rfc,vfpi,flci,rfci --core $$c \
 	    --json out/compare_$${s}_$$c.json > /dev/null; rc=$$?; [ $$rc -le 1 ] || exit $$rc; done; done
+	OPENBOOM_EQUIV_PROOFS=1 $(VPY) -m pytest -q -n $${JOBS:-2} --dist loadgroup -p no:cacheprovider tests/test_sil.py \
+	    -k "claims or parameter_error"
 	$(VPY) -m host_tools.dev.core_equiv --reactions out/faults_py.json out/faults_c.json \
 	    --metrics out/compare_lab_py.json out/compare_lab_c.json \
 	    --metrics out/compare_field_py.json out/compare_field_c.json --faults out/equiv --json out/equiv.json
@@ -159,6 +163,12 @@ equiv: setup
 replay-equiv: setup
 	$(VPY) -m host_tools.dev.replay_equiv --nominal out/replay --seconds $${REPLAY_SECONDS:-10} --faults out/equiv \
 	    --json out/replay_equiv.json
+
+# the C core's internal states against the Python core's (issue 25 item 4): every law on lab and field, recorded
+# through STANDBY, the test stroke, ACTIVE, a pressure loss (DEGRADED) and a stroke loss (SAFE), replayed through
+# both cores; the largest divergence per state (host_tools/dev/state_equiv.py). About 8 min on one core.
+states: setup
+	$(VPY) -m host_tools.dev.state_equiv --record out/states --seconds $${STATES_SECONDS:-8} --json out/states.json
 
 # docs/ranges.md: designed bounds and observed extremes of every tick state (after make equiv: + faults)
 ranges: setup
@@ -176,22 +186,26 @@ faults: setup
 	$(VENV)/bin/boom-sim faults --json out/faults.json
 
 # Issue 23 item 11: the whole fault matrix on every shipped machine with both cores, each case judged to 8 s
-# after SAFE; cases whose detection is not on main yet run and are reported as pending, not counted. One
-# out/faults_<machine>_<core>.json and .txt each; fails when any judged case fails. CI runs it (.ci/run).
-FAULT_PLANTS ?= lab field field24 compact15
+# after SAFE; cases whose detection is not on main yet run and are reported as pending, not counted. One flat
+# pool of every (machine, core, case), longest first, on the campaign runner's LocalCluster (JOBS workers,
+# default the CPUs): out/faults_<machine>_<core>.json and .txt each, out/faults_all.json (the summary and the
+# CPU time); fails when any judged case fails. CI runs it (.ci/run); `make faults-doc` puts the detection
+# times per class into docs/safety.md from those files.
+FAULT_PLANTS ?= lab,field,field24,compact15
+FAULT_CORES ?= py,c
 faults-all: setup
-	@mkdir -p out; rc=0; for p in $(FAULT_PLANTS); do for c in py c; do \
-	  $(VENV)/bin/boom-sim faults --plant $$p --core $$c --json out/faults_$${p}_$$c.json \
-	    > out/faults_$${p}_$$c.txt 2> out/faults_$${p}_$$c.err || rc=1; \
-	  echo "faults $$p $$c: $$(grep -E 'cases passed|pending,' out/faults_$${p}_$$c.txt | tr '\n' ' ')"; \
-	done; done; exit $$rc
+	$(VPY) -m host_tools.sim.faults_all --plants $(FAULT_PLANTS) --cores $(FAULT_CORES) --out out -q \
+	  $(if $(JOBS),--jobs $(JOBS))
+
+faults-doc: setup
+	$(VPY) -m host_tools.sim.faults_doc --dir out --write docs/safety.md
 
 soak: setup
 	$(VPY) -m host_tools.sim.soak --duration $$(( $${MINUTES:-30} * 60 )) --json out/soak.json
 
 # Bench identification on the SIL, seeds 1-3 of both rigs (tests/test_identify_sil.py; make test runs seed 1)
 ident-sil: setup
-	IDENT_SEEDS=1-3 $(VPY) -m pytest -q -n 0 tests/test_identify_sil.py
+	IDENT_SEEDS=1-3 IDENT_FULL=1 $(VPY) -m pytest -q -n 0 tests/test_identify_sil.py
 
 # The README's and docs/*.md's runnable blocks (```sh run) in a fresh worktree of HEAD (host_tools/dev/doc_blocks.py)
 doc-blocks: setup

@@ -27,6 +27,7 @@ import can
 
 from firmware.records import Inputs, ValveCommand
 from hal import protocol as P
+from hal.bus import Frame, tick_io
 from hal.candriver import DriverStats
 from hal.e2e import E2ESender, E2ESmState
 from hal.ionode import IoNodeDriver
@@ -117,23 +118,33 @@ class Hal:
         self._status_period = P.CTRL_STATUS.cycle_us
         self._dtc_period = P.DTC.cycle_us
         self._status_sender = E2ESender(P.CTRL_STATUS.data_id)
-        self._status_msg = can.Message(arbitration_id=P.CTRL_STATUS.frame_id, is_extended_id=False,
+        self._status_msg = Frame(arbitration_id=P.CTRL_STATUS.frame_id, is_extended_id=False,
                                        data=bytearray(P.CTRL_STATUS.length))
         self._status_vals = [0] * len(P.CTRL_STATUS.names)
         self._status2_sender = E2ESender(_C2.data_id)
-        self._status2_msg = can.Message(arbitration_id=_C2.frame_id, is_extended_id=False, data=bytearray(_C2.length))
+        self._status2_msg = Frame(arbitration_id=_C2.frame_id, is_extended_id=False, data=bytearray(_C2.length))
         self._status2_vals = [0] * len(_C2.names)
         self._status2_us = -STATUS2_EVENT_US
         self._nonce_sent = -1
         # the E2E receivers summarised in CTRL_STATUS2 (bit order of its E2eNotValid)
         self._e2e_rx = (self.ionode.cyl, self.ionode.press, self.valve.status, self.operator.cmd)
-        self._dtc_msg = can.Message(arbitration_id=P.DTC.frame_id, is_extended_id=False,
+        self._dtc_msg = Frame(arbitration_id=P.DTC.frame_id, is_extended_id=False,
                                     data=bytearray(P.DTC.length))
         self._dtc_vals: list[float] = [0, 0, 0, 0, 0.0]
         self._dtc_reported = 0
         self.dtc_occurrences = [0] * 32
         self.tap = None  # optional callable(msg, now_us, tx): a recorder's view of every frame in and out
         self._tx_us = 0
+        self._io_bus: Any = None  # the bus _recv0/_send0 belong to (a test may swap hal.bus)
+        self._recv0: Any = None
+        self._send0: Any = None
+
+    def _io(self, bus):
+        """The tick's receive and send calls for ``bus`` (hal.bus.tick_io: one system call each on SocketCAN)."""
+        if bus is not self._io_bus:
+            self._io_bus = bus
+            self._recv0, self._send0 = tick_io(bus)
+        return self._recv0, self._send0
 
     # -- receive --
     def _foreign_handler(self, frame_id: int):
@@ -174,10 +185,10 @@ class Hal:
         dispatch = self.dispatch
         n = 0
         if bus is not None:
-            recv = bus.recv
+            recv = self._io(bus)[0]
             while n < RX_BUDGET:
                 try:
-                    msg = recv(0)
+                    msg = recv()
                 except (can.CanError, OSError, ValueError):
                     self.stats.bus_errors += 1
                     self.link.error_frames += 1
@@ -216,7 +227,7 @@ class Hal:
     # -- transmit --
     def _send(self, msg: can.Message) -> bool:
         try:
-            self.bus.send(msg, timeout=0)
+            self._io(self.bus)[1](msg)
         except (can.CanError, OSError, ValueError):
             self.stats.send_failures += 1
             self.link.send_failures += 1

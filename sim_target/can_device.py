@@ -16,6 +16,7 @@ import random
 import can
 
 from hal import protocol as P
+from hal.bus import Frame, tick_io
 from hal.e2e import E2ESender
 
 SEND, DROP, GARBAGE = 0, 1, 2
@@ -39,6 +40,8 @@ def wire_action(knob, t_s: float, rng: random.Random) -> int:
 class CanEmulator:
     def __init__(self, bus: can.BusABC, seed: int = 0) -> None:
         self.bus = bus
+        self._io_bus: can.BusABC | None = None  # the bus _io_calls belong to
+        self._io_calls: tuple = ()
         self.rng = random.Random(seed)
         self.e2e_fault: str | None = None
         self.e2e_fault_frames = -1
@@ -62,16 +65,25 @@ class CanEmulator:
     def _flush_errors(self) -> None:
         while self._error_frames > 0:
             self._error_frames -= 1
-            self._raw_send(can.Message(arbitration_id=P.CAN_ERR_CRTL, is_error_frame=True, is_extended_id=False,
+            self._raw_send(Frame(arbitration_id=P.CAN_ERR_CRTL, is_error_frame=True, is_extended_id=False,
                                        data=bytes(8)))
         if self._bus_off:
             self._bus_off = False
-            self._raw_send(can.Message(arbitration_id=P.CAN_ERR_BUSOFF, is_error_frame=True, is_extended_id=False,
+            self._raw_send(Frame(arbitration_id=P.CAN_ERR_BUSOFF, is_error_frame=True, is_extended_id=False,
                                        data=bytes(8)))
+
+    def _io(self) -> tuple:
+        """(recv0, send0) for ``self.bus`` (hal.bus.tick_io: one system call a frame on SocketCAN, where
+        the guest of make test-vcan pays 10-40 us for each); rebuilt when a test swaps the bus."""
+        bus = self.bus
+        if bus is not self._io_bus:
+            self._io_bus = bus
+            self._io_calls = tick_io(bus)
+        return self._io_calls
 
     def _raw_send(self, msg: can.Message) -> None:
         try:
-            self.bus.send(msg)
+            self._io()[1](msg)
             self.sent += 1
         except (can.CanError, OSError):
             self.send_failures += 1
@@ -116,7 +128,7 @@ class CanEmulator:
         if action == GARBAGE:
             data = bytearray(self.rng.getrandbits(8) for _ in range(codec.length))
             self.garbled += 1
-        msg = can.Message(arbitration_id=codec.frame_id, is_extended_id=False, data=data)
+        msg = Frame(arbitration_id=codec.frame_id, is_extended_id=False, data=data)
         msg.data = bytes(data)  # immutable payload: the virtual bus's per-receiver deepcopy skips copying it
         self._raw_send(msg)
 
