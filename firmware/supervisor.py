@@ -60,7 +60,9 @@ F_FOREIGN = int(Fault.FOREIGN_SENDER)
 F_VALVE_ECHO = int(Fault.VALVE_ECHO)
 STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
 #                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
-XT_LPF_S = 0.5  # the tip cross-check's residuals are low-passed this much: one echo (a plant, a clod) is not a lie
+XT_LPF_S = 0.2  # the tip cross-check's residuals are low-passed this much: one echo (a plant, a clod) is not a lie
+XT_SETTLE_TICKS = 1500  # the tip cross-check starts 1.5 s after both tips are good (crop mode's canopy-top track
+#                         starts at the first reading and converges at canopy_lpf_rad_s)
 XT_CONFIRM_INV = 3.0  # the tip cross-check: the opposite change d must show a third of a lie's share (1 / 3)
 TS_STILL_RAD_S = 0.003  # the test stroke's gap lasts until |zeta_dot| is below this (at most 3 ts_gap_us)
 TS_ZD0_MAX = 0.05  # rad/s: the coasting rate the test stroke extrapolates is clamped to this
@@ -284,7 +286,7 @@ class Supervisor:
         "osc_amp", "osc_growth", "osc_half_max", "osc_sign", "osc_since", "osc_peak", "osc_prev", "osc_rail",
         "osc_n", "late_tick", "late_max", "late_a", "late_share", "late_flag", "peak_late_share",
         # cross-checks (issue 23 items 8, 9): check_tips_cross, check_imu_cross
-        "xt_tol", "xt_a", "xt_f", "xt_on", "xt_red", "xt_cs", "xt_ds", "xt_ch", "xt_dh", "xt_side", "peak_xt_lie",
+        "xt_tol", "xt_a", "xt_f", "xt_on", "xt_n", "xt_red", "xt_cs", "xt_ds", "xt_ch", "xt_dh", "xt_side", "peak_xt_lie",
         "xi_tol", "xi_lam", "xi_on", "xi_ok", "xi_roll", "xi_y", "peak_xi",
     )
 
@@ -456,6 +458,7 @@ class Supervisor:
         self.xt_a = H_S / p["xchk_tip_tau_s"]
         self.xt_f = H_S / XT_LPF_S
         self.xt_on = self.xt_red = False
+        self.xt_n = 0
         self.xt_cs = self.xt_ds = self.xt_ch = self.xt_dh = 0.0
         self.xt_side = 0  # the tip the last CROSSCHECK named: -1 left, +1 right
         self.peak_xt_lie = 0.0  # diagnostics: the largest one-sided lie seen (docs/safety.md margins)
@@ -809,6 +812,9 @@ class Supervisor:
         d = sb - 0.5 * (hr - hl)
         if not self.xt_on:
             self.xt_on = True
+            self.xt_n = 0
+        if self.xt_n < XT_SETTLE_TICKS:  # the tips' estimates settle first (crop mode's canopy-top low-pass)
+            self.xt_n += 1
             self.xt_cs = c
             self.xt_ds = d
             self.xt_ch = self.xt_dh = 0.0

@@ -114,16 +114,17 @@ def _lie(side: str, rate_m_s: float, t0: float):
 def test_a_lie_of_one_tip_is_a_crosscheck_naming_it(core, side, rate):
     c = _core(core)
     c.set_reference("terrain")
-    # terrain first: heave (both tips together, 0.1 m) and a ground slope (opposite, 0.3 m): quiet
+    # terrain first: heave (both tips together, +/-0.05 m: the paddy's) and a ground slope (opposite, +/-0.3 m):
+    # quiet, however the memory was primed (1.5 s after the first good tips)
     def terrain(t, hl, hr):
-        h = 0.1 * math.sin(2.0 * math.pi * 0.2 * t)
+        h = 0.05 * math.sin(2.0 * math.pi * 0.2 * t)
         g = 0.3 * math.sin(2.0 * math.pi * 0.07 * t)
         return hl + h + g, hr + h - g
     assert _run(c, 0.001, 4.0, tips=terrain) is None
     assert c.sup.peak_xt_lie < 0.3
     lie = _lie(side, rate, 4.0)
-    t = _run(c, 4.0, 8.0, tips=lie)
-    # the lie reaches tol 0.3 m at 1.2 s; the 0.5 s low-pass and the memory's share add about 0.6 s
+    t = _run(c, 4.0, 8.0, tips=lambda t, hl, hr: lie(t, *terrain(t, hl, hr)))  # the same terrain goes on
+    # the lie reaches tol 0.3 m at 1.2 s; the 0.2 s low-pass and the terrain add some
     assert t is not None and t - 4.0 < 2.0, (t, c.sup.peak_xt_lie)
     assert c.sup.xt_side == (-1 if side == "left" else 1)
     # critical while the tips steer: STANDBY refuses ARM with the fault named (no latch: the valve is not driven)
@@ -175,13 +176,13 @@ def _sil(core: str, channel: str, fn, t_inj_s: float, dur_s: float, log_dir: str
 
 
 def test_sil_a_lying_tip_goes_safe_before_the_true_tip_sinks(tmp_path):
-    # the left ultrasonic reads long by 1 m/s from 1.0 s (after the test stroke): the tip cross-check names it;
+    # the left ultrasonic reads long by 1 m/s from 1.7 s (the check has settled): the tip cross-check names it;
     # a reset 0.2 s after SAFE is refused (the main lift moves both tips: nothing can show the lie gone)
     from firmware import seamlog
     from host_tools.dev import core_equiv
-    active, safe_at, latched, side, tip_min = _sil("py", "tip_left", lambda v, t: v + t, 1.0, 1.9, str(tmp_path))
+    active, safe_at, latched, side, tip_min = _sil("py", "tip_left", lambda v, t: v + t, 1.7, 2.7, str(tmp_path))
     assert active is not None and active < 1000, active  # the loop ran ACTIVE before the lie
-    assert safe_at is not None and 1.0 < safe_at < 1.9 and latched & Fault.CROSSCHECK, (safe_at, Fault(latched))
+    assert safe_at is not None and 1.7 < safe_at < 2.45 and latched & Fault.CROSSCHECK, (safe_at, Fault(latched))
     assert side == -1 and tip_min > 0.3, (side, tip_min)
     # the recorded run replayed through the C core: the same trip, within the replay bound
     r, bad = core_equiv.check(seamlog.read(str(tmp_path / "seam.bin")), False)

@@ -26,7 +26,8 @@
 #define OB_TS_STILL_RAD_S 0.003f  /* supervisor.py TS_STILL_RAD_S: the test stroke's gap ends when the joint is still */
 #define OB_TS_ZD0_MAX 0.05f /* supervisor.py TS_ZD0_MAX: the coasting rate the test stroke extrapolates, clamped */
 #define OB_TS_X3_WINDOW_US 50000u /* supervisor.py TS_X3_WINDOW_US: x3's sign judged over a pulse's first 50 ms */
-#define OB_XT_LPF_S 0.5f /* supervisor.py XT_LPF_S: the tip cross-check's residuals are low-passed this much */
+#define OB_XT_LPF_S 0.2f /* supervisor.py XT_LPF_S: the tip cross-check's residuals are low-passed this much */
+#define OB_XT_SETTLE_TICKS 1500u /* supervisor.py XT_SETTLE_TICKS: the tip cross-check starts 1.5 s after both tips are good */
 #define OB_XT_CONFIRM_INV 3.0f /* supervisor.py XT_CONFIRM_INV: d must confirm a third of a lie's share */
 /* monitors hold at most this age, so an age never wraps the 32-bit clock (~17 min) */
 #define OB_AGE_CAP_US ((uint32_t)1000000000UL)
@@ -251,6 +252,7 @@ typedef struct {
     float xt_tol, xt_a, xt_f, xt_cs, xt_ds, xt_ch, xt_dh, peak_xt_lie;
     bool xt_on, xt_red, xi_on, xi_ok;
     int16_t xt_side;
+    uint32_t xt_n;
     float xi_tol, xi_lam, xi_roll, xi_y, peak_xi;
 } ob_supervisor_t;
 

@@ -284,6 +284,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->xt_a = OB_H_S / p->xchk_tip_tau_s;
     s->xt_f = OB_H_S / OB_XT_LPF_S;
     s->xt_on = s->xt_red = false;
+    s->xt_n = 0u;
     s->xt_cs = s->xt_ds = s->xt_ch = s->xt_dh = 0.0f;
     s->xt_side = 0;
     s->peak_xt_lie = 0.0f;
@@ -351,6 +352,10 @@ static bool check_tips_cross(ob_supervisor_t *s, const ob_estimator_t *est)
     d = sb - 0.5f * (est->tip_r - est->tip_l);
     if (!s->xt_on) {
         s->xt_on = true;
+        s->xt_n = 0u;
+    }
+    if (s->xt_n < OB_XT_SETTLE_TICKS) { /* the tips' estimates settle first (crop mode's canopy-top low-pass) */
+        s->xt_n += 1u;
         s->xt_cs = c;
         s->xt_ds = d;
         s->xt_ch = s->xt_dh = 0.0f;
