@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import resource
 import threading
 import time
 
@@ -74,6 +76,30 @@ def no_leaks():
         pytest.fail("resource leak: " + "; ".join(problems))
 
 
+# OPENBOOM_CPU_DURATIONS=FILE: one JSON line per test (setup + call + teardown): its CPU seconds in this
+# process and in the children it reaped (forked pools, subprocesses), and its wall seconds. On a shared box
+# the wall time says how busy the box was; the CPU time is the test's own cost (what the suite's budget
+# is made of): `python -m host_tools.dev.cpu_durations FILE` ranks them.
+_CPU_LOG = os.environ.get("OPENBOOM_CPU_DURATIONS")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not _CPU_LOG:
+        yield
+        return
+    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    c0, w0 = time.process_time(), time.monotonic()
+    yield
+    c1, w1 = time.process_time(), time.monotonic()
+    ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    kids = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
+    line = json.dumps({"test": item.nodeid, "cpu_s": round(c1 - c0, 3), "children_cpu_s": round(kids, 3),
+                       "wall_s": round(w1 - w0, 3), "worker": os.environ.get("PYTEST_XDIST_WORKER", "")})
+    with open(_CPU_LOG, "a", encoding="utf-8") as fh:  # one short line per write: workers may share the file
+        fh.write(line + "\n")
+
+
 def have_vcan0() -> bool:
     return os.path.exists("/sys/class/net/vcan0")
 
@@ -92,10 +118,14 @@ VCAN_RT = 10 if hasattr(os, "geteuid") and os.geteuid() == 0 else 0
 # Scheduling for `make test` (pytest-xdist --dist loadgroup --no-loadscope-reorder): a module whose tests share
 # one expensive computation (a module-level cache of SIL runs) is one xdist group, so one worker computes it
 # once instead of both computing it; and the longest work is queued first, so the two workers finish
-# together instead of one running a 3-minute group alone at the end. Ranks from --durations on this box.
-FIRST = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py", "test_sil.py",
-         "test_control_quality.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
+# together instead of one running a 3-minute group alone at the end. Ranks by CPU time (OPENBOOM_CPU_DURATIONS,
+# session 9): identify_machines ~95 s, faults ~80, control_quality's compare_shared group ~78, identify_sil ~76,
+# identify ~52 (the identification modules fork pools of 2), then the rest.
+FIRST = ("test_identify_machines.py", "test_faults.py", "test_control_quality.py", "test_identify_sil.py",
+         "test_identify.py", "test_sil.py", "test_plant.py", "test_memory.py", "test_soak.py", "test_realtime_cli.py",
          "test_core_alloc.py", "test_two_process.py")
+# lab NRCDC at 16 pi s, whose first 10 pi s are test_lab_first_ranked's NRCDC run (one run, not two: 7 CPU s)
+LONG_SPAN_FIRST = ("test_lab_nrcdc_no_worse_than_the_best_fair_baseline",)
 GROUPED = ("test_identify_sil.py", "test_identify_machines.py", "test_identify.py", "test_faults.py")
 
 
@@ -105,7 +135,9 @@ def pytest_collection_modifyitems(config, items):
         name = item.path.name
         if name in GROUPED:
             item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
-    items.sort(key=lambda it: rank.get(it.path.name, len(FIRST)))  # stable: file order kept within a rank
+    # stable: file order kept within a rank, but a compare_runs test asking a longer span of a scenario runs
+    # before one asking a shorter span of the same controllers (the long run serves both: SPANS, also_s)
+    items.sort(key=lambda it: (rank.get(it.path.name, len(FIRST)), it.originalname not in LONG_SPAN_FIRST))
     if have_vcan0():
         return
     skip = pytest.mark.skip(reason="no SocketCAN vcan0 here: `make test-vcan` runs these inside user-mode Linux "
