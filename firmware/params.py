@@ -233,7 +233,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        "slope; d need only confirm a third of a lie's share). The paddy field's heave takes the nominal runs to 0.20 m"),
     _P("xchk_tip_tau_s", "s", 120.0, 2.0, 600.0, "tip cross-check: memory of the tips' ground heights (a lie "
        "growing slower than about (tol + 0.2 m) / tau, 4 mm/s, hides in it)"),
-    _P("xchk_imu_tol_rad", "rad", 0.010, 0.001, 0.2, "IMU cross-check: |roll change - integrated gyro| (leaky, "
+    _P("xchk_imu_tol_rad", "rad", 0.014, 0.001, 0.2, "IMU cross-check: |roll change - integrated gyro| (leaky, "
        "xchk_imu_tau_s) before CROSSCHECK: a frozen roll or gyro, a scale error, a roll or gyro drift"),
     _P("xchk_imu_tau_s", "s", 5.0, 0.5, 60.0, "IMU cross-check: leak of the roll-gyro residual (a gyro bias b "
        "settles at b tau: beyond tol / tau it is detected)"),

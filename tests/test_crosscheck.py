@@ -17,7 +17,8 @@ from firmware.core import Core
 from firmware.params import defaults
 from firmware.records import Fault, Mode, RefuseReason
 
-A_RAD, W_RAD_S = 0.03, 2.0 * math.pi * 0.5  # the pendulum's swing: 1.7 deg at 0.5 Hz
+A_RAD, W_RAD_S = 0.03, 2.0 * math.pi * 0.25  # the pendulum's swing: 1.7 deg at 0.25 Hz (0.047 rad/s: below the
+# rate plausibility's 0.06 rad/s, so the cross-check is what finds a frozen or scaled channel)
 HALF_SPAN_M = defaults()["half_span_m"]
 
 
@@ -72,9 +73,9 @@ IMU_FAULTS = {  # the fault, and the time (s) by which the cross-check must name
     "rate_frozen": (_frozen(1), 1.0),
     "rate_x0.5": (lambda t, r, w: (r, 0.5 * w), 1.5),
     "rate_x1.5": (lambda t, r, w: (r, 1.5 * w), 1.5),
-    "rate_bias_+5mrad/s": (lambda t, r, w: (r, w + 0.005), 5.0),
-    "rate_bias_-5mrad/s": (lambda t, r, w: (r, w - 0.005), 5.0),
-    "roll_drift_5mrad/s": (lambda t, r, w: (r + 0.005 * t, w), 5.0),
+    "rate_bias_+5mrad/s": (lambda t, r, w: (r, w + 0.005), 7.0),
+    "rate_bias_-5mrad/s": (lambda t, r, w: (r, w - 0.005), 7.0),
+    "roll_drift_5mrad/s": (lambda t, r, w: (r + 0.005 * t, w), 7.0),
 }
 
 

@@ -288,7 +288,7 @@ typedef struct {
     {"late_window_us", "us", 1000000.0f, 100000.0f, 10000000.0f, false, 2000000.0f, -1}, \
     {"xchk_tip_tol_m", "m", 0.3f, 0.05f, 2.0f, false, 0.6f, -1}, \
     {"xchk_tip_tau_s", "s", 120.0f, 2.0f, 600.0f, false, 10.0f, 1}, \
-    {"xchk_imu_tol_rad", "rad", 0.01f, 0.001f, 0.2f, false, 0.05f, -1}, \
+    {"xchk_imu_tol_rad", "rad", 0.014f, 0.001f, 0.2f, false, 0.05f, -1}, \
     {"xchk_imu_tau_s", "s", 5.0f, 0.5f, 60.0f, false, 1.0f, 1}, \
 }
 

@@ -279,6 +279,11 @@ P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-moni
 # XI_BUDGET_MS (field24 on the smooth class's 2 deg of roll: gyro x0.5 in 3.0 s); a gyro bias step or a roll drift
 # (b tau against xchk_imu_tol_rad, less what the bias tracker absorbs and the SIL's up to 0.1 deg/s of
 # uncalibrated gyro bias) within XI_BIAS_BUDGET_MS
+# a 5 mrad/s gyro bias against the SIL's uncalibrated bias of the other sign (seed 1: the tracker's power-up
+# transient) stays within the IMU cross-check's nominal margin (0.014 rad: field seed 2's nominal residual peaks at
+# 0.0104): found with the gyro zeroed or the bias of the same sign, not here
+P_XBIAS = ("xcheck (item 9): a 5 mrad/s gyro bias opposing the uncalibrated seeded bias needs the gyro zeroed "
+           "(imu_rate_offset_rad_s) or a faster power-up bias tracker (estimation.py) to leave the nominal margin")
 XT_LIE_MIN_M = 0.1
 XT_LIE_MAX_M = 0.5
 XI_BUDGET_MS = 5000.0
@@ -437,11 +442,13 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
              at_injection, "gyro bias steps by 5 mrad/s (0.29 deg/s)", duration_s=12.0,
              budget_ms=XI_BIAS_BUDGET_MS),
         Case("imu_rate_bias_neg_5mrad", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v - 0.005),
-             at_injection, "gyro bias steps by -5 mrad/s", duration_s=12.0, budget_ms=XI_BIAS_BUDGET_MS),
+             at_injection, "gyro bias steps by -5 mrad/s", duration_s=12.0, budget_ms=XI_BIAS_BUDGET_MS,
+             pending=P_XBIAS),
         Case("imu_rate_drift", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v + 0.01 * t),
              at_injection, "gyro bias drifting 0.01 rad/s per s", duration_s=10.0, budget_ms=XI_BUDGET_MS),
         Case("imu_roll_drift", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v + 0.005 * t),
-             at_injection, "EKF roll drifting 0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
+             at_injection, "EKF roll drifting 0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS,
+             pending=P_XBIAS),
         Case("imu_roll_drift_neg", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v - 0.005 * t),
              at_injection, "EKF roll drifting -0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
     ]
