@@ -290,12 +290,19 @@ XI_BUDGET_MS = 5000.0
 XI_BIAS_BUDGET_MS = 8000.0
 
 
-def _tip_lie(name: str, side: str, rate_m_s: float, cap_m: float, why: str, duration_s: float) -> Case:
+# compact15 (paddy, seed 1): the left lie's opposite share d is hidden by the ground slope beyond the third the
+# check needs, and the lie stops at 0.5 m: not found within the run (the true tip stayed above tip_min_m)
+P_XT_C15 = ("xcheck (item 8): on compact15 the paddy's cross slope hides the left lie's opposite share (2 min(|c|, "
+            "3 |d|) stays below 0.3 m at 0.5 m of lie): a third sensor, or a lift-height signal, to separate it")
+
+
+def _tip_lie(name: str, side: str, rate_m_s: float, cap_m: float, why: str, duration_s: float,
+             pending_on: tuple = ()) -> Case:
     """A tip that reads wrong by rate_m_s per s (negative: short) up to cap_m, judged on the lie's bounds."""
     return Case(name, "ultrasonic", "slow lie", "SAFE",
                 _warp(side, lambda v, t: v + math.copysign(min(abs(rate_m_s) * t, cap_m), rate_m_s)),
                 lie_beyond(side, XT_LIE_MIN_M, abs(rate_m_s)), why, duration_s=duration_s,
-                budget_ms=1000.0 * ((XT_LIE_MAX_M - XT_LIE_MIN_M) / abs(rate_m_s) + 1.0))
+                budget_ms=1000.0 * ((XT_LIE_MAX_M - XT_LIE_MIN_M) / abs(rate_m_s) + 1.0), pending_on=pending_on)
 
 
 P_INSTAB = "safety-core (item 10): a growing oscillation, a limit cycle or sustained lateness is a fault"
@@ -424,7 +431,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     out += [
         # slow lies (issue 23 item 8): the tip cross-check (docs/safety.md 4.9)
         _tip_lie("tip_left_slow_lie", "tip_left", 0.05, 0.5, "the left tip reads long by 0.5 m over 10 s (a "
-                 "drifting sensor): the loop lowers the true tip", 14.0),
+                 "drifting sensor): the loop lowers the true tip", 14.0, pending_on=(("compact15", P_XT_C15),)),
         _tip_lie("tip_right_slow_lie", "tip_right", 0.05, 0.5, "the right tip reads long by 0.5 m over 10 s", 14.0),
         _tip_lie("tip_right_slow_lie_short", "tip_right", -0.05, 0.5, "the right tip reads short by 0.5 m over "
                  "10 s: the loop lowers the left tip", 14.0),

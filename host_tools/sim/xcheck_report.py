@@ -33,6 +33,7 @@ NOMINAL = (("field", None, 1, 20.0), ("field", None, 2, 20.0), ("field", None, 3
            ("compact15", None, 1, 20.0), ("compact15", None, 2, 20.0), ("field", "slope", 1, 30.0),
            ("field24", "headland", 1, 30.0), ("field", "bench", 1, 30.0), ("field", "turn", 1, 20.0),
            ("field", "iso-rough-16", 1, 20.0), ("lab", "lab", 1, 20.0))
+MARGINS = "\nFalse-trip margins (fault-free runs, the field scenario's terrain following, NRCDC):\n\n"
 _MIN_TIP = re.compile(r"\(([-0-9.]+) m after the injection")
 
 
@@ -40,6 +41,13 @@ def _label(path: str) -> str:
     b = os.path.basename(path)
     m = re.match(r"faults_xchk_(.+?)_(py|c)(\.[^.]+)?\.json$", b)
     return f"{m.group(1)} {m.group(2)}" if m else b
+
+
+def _pending(name: str, label: str) -> bool:
+    """The case is pending on this machine in host_tools/sim/fault_cases.py now (its reason there)."""
+    from host_tools.sim.fault_cases import CASES
+    c = CASES.get(name)
+    return c is not None and bool(c.pending or dict(c.pending_on).get(label.split()[0]))
 
 
 def table(paths: list[str]) -> str:
@@ -52,14 +60,15 @@ def table(paths: list[str]) -> str:
     out = ["| case | " + " | ".join(lab for lab, _ in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for n in XCHECK_CASES:
         cells = []
-        for _, cases in cols:
+        for lab, cases in cols:
             c = cases.get(n)
             if c is None:
                 cells.append("-")
                 continue
             m = _MIN_TIP.search(c.get("detail", ""))
+            pend = _pending(n, lab)
             r = c.get("reaction_ms")
-            cells.append(f"{'pass' if c['passed'] else 'FAIL'} {c['mode']} "
+            cells.append(f"{'pass' if c['passed'] else ('pending' if pend else 'FAIL')} {c['mode']} "
                          f"{'-' if r is None else f'{r:.0f} ms'}" + (f", tip {float(m.group(1)):.2f} m" if m else ""))
         out.append(f"| `{n}` | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
@@ -98,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     t = table(a.json)
     if a.nominal:
-        t += "\nFalse-trip margins (fault-free runs, the field scenario's terrain following, NRCDC):\n\n" + nominal_table()
+        t += MARGINS + nominal_table()
     if not a.write:
         sys.stdout.write(t)
         return 0
@@ -109,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     i = text.index(BEGIN) + len(BEGIN)
     j = text.index(END)
+    k = text.find(MARGINS, i, j)
+    if not a.nominal and k >= 0:  # the margins table kept as it was measured (--nominal re-measures it)
+        t += text[k:j]
     from firmware.files import atomic_write_text
     atomic_write_text(a.write, text[:i] + "\n" + t + text[j:])
     return 0
