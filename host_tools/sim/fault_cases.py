@@ -291,7 +291,8 @@ XI_BIAS_BUDGET_MS = 8000.0
 
 
 # compact15 (paddy, seed 1): the left lie's opposite share d is hidden by the ground slope beyond the third the
-# check needs, and the lie stops at 0.5 m: not found within the run (the true tip stayed above tip_min_m)
+# check needs, and the lie stops at 0.5 m: not found within the run (the true left tip stayed at or above 0.315 m,
+# tip_min_m 0.25 m: lockstep, seed 1, 14 s from the injection)
 P_XT_C15 = ("xcheck (item 8): on compact15 the paddy's cross slope hides the left lie's opposite share (2 min(|c|, "
             "3 |d|) stays below 0.3 m at 0.5 m of lie): a third sensor, or a lift-height signal, to separate it")
 
