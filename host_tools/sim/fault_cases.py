@@ -80,7 +80,7 @@ def _cases() -> dict[str, Case]:
         C("stroke_slow", "ionode", "slow", "ACTIVE", _knob("stroke", "slow", 5.0), None,
           "stroke updates at 100 Hz instead of 500 Hz: fresh frames, below the stuck window; loop stays stable"),
         C("stroke_delayed", "ionode", "delayed", "ACTIVE", _knob("stroke", "delayed", 0.005), None,
-          "5 ms extra stroke latency: not detectable, loop stays stable"),
+          "5 ms extra stroke latency: not detectable, loop stays stable", pending_on=(("compact15", P_DELAY15),)),
         C("stroke_intermittent", "ionode", "intermittent", "SAFE", _knob("stroke", "intermittent", 0.7),
           any_of(stale("stroke_m"), rejected("stroke_m")),
           "70 % of CYL_POS frames lost: a gap beyond the timeout, or beyond the E2E MaxDelta (wrong sequence)"),
@@ -266,6 +266,14 @@ P_OSC24 = ("open defect on field24 (Supervisor.check_oscillation's rate threshol
 P_GAIN24 = ("open question on field24: with the valve 3x the calibration the loop oscillates (u -8.6..+5.6 V, "
             "zeta_dot 0.12 rad/s, tips 0.67 m) but neither at the rails nor growing: not INSTABILITY by its "
             "definition; whether a sustained oscillation below the rails is a fault is the design's to say")
+P_OSCLAB = ("open defect on lab (Supervisor.check_oscillation's rate thresholds are the 12 m machine's): the lab's "
+            "28 m boom's delay and gain limit cycles at the rails (u +-10 V) move the joint at 0.06 rad/s, under "
+            "osc_rate_rad_s/2 (as P_OSC24)")
+P_DELAY15 = ("open on compact15 (pre-existing on main): 5 ms of stroke latency latches INSTABILITY 0.39 s after "
+             "the injection; a false trip or a real limit cycle of the 15 m set's fast valve, not yet told apart")
+P_GAIN15 = ("open question on compact15: with the valve 3x the calibration the loop oscillates (u +-4.4 V, "
+            "zeta_dot 0.08 rad/s, tips 0.56 m) below the rails and not growing: not INSTABILITY by its definition "
+            "(as P_GAIN24)")
 P_GAINS24 = ("open defect on field24: 4x gains latch INSTABILITY 2.5 s after arming, beyond the 2 s bound (two "
              "periods of the 24 m boom's slower cycle: the bound should scale with the machine's period)")
 P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-monitor parameter at its hard limit "
@@ -381,6 +389,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         out.append(R(c, name=f"{r}_at_first_arm", start="STANDBY", detect=arm_pressed, budget_ms=1000.0,
                      operator_seq=_arm_until_accepted(), duration_s=9.0,
                      pending=P_DIP if r == "valve_hard_over" else None,
+                     pending_on=(("lab", P_TSDIP),) if r == "stroke_polarity_flip" else (),
                      why=c.why + "; latent in STANDBY (invisible at u = 0), then the first arm press: the test "
                      "stroke finds it (1 s bound)"))
     # fault, SAFE, RESET with the fault still there (refused), ARM (refused), the fault to the end
@@ -473,16 +482,17 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     # delay and gain faults that destabilise the loop
     out += [
         Case("stroke_delay_30ms", "ionode", "delayed", "SAFE", _knob("stroke", "delayed", 0.03), at_injection,
-             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0),
+             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0,
+             pending_on=(("lab", P_OSCLAB),)),
         Case("imu_delay_40ms", "sbg", "delayed", "SAFE", _knob("imu_roll+imu_rate", "delayed", 0.04), at_injection,
-             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24),)),
+             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24), ("lab", P_OSCLAB))),
         Case("valve_gain_x3", "valve", "gain", "SAFE", _plant_gain(3.0), at_injection,
              "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0,
-             pending_on=(("field24", P_GAIN24),)),
+             pending_on=(("field24", P_GAIN24), ("compact15", P_GAIN15), ("lab", P_OSCLAB))),
         Case("cal_gains_x4", "app", "gain", "SAFE", _noop, at_injection,
              "a calibration with k1 and k3 4x the commissioned ones (from power-up; armed at 0.3 s)",
              calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP",
-             pending_on=(("field24", P_GAINS24),)),
+             pending_on=(("field24", P_GAINS24), ("lab", P_OSCLAB))),
         Case("late_ticks_sustained", "app", "overrun", "SAFE", _stall(1900, 300, 10_000), at_injection,
              "one tick in 10 late by 1.9 ms for 3 s (the issue's busy host: never two periods, the leaky overrun "
              "count stays below 2.5; a 10 % share of late ticks, above late_share_max 5 %)",
