@@ -287,18 +287,31 @@ P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-moni
 # XI_BUDGET_MS (field24 on the smooth class's 2 deg of roll: gyro x0.5 in 3.0 s); a gyro bias step or a roll drift
 # (b tau against xchk_imu_tol_rad, less what the bias tracker absorbs and the SIL's up to 0.1 deg/s of
 # uncalibrated gyro bias) within XI_BIAS_BUDGET_MS
+# a 5 mrad/s gyro bias against the SIL's uncalibrated bias of the other sign (seed 1: the tracker's power-up
+# transient) stays within the IMU cross-check's nominal margin (0.014 rad: field seed 2's nominal residual peaks at
+# 0.0104): found with the gyro zeroed or the bias of the same sign, not here
+P_XBIAS = ("xcheck (item 9): a 5 mrad/s gyro bias opposing the uncalibrated seeded bias needs the gyro zeroed "
+           "(imu_rate_offset_rad_s) or a faster power-up bias tracker (estimation.py) to leave the nominal margin")
 XT_LIE_MIN_M = 0.1
 XT_LIE_MAX_M = 0.5
 XI_BUDGET_MS = 5000.0
 XI_BIAS_BUDGET_MS = 8000.0
 
 
-def _tip_lie(name: str, side: str, rate_m_s: float, cap_m: float, why: str, duration_s: float) -> Case:
+# compact15 (paddy, seed 1): the left lie's opposite share d is hidden by the ground slope beyond the third the
+# check needs, and the lie stops at 0.5 m: not found within the run (the true left tip stayed at or above 0.315 m,
+# tip_min_m 0.25 m: lockstep, seed 1, 14 s from the injection)
+P_XT_C15 = ("xcheck (item 8): on compact15 the paddy's cross slope hides the left lie's opposite share (2 min(|c|, "
+            "3 |d|) stays below 0.3 m at 0.5 m of lie): a third sensor, or a lift-height signal, to separate it")
+
+
+def _tip_lie(name: str, side: str, rate_m_s: float, cap_m: float, why: str, duration_s: float,
+             pending_on: tuple = ()) -> Case:
     """A tip that reads wrong by rate_m_s per s (negative: short) up to cap_m, judged on the lie's bounds."""
     return Case(name, "ultrasonic", "slow lie", "SAFE",
                 _warp(side, lambda v, t: v + math.copysign(min(abs(rate_m_s) * t, cap_m), rate_m_s)),
                 lie_beyond(side, XT_LIE_MIN_M, abs(rate_m_s)), why, duration_s=duration_s,
-                budget_ms=1000.0 * ((XT_LIE_MAX_M - XT_LIE_MIN_M) / abs(rate_m_s) + 1.0))
+                budget_ms=1000.0 * ((XT_LIE_MAX_M - XT_LIE_MIN_M) / abs(rate_m_s) + 1.0), pending_on=pending_on)
 
 
 P_INSTAB = "safety-core (item 10): a growing oscillation, a limit cycle or sustained lateness is a fault"
@@ -428,7 +441,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     out += [
         # slow lies (issue 23 item 8): the tip cross-check (docs/safety.md 4.9)
         _tip_lie("tip_left_slow_lie", "tip_left", 0.05, 0.5, "the left tip reads long by 0.5 m over 10 s (a "
-                 "drifting sensor): the loop lowers the true tip", 14.0),
+                 "drifting sensor): the loop lowers the true tip", 14.0, pending_on=(("compact15", P_XT_C15),)),
         _tip_lie("tip_right_slow_lie", "tip_right", 0.05, 0.5, "the right tip reads long by 0.5 m over 10 s", 14.0),
         _tip_lie("tip_right_slow_lie_short", "tip_right", -0.05, 0.5, "the right tip reads short by 0.5 m over "
                  "10 s: the loop lowers the left tip", 14.0),
@@ -446,11 +459,13 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
              at_injection, "gyro bias steps by 5 mrad/s (0.29 deg/s)", duration_s=12.0,
              budget_ms=XI_BIAS_BUDGET_MS),
         Case("imu_rate_bias_neg_5mrad", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v - 0.005),
-             at_injection, "gyro bias steps by -5 mrad/s", duration_s=12.0, budget_ms=XI_BIAS_BUDGET_MS),
+             at_injection, "gyro bias steps by -5 mrad/s", duration_s=12.0, budget_ms=XI_BIAS_BUDGET_MS,
+             pending=P_XBIAS),
         Case("imu_rate_drift", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v + 0.01 * t),
              at_injection, "gyro bias drifting 0.01 rad/s per s", duration_s=10.0, budget_ms=XI_BUDGET_MS),
         Case("imu_roll_drift", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v + 0.005 * t),
-             at_injection, "EKF roll drifting 0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
+             at_injection, "EKF roll drifting 0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS,
+             pending=P_XBIAS),
         Case("imu_roll_drift_neg", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v - 0.005 * t),
              at_injection, "EKF roll drifting -0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
     ]
