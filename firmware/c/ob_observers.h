@@ -15,6 +15,9 @@ typedef struct {
     float y2_lim, y3_lim, z2_lim; /* designed ranges of z0, z3, z2 (observers.py configure) */
     float z0, z1, z2, z3, z4, m2, m3, d1, d1dot, d2;
     bool enabled;
+    /* the implicit FTDO carries its errors e0 = z0 - y2, e3 = z3 - y3 and the last y2, y3 (z0 = y2 + e0):
+     * binary32 z0 ~ y2 would resolve E no finer than ulp(y2), coarser than the set-valued zone h^3 a3 */
+    float e0, e3, y2_last, y3_last;
 } ob_observers_t;
 
 void ob_observers_init(ob_observers_t *o, const ob_params_t *p, bool enabled);

@@ -80,7 +80,7 @@ def _cases() -> dict[str, Case]:
         C("stroke_slow", "ionode", "slow", "ACTIVE", _knob("stroke", "slow", 5.0), None,
           "stroke updates at 100 Hz instead of 500 Hz: fresh frames, below the stuck window; loop stays stable"),
         C("stroke_delayed", "ionode", "delayed", "ACTIVE", _knob("stroke", "delayed", 0.005), None,
-          "5 ms extra stroke latency: not detectable, loop stays stable"),
+          "5 ms extra stroke latency: not detectable, loop stays stable", pending_on=(("compact15", P_DELAY15),)),
         C("stroke_intermittent", "ionode", "intermittent", "SAFE", _knob("stroke", "intermittent", 0.7),
           any_of(stale("stroke_m"), rejected("stroke_m")),
           "70 % of CYL_POS frames lost: a gap beyond the timeout, or beyond the E2E MaxDelta (wrong sequence)"),
@@ -266,6 +266,14 @@ P_OSC24 = ("open defect on field24 (Supervisor.check_oscillation's rate threshol
 P_GAIN24 = ("open question on field24: with the valve 3x the calibration the loop oscillates (u -8.6..+5.6 V, "
             "zeta_dot 0.12 rad/s, tips 0.67 m) but neither at the rails nor growing: not INSTABILITY by its "
             "definition; whether a sustained oscillation below the rails is a fault is the design's to say")
+P_OSCLAB = ("open defect on lab (Supervisor.check_oscillation's rate thresholds are the 12 m machine's): the lab's "
+            "28 m boom's delay and gain limit cycles at the rails (u +-10 V) move the joint at 0.06 rad/s, under "
+            "osc_rate_rad_s/2 (as P_OSC24)")
+P_DELAY15 = ("open on compact15 (pre-existing on main): 5 ms of stroke latency latches INSTABILITY 0.39 s after "
+             "the injection; a false trip or a real limit cycle of the 15 m set's fast valve, not yet told apart")
+P_GAIN15 = ("open question on compact15: with the valve 3x the calibration the loop oscillates (u +-4.4 V, "
+            "zeta_dot 0.08 rad/s, tips 0.56 m) below the rails and not growing: not INSTABILITY by its definition "
+            "(as P_GAIN24)")
 P_GAINS24 = ("open defect on field24: 4x gains latch INSTABILITY 2.5 s after arming, beyond the 2 s bound (two "
              "periods of the 24 m boom's slower cycle: the bound should scale with the machine's period)")
 P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-monitor parameter at its hard limit "
@@ -279,18 +287,31 @@ P_LIMITS = ("open defect (firmware.params.SAFETY_LIMITS): with every motion-moni
 # XI_BUDGET_MS (field24 on the smooth class's 2 deg of roll: gyro x0.5 in 3.0 s); a gyro bias step or a roll drift
 # (b tau against xchk_imu_tol_rad, less what the bias tracker absorbs and the SIL's up to 0.1 deg/s of
 # uncalibrated gyro bias) within XI_BIAS_BUDGET_MS
+# a 5 mrad/s gyro bias against the SIL's uncalibrated bias of the other sign (seed 1: the tracker's power-up
+# transient) stays within the IMU cross-check's nominal margin (0.014 rad: field seed 2's nominal residual peaks at
+# 0.0104): found with the gyro zeroed or the bias of the same sign, not here
+P_XBIAS = ("xcheck (item 9): a 5 mrad/s gyro bias opposing the uncalibrated seeded bias needs the gyro zeroed "
+           "(imu_rate_offset_rad_s) or a faster power-up bias tracker (estimation.py) to leave the nominal margin")
 XT_LIE_MIN_M = 0.1
 XT_LIE_MAX_M = 0.5
 XI_BUDGET_MS = 5000.0
 XI_BIAS_BUDGET_MS = 8000.0
 
 
-def _tip_lie(name: str, side: str, rate_m_s: float, cap_m: float, why: str, duration_s: float) -> Case:
+# compact15 (paddy, seed 1): the left lie's opposite share d is hidden by the ground slope beyond the third the
+# check needs, and the lie stops at 0.5 m: not found within the run (the true left tip stayed at or above 0.315 m,
+# tip_min_m 0.25 m: lockstep, seed 1, 14 s from the injection)
+P_XT_C15 = ("xcheck (item 8): on compact15 the paddy's cross slope hides the left lie's opposite share (2 min(|c|, "
+            "3 |d|) stays below 0.3 m at 0.5 m of lie): a third sensor, or a lift-height signal, to separate it")
+
+
+def _tip_lie(name: str, side: str, rate_m_s: float, cap_m: float, why: str, duration_s: float,
+             pending_on: tuple = ()) -> Case:
     """A tip that reads wrong by rate_m_s per s (negative: short) up to cap_m, judged on the lie's bounds."""
     return Case(name, "ultrasonic", "slow lie", "SAFE",
                 _warp(side, lambda v, t: v + math.copysign(min(abs(rate_m_s) * t, cap_m), rate_m_s)),
                 lie_beyond(side, XT_LIE_MIN_M, abs(rate_m_s)), why, duration_s=duration_s,
-                budget_ms=1000.0 * ((XT_LIE_MAX_M - XT_LIE_MIN_M) / abs(rate_m_s) + 1.0))
+                budget_ms=1000.0 * ((XT_LIE_MAX_M - XT_LIE_MIN_M) / abs(rate_m_s) + 1.0), pending_on=pending_on)
 
 
 P_INSTAB = "safety-core (item 10): a growing oscillation, a limit cycle or sustained lateness is a fault"
@@ -368,6 +389,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
         out.append(R(c, name=f"{r}_at_first_arm", start="STANDBY", detect=arm_pressed, budget_ms=1000.0,
                      operator_seq=_arm_until_accepted(), duration_s=9.0,
                      pending=P_DIP if r == "valve_hard_over" else None,
+                     pending_on=(("lab", P_TSDIP),) if r == "stroke_polarity_flip" else (),
                      why=c.why + "; latent in STANDBY (invisible at u = 0), then the first arm press: the test "
                      "stroke finds it (1 s bound)"))
     # fault, SAFE, RESET with the fault still there (refused), ARM (refused), the fault to the end
@@ -419,7 +441,7 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     out += [
         # slow lies (issue 23 item 8): the tip cross-check (docs/safety.md 4.9)
         _tip_lie("tip_left_slow_lie", "tip_left", 0.05, 0.5, "the left tip reads long by 0.5 m over 10 s (a "
-                 "drifting sensor): the loop lowers the true tip", 14.0),
+                 "drifting sensor): the loop lowers the true tip", 14.0, pending_on=(("compact15", P_XT_C15),)),
         _tip_lie("tip_right_slow_lie", "tip_right", 0.05, 0.5, "the right tip reads long by 0.5 m over 10 s", 14.0),
         _tip_lie("tip_right_slow_lie_short", "tip_right", -0.05, 0.5, "the right tip reads short by 0.5 m over "
                  "10 s: the loop lowers the left tip", 14.0),
@@ -437,11 +459,13 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
              at_injection, "gyro bias steps by 5 mrad/s (0.29 deg/s)", duration_s=12.0,
              budget_ms=XI_BIAS_BUDGET_MS),
         Case("imu_rate_bias_neg_5mrad", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v - 0.005),
-             at_injection, "gyro bias steps by -5 mrad/s", duration_s=12.0, budget_ms=XI_BIAS_BUDGET_MS),
+             at_injection, "gyro bias steps by -5 mrad/s", duration_s=12.0, budget_ms=XI_BIAS_BUDGET_MS,
+             pending=P_XBIAS),
         Case("imu_rate_drift", "sbg", "channel drift", "SAFE", _warp("imu_rate", lambda v, t: v + 0.01 * t),
              at_injection, "gyro bias drifting 0.01 rad/s per s", duration_s=10.0, budget_ms=XI_BUDGET_MS),
         Case("imu_roll_drift", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v + 0.005 * t),
-             at_injection, "EKF roll drifting 0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
+             at_injection, "EKF roll drifting 0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS,
+             pending=P_XBIAS),
         Case("imu_roll_drift_neg", "sbg", "channel drift", "SAFE", _warp("imu_roll", lambda v, t: v - 0.005 * t),
              at_injection, "EKF roll drifting -0.005 rad per s", duration_s=10.0, budget_ms=XI_BIAS_BUDGET_MS),
     ]
@@ -458,16 +482,17 @@ def _sequences(base: dict[str, Case]) -> list[Case]:
     # delay and gain faults that destabilise the loop
     out += [
         Case("stroke_delay_30ms", "ionode", "delayed", "SAFE", _knob("stroke", "delayed", 0.03), at_injection,
-             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0),
+             "30 ms stroke latency: the loop oscillates", duration_s=8.0, budget_ms=2000.0,
+             pending_on=(("lab", P_OSCLAB),)),
         Case("imu_delay_40ms", "sbg", "delayed", "SAFE", _knob("imu_roll+imu_rate", "delayed", 0.04), at_injection,
-             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24),)),
+             "40 ms IMU latency", duration_s=8.0, budget_ms=2000.0, pending_on=(("field24", P_OSC24), ("lab", P_OSCLAB))),
         Case("valve_gain_x3", "valve", "gain", "SAFE", _plant_gain(3.0), at_injection,
              "the valve's flow gain 3x what the calibration says", duration_s=8.0, budget_ms=2000.0,
-             pending_on=(("field24", P_GAIN24),)),
+             pending_on=(("field24", P_GAIN24), ("compact15", P_GAIN15), ("lab", P_OSCLAB))),
         Case("cal_gains_x4", "app", "gain", "SAFE", _noop, at_injection,
              "a calibration with k1 and k3 4x the commissioned ones (from power-up; armed at 0.3 s)",
              calibration=_gains_x(4.0), duration_s=8.0, budget_ms=2000.0, start="POWERUP",
-             pending_on=(("field24", P_GAINS24),)),
+             pending_on=(("field24", P_GAINS24), ("lab", P_OSCLAB))),
         Case("late_ticks_sustained", "app", "overrun", "SAFE", _stall(1900, 300, 10_000), at_injection,
              "one tick in 10 late by 1.9 ms for 3 s (the issue's busy host: never two periods, the leaky overrun "
              "count stays below 2.5; a 10 % share of late ticks, above late_share_max 5 %)",
