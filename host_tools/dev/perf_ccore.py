@@ -12,17 +12,46 @@ import gc
 import time
 
 from firmware.ccore import CCore, CInputs
+from firmware.core import Core
 from host_tools.dev.perf_core import _stream
 
 _NAMES = ("stroke_m", "p_a_pa", "p_b_pa", "tip_left_m", "tip_right_m", "imu_roll_rad", "imu_rate_rad_s",
           "valve_spool")
 
 
-def _armed(law: str, rec) -> CCore:
-    # as perf_core._core: the stream does not answer the commands, so the motion monitors (evaluated every
-    # tick all the same) are set where they cannot fire
-    c = CCore({"mon_spool_tol": 0.8, "mon_stuck_swing": 0.5, "mon_dir_min": 0.8, "track_err_max_rad": 0.2}, law)
+# as perf_core._core, but within the safety limits (params.SAFETY_LIMITS: the C core enforces them): the
+# motion monitors (evaluated every tick all the same) where the stream's joint cannot reach them (its rate
+# stays under 0.1 rad/s)
+_PARAMS = {"mon_spool_tol": 0.8, "mon_stuck_swing": 0.5, "mon_dir_min": 0.8, "mon_dir_rate_tol_rad_s": 0.2,
+           "track_err_max_rad": 0.2}
+
+
+def _answered(law: str, n: int) -> list[tuple[float, ...]]:
+    """perf_core's stream with the valve's spool echo answering the commands: the spool the supervisor's
+    model expects (its residual check, SPOOL), from a twin Python core run on the same stream (one design).
+    The fixed 0.1 sin t echo the law's growing command leaves behind tripped SPOOL after about 5 s."""
+    rec = _stream(n)
+    c = Core(_PARAMS, law, float32=True)
     c.set_reference("sine", amplitude_rad=0.05, freq_rad_s=1.0)
+    c.waive_test_stroke()
+    s = tuple(getattr(c.inputs, nm) for nm in _NAMES)
+    out = []
+    for k in range(n):
+        now = (k + 1) * 1000
+        r = rec[k][:7] + (c.sup.spool_model,)
+        out.append(r)
+        for j in range(8):
+            s[j].update(r[j], now)
+        c.tick(now)
+        if k == 19:
+            c.arm()
+    return out
+
+
+def _armed(law: str, rec) -> CCore:
+    c = CCore(_PARAMS, law)
+    c.set_reference("sine", amplitude_rad=0.05, freq_rad_s=1.0)
+    c.waive_test_stroke()  # open loop: the stream answers no test stroke; the bench times ACTIVE
     i = c.inputs
     s = tuple(getattr(i, n) for n in _NAMES)
     for k in range(20):
@@ -43,7 +72,7 @@ def _pct(times: list[int]) -> dict[str, float]:
 
 def measure_c_tick(law: str = "nrcdc", n: int = 20_000) -> dict[str, float]:
     """Tick time in us (median, p99, max) of ob_core_tick alone, timed in C."""
-    rec = _stream(n + 20)
+    rec = _answered(law, n + 20)
     c = _armed(law, rec)
     arr = (CInputs * n)()
     base = c.inputs.stroke_m.count
@@ -64,7 +93,7 @@ def measure_c_tick(law: str = "nrcdc", n: int = 20_000) -> dict[str, float]:
 
 def measure_binding_tick(law: str = "nrcdc", n: int = 10_000) -> dict[str, float]:
     """Tick time in us of CCore.tick (the SIL's path: Python records in, C tick, records out)."""
-    rec = _stream(n + 20)
+    rec = _answered(law, n + 20)
     c = _armed(law, rec)
     s = tuple(getattr(c.inputs, nm) for nm in _NAMES)
     times = [0] * n
@@ -83,6 +112,8 @@ def measure_binding_tick(law: str = "nrcdc", n: int = 10_000) -> dict[str, float
     finally:
         if was:
             gc.enable()
+    if c.mode.name not in ("ACTIVE", "DEGRADED"):
+        raise RuntimeError(f"C core left ACTIVE during the binding bench: {c.mode.name}")
     return _pct(times)
 
 

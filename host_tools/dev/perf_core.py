@@ -43,6 +43,7 @@ def _core(law: str) -> tuple[Core, tuple]:
     c = Core({"mon_spool_tol": 2.0, "mon_stuck_swing": 1.0, "mon_dir_min": 1.0, "track_err_max_rad": 1.0}, law,
              safety_limits=False)
     c.set_reference("sine", amplitude_rad=0.05, freq_rad_s=1.0)
+    c.waive_test_stroke()  # open loop: the synthetic stream answers no test stroke; the bench times ACTIVE
     i = c.inputs
     s = (i.stroke_m, i.p_a_pa, i.p_b_pa, i.tip_left_m, i.tip_right_m, i.imu_roll_rad, i.imu_rate_rad_s,
          i.valve_spool)
