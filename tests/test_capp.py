@@ -198,10 +198,11 @@ def test_lift_request_sent_as_the_python_hal_sends_it():
     from firmware.core import LIFT_RAISE_US
     from firmware.records import LiftRequest
     from hal.lift import LIFT_REQ, LiftDriver
-    app = capp.CApp(dict(defaults(), tip_min_m=0.0), "vfpi")
+    app = capp.CApp(defaults(), "vfpi")  # tip_min_m kept (its hard limit 0.05; the feeder's tips are at 0.8 m)
+    app.core.waive_test_stroke()  # no plant behind the feeder: the first ARM goes straight to ACTIVE
     f = Feeder()
     now, out = run(app, f, 0, 400, request_at={300_000: 0, 302_000: 1})
-    assert app.core.mode == Mode.ACTIVE
+    assert app.core.mode == Mode.ACTIVE, app.core.arm_reason()
     now += 4500  # a held loop: OVERRUN, SAFE
     app.rx(f.frames(now), now)
     app.tick(now)
