@@ -151,11 +151,12 @@ def _cli(argv, capsys):
 
 @pytest.fixture(scope="module")
 def sil_log(tmp_path_factory):
-    """A short lockstep run recorded as a log directory (CAN log, IMU bytes, seam log, meta.json)."""
+    """A short lockstep run recorded as a log directory (CAN log, IMU bytes, seam log, meta.json): the first
+    ARM's test stroke (to 0.77 s), the arming transient (the valve saturated to 1.95 s), then tracking."""
     from sim_target import lockstep as L
     d = tmp_path_factory.mktemp("log") / "run"
-    with L.Rig(L.RunConfig("lab", "nrcdc", duration_s=1.0, log_dir=str(d))) as rig:
-        while rig.k < 1000:
+    with L.Rig(L.RunConfig("lab", "nrcdc", duration_s=2.4, log_dir=str(d))) as rig:
+        while rig.k < 2400:
             rig.step()
     return d
 
@@ -246,7 +247,8 @@ def test_replay_with_another_calibration_is_a_what_if(sil_log, tmp_path, capsys)
     rc, out, err = _cli(["boom-bench", "replay", sil_log, "--calibration", cal, "--json", "-"], capsys)
     doc = json.loads(out)
     assert rc == 0 and doc["what_if"] and doc["calibration"] == str(cal), err
-    assert doc["ticks"] > 900 and doc["mismatches"] > 0 and doc["max_du_v"] > 0  # it ran, and it differs
+    # it ran, and it differs (where the valve is not saturated: the log's last 0.45 s)
+    assert doc["ticks"] > 2300 and doc["mismatches"] > 0 and doc["max_du_v"] > 0
 
 
 def test_boomctl_json_dash_is_the_summary_alone(tmp_path, capsys):
