@@ -80,8 +80,8 @@ def replay(log: seamlog.SeamLog, keep: int = 10, progress=None, core: str = "py"
     n_items = len(log.items)
     every = max(1, n_items // 50)
     iu, ie, im, ifl = (seamlog.TICK_FIELDS.index(f) for f in ("u_v", "enable", "mode", "faults"))
-    for i, (kind, v) in enumerate(log.items):
-        if kind == "event":
+    for i, (rec, v) in enumerate(log.items):
+        if rec == "event":
             events += 1
             got = apply_event(core, v)
             if v["op"] in ("arm", "reset") and bool(got) != bool(v.get("result")):
