@@ -131,7 +131,11 @@ def test_roll_record_from_an_sbg_log(tmp_path):
 def test_compare_on_a_user_plant_and_a_custom_excitation_end_to_end(tmp_path, capsys):
     rec = tmp_path / "roll.csv"
     t = np.arange(0, 6.0, 0.005)
-    rec.write_text("t_s,roll_rad\n" + "\n".join(f"{x:.3f},{0.03 * math.sin(2.0 * x):.6f}" for x in t) + "\n")
+    # still for the first second: ARM (0.3 s) and its test stroke (to 0.81 s on field24) on a standing machine, as
+    # an operator arms before driving off (on a rolling chassis the 24 m boom's locked joint takes a tip below
+    # tip_min_m during the stroke: SAFE, the open defect P_TSDIP in host_tools/sim/fault_cases.py)
+    roll = 0.03 * np.sin(2.0 * np.clip(t - 1.0, 0.0, None))
+    rec.write_text("t_s,roll_rad\n" + "\n".join(f"{x:.3f},{r:.6f}" for x, r in zip(t, roll)) + "\n")
     plant = tmp_path / "mine.toml"
     plant.write_text((L.load_plant.__globals__["DATA_DIR"] / "field24.toml").read_text())
     out = tmp_path / "mine.json"
