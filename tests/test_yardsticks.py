@@ -64,7 +64,10 @@ def test_an_unsaturated_line_is_an_oscillation_broadband_forced_and_chirp_are_no
 def test_compare_reports_yardsticks_verdict_and_ratio_to_the_strongest_fair_baseline():
     doc = cmp.compare("field", ("nrcdc", "flci"), duration_s=4.0, jobs=1, progress=False)
     for name, m in doc["controllers"].items():
-        assert m["verdict"] == "ok" and m["modes"].get("ACTIVE", 0) > 3500, (name, m["modes"])
+        # ACTIVE from the end of the first ARM's test stroke (0.3 s + 0.47 s) to the end: 3230 ticks
+        md = m["modes"]
+        assert m["verdict"] == "ok" and md.get("TEST", 0) > 400 and md.get("ACTIVE", 0) > 3150, (name, md)
+        assert "SAFE" not in md and "DEGRADED" not in md, (name, md)
         for side in ("left", "right"):
             tp = m["tips"][side]
             assert 0 < tp["rms_cm"] < 20 and 0 <= tp["f10"] <= tp["f25"] <= 1 and 0 <= tp["hockley"] <= 100
