@@ -60,6 +60,7 @@ F_FOREIGN = int(Fault.FOREIGN_SENDER)
 F_VALVE_ECHO = int(Fault.VALVE_ECHO)
 STROKE_TOL_M = 0.005  # a stroke reading this far beyond 0 .. stroke_max_m is not the cylinder (the end-stop
 #                       cushion is 5 mm): BOOM_LIMIT; the estimator clamps to the range for its divisions
+STUCK_MOVE_MARGIN = 1e-4  # ob_supervisor.c OB_STUCK_MOVE_MARGIN: the stuck check's move threshold, relative margin
 XT_LPF_S = 0.5  # the tip cross-check's residuals are low-passed this much: one echo (a plant, a clod) is not a lie
 XT_CONFIRM_INV = 3.0  # the tip cross-check: the opposite change d must show a third of a lie's share (1 / 3)
 TS_STILL_RAD_S = 0.003  # the test stroke's gap lasts until |zeta_dot| is below this (at most 3 ts_gap_us)
@@ -285,6 +286,7 @@ class Supervisor:
         "osc_n", "late_tick", "late_max", "late_a", "late_share", "late_flag", "peak_late_share",
         # cross-checks (issue 23 items 8, 9): check_tips_cross, check_imu_cross
         "xt_tol", "xt_a", "xt_f", "xt_on", "xt_red", "xt_cs", "xt_ds", "xt_ch", "xt_dh", "xt_side", "peak_xt_lie",
+        "xt_csc", "xt_dsc",
         "xi_tol", "xi_lam", "xi_on", "xi_ok", "xi_roll", "xi_y", "peak_xi",
     )
 
@@ -400,7 +402,9 @@ class Supervisor:
         self.peak_track_err = 0.0
         self.sk_ref = self.sk_lo = self.sk_hi = 0.0  # the stuck check's anchor: spool there, model range since
         self.sk_since = -1
-        self.sk_move = p["mon_stuck_move"]
+        # with a 0.01 % margin: the reported spool is DBC-quantized, so a move of exactly mon_stuck_move happens, and
+        # binary32 and binary64 would decide it differently (host_tools/dev/state_equiv.py found it)
+        self.sk_move = p["mon_stuck_move"] * (1.0 + STUCK_MOVE_MARGIN)
         self.sk_swing = p["mon_stuck_swing"]
         self.sk_time = int(p["mon_stuck_us"])
         self.peak_stuck_swing = 0.0  # diagnostics: the largest two-way swing judged (docs/safety.md margins)
@@ -457,6 +461,7 @@ class Supervisor:
         self.xt_f = H_S / XT_LPF_S
         self.xt_on = self.xt_red = False
         self.xt_cs = self.xt_ds = self.xt_ch = self.xt_dh = 0.0
+        self.xt_csc = self.xt_dsc = 0.0  # the compensation terms of xt_cs, xt_ds (Kahan, as ob_supervisor.c)
         self.xt_side = 0  # the tip the last CROSSCHECK named: -1 left, +1 right
         self.peak_xt_lie = 0.0  # diagnostics: the largest one-sided lie seen (docs/safety.md margins)
         self.xi_tol = p["xchk_imu_tol_rad"]
@@ -817,10 +822,19 @@ class Supervisor:
             self.xt_cs = c
             self.xt_ds = d
             self.xt_ch = self.xt_dh = 0.0
+            self.xt_csc = self.xt_dsc = 0.0
             return False
         a = self.xt_a
-        self.xt_cs += a * (c - self.xt_cs)
-        self.xt_ds += a * (d - self.xt_ds)
+        # the memories move by h / xchk_tip_tau_s (3e-5) of a mm-sized residual: below half an ulp of a ~0.6 m
+        # height in binary32, so summed compensated (Kahan) in both cores
+        y = a * (c - self.xt_cs) - self.xt_csc
+        t = self.xt_cs + y
+        self.xt_csc = (t - self.xt_cs) - y
+        self.xt_cs = t
+        y = a * (d - self.xt_ds) - self.xt_dsc
+        t = self.xt_ds + y
+        self.xt_dsc = (t - self.xt_ds) - y
+        self.xt_ds = t
         fa = self.xt_f
         ch = self.xt_ch + fa * ((c - self.xt_cs) - self.xt_ch)
         dh = self.xt_dh + fa * ((d - self.xt_ds) - self.xt_dh)

@@ -26,6 +26,15 @@ static uint32_t timer_age(bool *on, uint32_t *since_us, uint32_t now_us)
 }
 
 /* StuckMonitor.update: the time (us) the value has been frozen while commanded */
+/* sum + x compensated: *comp carries what the binary32 sum rounded away (supervisor.py writes it inline) */
+static float kahan_add(float sum, float x, float *comp)
+{
+    float y = x - *comp;
+    float t = sum + y;
+    *comp = (t - sum) - y;
+    return t;
+}
+
 static uint32_t stuck_update(ob_stuck_t *m, const ob_sample_t *s, uint32_t now_us, bool commanded)
 {
     uint32_t c = s->count;
@@ -233,7 +242,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->sk_ref = s->sk_lo = s->sk_hi = 0.0f;
     s->sk_on = false;
     s->sk_since = 0;
-    s->sk_move = p->mon_stuck_move;
+    s->sk_move = p->mon_stuck_move * (1.0f + OB_STUCK_MOVE_MARGIN); /* supervisor.py: a quantized move of exactly it */
     s->sk_swing = p->mon_stuck_swing;
     s->sk_time = (uint32_t)p->mon_stuck_us;
     s->peak_stuck_swing = 0.0f;
@@ -286,6 +295,7 @@ void ob_supervisor_configure(ob_supervisor_t *s, const ob_params_t *p)
     s->xt_f = OB_H_S / OB_XT_LPF_S;
     s->xt_on = s->xt_red = false;
     s->xt_cs = s->xt_ds = s->xt_ch = s->xt_dh = 0.0f;
+    s->xt_csc = s->xt_dsc = 0.0f;
     s->xt_side = 0;
     s->peak_xt_lie = 0.0f;
     s->xi_tol = p->xchk_imu_tol_rad;
@@ -355,10 +365,13 @@ static bool check_tips_cross(ob_supervisor_t *s, const ob_estimator_t *est)
         s->xt_cs = c;
         s->xt_ds = d;
         s->xt_ch = s->xt_dh = 0.0f;
+        s->xt_csc = s->xt_dsc = 0.0f;
         return false;
     }
-    s->xt_cs += s->xt_a * (c - s->xt_cs);
-    s->xt_ds += s->xt_a * (d - s->xt_ds);
+    /* the memories move by h / xchk_tip_tau_s (3e-5) of a mm-sized residual: below half an ulp of a ~0.6 m
+     * height, so summed compensated (Kahan), as supervisor.py */
+    s->xt_cs = kahan_add(s->xt_cs, s->xt_a * (c - s->xt_cs), &s->xt_csc);
+    s->xt_ds = kahan_add(s->xt_ds, s->xt_a * (d - s->xt_ds), &s->xt_dsc);
     ch = s->xt_ch + s->xt_f * ((c - s->xt_cs) - s->xt_ch);
     dh = s->xt_dh + s->xt_f * ((d - s->xt_ds) - s->xt_dh);
     s->xt_ch = ch;

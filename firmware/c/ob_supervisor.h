@@ -12,6 +12,7 @@
 
 #define OB_STROKE_TOL_M 0.005f  /* supervisor.py STROKE_TOL_M: beyond 0 .. stroke_max_m by this: BOOM_LIMIT */
 #define OB_EXC_HOLD_TICKS 100u  /* supervisor.py EXC_HOLD_TICKS: TICK_EXCEPTION red this many clean ticks */
+#define OB_STUCK_MOVE_MARGIN 1e-4f /* supervisor.py STUCK_MOVE_MARGIN: the stuck check's move threshold, relative */
 #define OB_TS_STILL_RAD_S 0.003f  /* supervisor.py TS_STILL_RAD_S: the test stroke's gap ends when the joint is still */
 #define OB_TS_ZD0_MAX 0.05f /* supervisor.py TS_ZD0_MAX: the coasting rate the test stroke extrapolates, clamped */
 #define OB_TS_X3_WINDOW_US 50000u /* supervisor.py TS_X3_WINDOW_US: x3's sign judged over a pulse's first 50 ms */
@@ -116,6 +117,7 @@ typedef struct {
     float ts_zd0, ts_u_v, ts_gain_lo, ts_gain_hi, ts_zeta_max, ts_still, ts_x3_tol;
     /* cross-checks (supervisor.py check_tips_cross, check_imu_cross; issue 23 items 8, 9) */
     float xt_tol, xt_a, xt_f, xt_cs, xt_ds, xt_ch, xt_dh, peak_xt_lie;
+    float xt_csc, xt_dsc; /* the compensation terms of xt_cs, xt_ds (Kahan): their steps are below half an ulp */
     bool xt_on, xt_red, xi_on, xi_ok;
     int16_t xt_side;
     float xi_tol, xi_lam, xi_roll, xi_y, peak_xi;
