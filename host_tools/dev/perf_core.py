@@ -44,6 +44,7 @@ def _core(law: str) -> tuple[Core, tuple]:
              safety_limits=False)
     c.waive_test_stroke()  # the stream does not answer a test stroke either: ARM goes straight to ACTIVE
     c.set_reference("sine", amplitude_rad=0.05, freq_rad_s=1.0)
+    c.waive_test_stroke()  # open loop: the synthetic stream answers no test stroke; the bench times ACTIVE
     i = c.inputs
     s = (i.stroke_m, i.p_a_pa, i.p_b_pa, i.tip_left_m, i.tip_right_m, i.imu_roll_rad, i.imu_rate_rad_s,
          i.valve_spool)
