@@ -94,13 +94,15 @@ def test_theta4_theta5_within_5_percent(scenario, seed, tmp):
         assert res.estimates[k].value == pytest.approx(truth[k], rel=0.05), k
 
 
-# Known defect (issue 23's E2E state machine moved the arm, and so the PRBS edges, by one tick; diagnosed in the
-# closing note of the eighth session): the lab valve (60 Hz) is above the Nyquist rate of its 100 Hz
-# VALVE_STATUS spool reports, so the spool model the identification fits to them (ident/profile.py _prepare)
-# depends on the excitation's phase against the 2/5/10 ms schedules; at today's phase it is used and biases
-# the dead volume (12 cm3 for 6), so theta4..6 sit +4.5 % high and theta6's interval misses the truth. The
-# previous +0.7 % was the other phase, not a correct model. Fix: the valve's group delay from outside the
-# reports (faster spool reports, the data sheet or a step test), or a dead volume that does not depend on it.
+# Known defect: the lab valve (60 Hz) is above the Nyquist rate of its 100 Hz VALVE_STATUS spool reports, so
+# whether the spool model fitted to them (ident/profile.py _prepare) is used depends on the excitation's phase
+# against the 2/5/10 ms schedules. At the eighth session's phase it was used and put the dead volume at 12 cm3
+# for 6 (theta4..6 +4.5 %). Measured on the ninth session's tree (the test stroke moved the phase again): the
+# interpolated reports are chosen (x3 residual 2.39x lower than the model's), theta4..6 within 0.7 % and the dead
+# volume 5.3-7.3 cm3 on seeds 1-3, every interval holding its truth on seeds 2 and 3; seed 1 misses kappa
+# (truth 0.0048, interval -0.0100 .. 0.0040). A model profiled on the 1 kHz command instead (phase-free) fits
+# x3 far better but puts the dead volume at 10.7 cm3 (theta4..6 +2.2 %). Fix: the valve's delay from outside
+# the reports (faster spool reports, the data sheet or a step test).
 LAB_SPOOL_ALIAS = pytest.mark.xfail(reason="lab: the spool model aliases at 100 Hz spool reports (see comment)",
                                     strict=False)
 
