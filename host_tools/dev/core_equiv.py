@@ -27,6 +27,9 @@ from firmware.fmath import f32
 from host_tools.bench.replay import apply_event, make_core, seam_path
 
 FLOOR_V = 1e-4
+# a state transition up to this many ticks apart between the cores (then the same states again) is a shift,
+# counted and reported apart from the mismatches (equivalence)
+SHIFT_TICKS = 5
 
 
 def _round_inputs(inputs) -> None:
@@ -45,8 +48,10 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5, factor: float = 2.0, f32_mo
     if f32_mode:
         cores["f32"] = make_core({**h32, "float32": True}, "py")
     d_c = d_32 = d_c32 = d_f32 = 0.0
-    state_mism = 0
+    state_mism = shifted = 0
     first: list[dict] = []
+    run: list[dict] = []
+    shifts: list[dict] = []
     ticks = 0
     outputs: dict[str, list] = {"py": [], "c": []}
     for kind, v in log.items:
@@ -67,33 +72,49 @@ def equivalence(log: seamlog.SeamLog, keep: int = 5, factor: float = 2.0, f32_mo
             out[n] = (cmd.u_v, bool(cmd.enable), int(c.telemetry.mode), int(c.telemetry.faults), int(cmd.lift))
         outputs["py"].append(out["py"])
         outputs["c"].append(out["c"])
-        up = out["py"][0]
-        dc = abs(out["c"][0] - up)
-        d32 = abs(out["py32"][0] - up)
-        if not math.isfinite(dc):
-            dc = math.inf
-        d_c = max(d_c, dc)
-        d_32 = max(d_32, d32)
-        d_c32 = max(d_c32, abs(out["c"][0] - out["py32"][0]))
-        if f32_mode:
-            d_f32 = max(d_f32, abs(out["f32"][0] - out["py32"][0]))
+        # the commands are compared where the cores agree on the state: a tick where one core has latched and
+        # another not yet compares a blocked valve with a driven one
+        if out["c"][1:] == out["py32"][1:] == out["py"][1:]:
+            up = out["py"][0]
+            dc = abs(out["c"][0] - up)
+            d32 = abs(out["py32"][0] - up)
+            if not math.isfinite(dc):
+                dc = math.inf
+            d_c = max(d_c, dc)
+            d_32 = max(d_32, d32)
+            d_c32 = max(d_c32, abs(out["c"][0] - out["py32"][0]))
+            if f32_mode:
+                d_f32 = max(d_f32, abs(out["f32"][0] - out["py32"][0]))
         # mode, enable and faults against the reference fed the same binary32 inputs (py32): a monitor at its
         # threshold may flip on the inputs' own rounding (the runaway cases at +-30 %: py and py32 part there
-        # by whole ticks, C and py32 never), which is not the C core's doing
+        # by whole ticks, C and py32 never), which is not the C core's doing. A transition at most
+        # SHIFT_TICKS apart (then the same states again) is a shift, counted apart: an accumulated monitor
+        # residual (SPOOL's) crosses its threshold a few ticks apart in binary32 and binary64
         if out["c"][1:] != out["py32"][1:]:
-            state_mism += 1
-            if len(first) < keep:
-                first.append({"tick": ticks, "now_us": v[0], "py": out["py"], "py32": out["py32"], "c": out["c"]})
+            run.append({"tick": ticks, "now_us": v[0], "py": out["py"], "py32": out["py32"], "c": out["c"]})
+        elif run:
+            if len(run) <= SHIFT_TICKS:
+                shifted += 1
+                shifts.append(run[0])
+            else:
+                state_mism += len(run)
+                first.extend(run[:max(0, keep - len(first))])
+            run = []
+    if run:  # parted to the end: never the same states again
+        state_mism += len(run)
+        first.extend(run[:max(0, keep - len(first))])
     bound = max(FLOOR_V, factor * d_32)
     return {"source": log.source, "law": log.header["law"], "ticks": ticks, "state_mismatches": state_mism,
-            "first_mismatches": first, "max_du_c_v": d_c, "max_du_f32_inputs_v": d_32, "max_du_c_vs_py32_v": d_c32,
+            "first_mismatches": first, "shifted_transitions": shifted, "first_shifts": shifts[:keep],
+            "max_du_c_v": d_c, "max_du_f32_inputs_v": d_32, "max_du_c_vs_py32_v": d_c32,
             **({"max_du_f32_mode_v": d_f32} if f32_mode else {}), "bound_v": bound,
             "ok": ticks > 0 and state_mism == 0 and d_c <= bound, "outputs": outputs}
 
 
 def _line(r: dict) -> str:
     return (f"{r['source']}: {r['law']} {r['ticks']} ticks, mode/enable/faults "
-            f"{'equal' if not r['state_mismatches'] else str(r['state_mismatches']) + ' mismatches'}, "
+            f"{'equal' if not r['state_mismatches'] else str(r['state_mismatches']) + ' mismatches'}"
+            f"{', ' + str(r['shifted_transitions']) + ' transitions shifted <= ' + str(SHIFT_TICKS) + ' ticks' if r['shifted_transitions'] else ''}, "
             f"max |du| C {r['max_du_c_v']:.3g} V, binary32 inputs {r['max_du_f32_inputs_v']:.3g} V, "
             f"C vs py32 {r['max_du_c_vs_py32_v']:.3g} V, bound {r['bound_v']:.3g} V: {'ok' if r['ok'] else 'FAIL'}")
 

@@ -39,7 +39,8 @@ static void on_signal(int sig)
 }
 
 static const char *LAWS[] = {"nrcdc", "flc", "rfc", "vfpi"};
-static const char *MODES[] = {"INIT", "STANDBY", "ACTIVE", "DEGRADED", "SAFE"};
+/* indexed by OB_MODE_* (ob_records.h); TEST: the supervised test stroke */
+static const char *MODES[OB_N_MODES] = {"INIT", "STANDBY", "ACTIVE", "DEGRADED", "SAFE", "TEST"};
 static const char *FAULTS[32] = {"STROKE_STALE", "PRESSURE_STALE", "IMU_STALE", "TIP_LEFT_STALE",
     "TIP_RIGHT_STALE", "VALVE_STATUS_STALE", "RANGE", "E2E", "DEVICE", "PLAUSIBILITY_RATE", "PLAUSIBILITY_TIPS",
     "STUCK", "BUS_OFF", "SEND_FAIL", "OVERRUN", "GAIN_CHECK", "PARAMS_INVALID", "VALVE_FAULT", "BUS_ERRORS",
@@ -299,7 +300,7 @@ static void json_stats(FILE *o, const char *name, const ob_drv_stats_t *s, bool 
 }
 
 typedef struct {
-    uint32_t mode_ms[5];
+    uint32_t mode_ms[OB_N_MODES];
     bool armed, want_arm, went_active;
     uint32_t arm_requests, arm_refusals, pressed_us;
     bool pressed;
@@ -329,7 +330,7 @@ static void faults_json(FILE *o, uint32_t bits)
 }
 
 static void summary(FILE *o, const args_t *a, const ob_app_t *app, const monitor_t *m, const ob_platform_t *p,
-                    const char *sched, bool stopped, int16_t cal)
+                    const char *sched, bool stopped, int16_t cal, long long cpu_us)
 {
     const ob_hal_t *h = &app->hal;
     const ob_sbgdrv_t *s = &h->sbg;
@@ -341,10 +342,11 @@ static void summary(FILE *o, const args_t *a, const ob_app_t *app, const monitor
             LAWS[a->law], kind, stopped ? "true" : "false", MODES[app->core.sup.mode], app->core.telemetry.faults,
             CAL_REASONS[cal]);
     fprintf(o, "\"loop\": {\"ticks\": %u, \"overruns\": %u, \"missed_periods\": %u, \"max_late_us\": %u, "
-               "\"watchdog_kicks\": %u}, ",
-            app->stats.ticks, app->stats.overruns, app->stats.missed_periods, app->stats.max_late_us, p->kicks);
+               "\"watchdog_kicks\": %u, \"cpu_us\": %lld}, ",
+            app->stats.ticks, app->stats.overruns, app->stats.missed_periods, app->stats.max_late_us, p->kicks,
+            cpu_us);
     fputs("\"modes_ms\": {", o);
-    for (k = 0; k < 5; k++) {
+    for (k = 0; k < (int)OB_N_MODES; k++) {
         if (m->mode_ms[k] != 0u) {
             fprintf(o, "%s\"%s\": %u", first ? "" : ", ", MODES[k], m->mode_ms[k]);
             first = false;
@@ -421,13 +423,18 @@ static void monitor(monitor_t *m, ob_app_t *app, cab_t *cab, uint32_t now_us)
             if (active) {
                 m->armed = true;
             } else if (!m->pressed) {
-                if (now_us >= ARM_FROM_US && mode == (int)OB_MODE_STANDBY && c->telemetry.faults == 0u) {
+                /* as boomctl's Monitor: a bound calibration waits for the I/O node to name the machine
+                 * (NODE_INFO, every 1 s); pressed before that, the ARM is refused (MACHINE_MISMATCH) */
+                if (now_us >= ARM_FROM_US && mode == (int)OB_MODE_STANDBY && c->telemetry.faults == 0u &&
+                    (!c->sup.machine_bound || c->sup.machine_seen != 0u)) {
                     m->arm_requests++;
                     m->pressed = true;
                     m->pressed_us = now_us;
                     cab_press(cab, OB_OP_ARM, now_us);
                 }
-            } else if (now_us - m->pressed_us >= 50000u) {
+            } else if (mode != (int)OB_MODE_TEST && now_us - m->pressed_us >= 50000u) {
+                /* the first ARM runs the supervised test stroke (TEST) before ACTIVE: only a press that
+                 * left the controller neither ACTIVE nor in TEST after 50 ms is a refusal */
                 m->want_arm = false; /* refused (or lost): reported, not retried */
                 m->arm_refusals++;
                 snprintf(m->reason, sizeof m->reason, "not armed: mode %s, faults 0x%x", MODES[mode],
@@ -456,6 +463,7 @@ int main(int argc, char **argv)
     int16_t cal;
     long long t_next_ns;
     long long end_ns = 0;
+    long long cpu0_us = 0;
     uint32_t now_us;
     int rc = parse(argc, argv, &a);
     int k;
@@ -556,6 +564,7 @@ int main(int argc, char **argv)
     if (a.duration_s > 0.0) {
         end_ns = plat.t0_ns + (long long)(a.duration_s * 1e9);
     }
+    cpu0_us = ob_linux_cpu_us();
     while (!g_stop) {
         long long now_ns;
         /* sleep to the application's next deadline (less the spin), then spin */
@@ -575,7 +584,7 @@ int main(int argc, char **argv)
         now_us = ob_plat_now_us(&plat);
         ob_loop_tick(&loop, &app, &plat, now_us);
         monitor(&mon, &app, a.arm ? &cab : NULL, now_us);
-        if (!a.quiet && mon.mode_ms[0] + mon.mode_ms[1] + mon.mode_ms[2] + mon.mode_ms[3] + mon.mode_ms[4] > 0u
+        if (!a.quiet && app.stats.ticks > 0u
             && app.stats.ticks % 1000u == 0u) {
             fprintf(stderr, "t=%7.1f s  %-8s beta=%+6.2f deg x1d=%+6.2f deg u=%+6.2f V faults=0x%x  overruns=%u "
                             "max_late=%u us\n",
@@ -591,7 +600,8 @@ int main(int argc, char **argv)
         ob_linux_sleep_until_ns(plat.t0_ns + (long long)ob_app_next_deadline(&app) * 1000LL);
         ob_loop_tick(&loop, &app, &plat, ob_plat_now_us(&plat));
     }
-    summary(stdout, &a, &app, &mon, &plat, sched, g_stop != 0, cal);
+    cpu0_us = ob_linux_cpu_us() - cpu0_us; /* the run loop and the safe-state ticks: the controller's own CPU */
+    summary(stdout, &a, &app, &mon, &plat, sched, g_stop != 0, cal, cpu0_us);
     fflush(stdout);
     if (a.stats_json != NULL) {
         char tmp[1024];
@@ -599,7 +609,7 @@ int main(int argc, char **argv)
         snprintf(tmp, sizeof tmp, "%s.tmp", a.stats_json);
         o = fopen(tmp, "w");
         if (o != NULL) {
-            summary(o, &a, &app, &mon, &plat, sched, g_stop != 0, cal);
+            summary(o, &a, &app, &mon, &plat, sched, g_stop != 0, cal, cpu0_us);
             fflush(o);
             fsync(fileno(o));
             fclose(o);
