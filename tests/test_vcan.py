@@ -174,7 +174,10 @@ def test_excite_on_vcan_logs_and_decodes(tmp_path):
     link = str(tmp_path / "imu")
     # the IMU over loopback TCP: in UML the pty's kernel worker (ordinary priority) waits behind the two
     # SCHED_FIFO loops on the guest's one CPU and the pty overflowed (test_two_process says more)
+    # the machine parked (--excitation none), as in test_two_process: the first ARM's test stroke judges the
+    # valve against a still boom, not one swinging with the lab roll at whatever phase the start-up met
     plant = subprocess.Popen([PY, "-m", "host_tools.sim.cli", "serve", "--can", VCAN, "--scenario", "lab",
+                              "--excitation", "none",
                               "--seed", "1", "--pty-link", link, "--imu-tcp", "0", "--valve-timeout-ms", "200",
                               "--spin-us", "0", "--rt-priority", str(VCAN_RT)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -330,7 +330,7 @@ static void faults_json(FILE *o, uint32_t bits)
 }
 
 static void summary(FILE *o, const args_t *a, const ob_app_t *app, const monitor_t *m, const ob_platform_t *p,
-                    const char *sched, bool stopped, int16_t cal, long long cpu_us)
+                    const char *sched, bool stopped, int16_t cal)
 {
     const ob_hal_t *h = &app->hal;
     const ob_sbgdrv_t *s = &h->sbg;
@@ -342,9 +342,8 @@ static void summary(FILE *o, const args_t *a, const ob_app_t *app, const monitor
             LAWS[a->law], kind, stopped ? "true" : "false", MODES[app->core.sup.mode], app->core.telemetry.faults,
             CAL_REASONS[cal]);
     fprintf(o, "\"loop\": {\"ticks\": %u, \"overruns\": %u, \"missed_periods\": %u, \"max_late_us\": %u, "
-               "\"watchdog_kicks\": %u, \"cpu_us\": %lld}, ",
-            app->stats.ticks, app->stats.overruns, app->stats.missed_periods, app->stats.max_late_us, p->kicks,
-            cpu_us);
+               "\"watchdog_kicks\": %u}, ",
+            app->stats.ticks, app->stats.overruns, app->stats.missed_periods, app->stats.max_late_us, p->kicks);
     fputs("\"modes_ms\": {", o);
     for (k = 0; k < (int)OB_N_MODES; k++) {
         if (m->mode_ms[k] != 0u) {
@@ -463,7 +462,6 @@ int main(int argc, char **argv)
     int16_t cal;
     long long t_next_ns;
     long long end_ns = 0;
-    long long cpu0_us = 0;
     uint32_t now_us;
     int rc = parse(argc, argv, &a);
     int k;
@@ -564,7 +562,6 @@ int main(int argc, char **argv)
     if (a.duration_s > 0.0) {
         end_ns = plat.t0_ns + (long long)(a.duration_s * 1e9);
     }
-    cpu0_us = ob_linux_cpu_us();
     while (!g_stop) {
         long long now_ns;
         /* sleep to the application's next deadline (less the spin), then spin */
@@ -600,8 +597,7 @@ int main(int argc, char **argv)
         ob_linux_sleep_until_ns(plat.t0_ns + (long long)ob_app_next_deadline(&app) * 1000LL);
         ob_loop_tick(&loop, &app, &plat, ob_plat_now_us(&plat));
     }
-    cpu0_us = ob_linux_cpu_us() - cpu0_us; /* the run loop and the safe-state ticks: the controller's own CPU */
-    summary(stdout, &a, &app, &mon, &plat, sched, g_stop != 0, cal, cpu0_us);
+    summary(stdout, &a, &app, &mon, &plat, sched, g_stop != 0, cal);
     fflush(stdout);
     if (a.stats_json != NULL) {
         char tmp[1024];
@@ -609,7 +605,7 @@ int main(int argc, char **argv)
         snprintf(tmp, sizeof tmp, "%s.tmp", a.stats_json);
         o = fopen(tmp, "w");
         if (o != NULL) {
-            summary(o, &a, &app, &mon, &plat, sched, g_stop != 0, cal, cpu0_us);
+            summary(o, &a, &app, &mon, &plat, sched, g_stop != 0, cal);
             fflush(o);
             fsync(fileno(o));
             fclose(o);

@@ -17,14 +17,6 @@
 #include <time.h>
 #include <unistd.h>
 
-/* the process's CPU time, us (boomctl's loop.cpu_us: the controller's own work, whatever the host did) */
-long long ob_linux_cpu_us(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
-    return (long long)t.tv_sec * 1000000LL + (long long)t.tv_nsec / 1000LL;
-}
-
 long long ob_linux_mono_ns(void)
 {
     struct timespec t;

@@ -23,7 +23,6 @@ int ob_linux_open_can(int *fd, const char *channel, bool receive, char *err, uns
 int ob_linux_open_serial(int *fd, const char *path, long baud, char *err, unsigned n);
 int ob_linux_open_watchdog(int *fd, const char *path, char *err, unsigned n);
 void ob_linux_close_watchdog(int fd, bool disarm);
-long long ob_linux_cpu_us(void);
 long long ob_linux_mono_ns(void);
 void ob_linux_sleep_until_ns(long long t_ns);
 int ob_linux_can_write(int fd, const ob_frame_t *f);
