@@ -66,6 +66,17 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         pass
 
 
+def marked_span(text: str, begin: str, end: str, where: str = "the document") -> tuple[int, int]:
+    """Where a generated block sits in a document: (just after ``begin``, the start of the ``end`` after it).
+    The one home of the docs' BEGIN/END markers (the supervisor's table, the matrix, the cross-checks);
+    ValueError names the markers and ``where`` when either is missing."""
+    i = text.find(begin)
+    j = text.find(end, i + len(begin)) if i >= 0 else -1
+    if j < 0:
+        raise ValueError(f"{where}: no {begin} ... {end} markers")
+    return i + len(begin), j
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 

@@ -1300,8 +1300,8 @@ DOC_END = "<!-- END TRANSITIONS -->"
 
 def docs_with_table(text: str) -> str:
     """``text`` (docs/safety.md) with the part between DOC_BEGIN and DOC_END replaced by table_markdown()."""
-    i = text.index(DOC_BEGIN) + len(DOC_BEGIN)
-    j = text.index(DOC_END)
+    from firmware.files import marked_span
+    i, j = marked_span(text, DOC_BEGIN, DOC_END)
     return text[:i] + "\n" + table_markdown() + text[j:]
 
 

@@ -83,11 +83,12 @@ def block(runs: dict[tuple[str, str], list[dict]]) -> str:
 
 
 def render(doc: str, body: str) -> str:
-    if BEGIN not in doc or END not in doc:
-        raise SystemExit(f"faults_doc: the markers {BEGIN!r} / {END!r} are not in the document")
-    head, rest = doc.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return head + BEGIN + "\n" + body + "\n" + END + tail
+    from firmware.files import marked_span
+    try:
+        i, j = marked_span(doc, BEGIN, END)
+    except ValueError as e:
+        raise SystemExit(f"faults_doc: {e}") from None
+    return doc[:i] + "\n" + body + "\n" + doc[j:]
 
 
 def main(argv: list[str] | None = None) -> int:

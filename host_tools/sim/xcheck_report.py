@@ -113,15 +113,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     with open(a.write, encoding="utf-8") as fh:
         text = fh.read()
-    if BEGIN not in text or END not in text:
-        print(f"{a.write}: no {BEGIN} ... {END} markers", file=sys.stderr)
+    from firmware.files import atomic_write_text, marked_span
+    try:
+        i, j = marked_span(text, BEGIN, END, a.write)
+    except ValueError as e:
+        print(e, file=sys.stderr)
         return 1
-    i = text.index(BEGIN) + len(BEGIN)
-    j = text.index(END)
     k = text.find(MARGINS, i, j)
     if not a.nominal and k >= 0:  # the margins table kept as it was measured (--nominal re-measures it)
         t += text[k:j]
-    from firmware.files import atomic_write_text
     atomic_write_text(a.write, text[:i] + "\n" + t + text[j:])
     return 0
 
